@@ -64,6 +64,17 @@ class SerialConfig:
         1_048_576,
         "firmware TX buffer in bytes; on a paced line a line that does not fit is dropped",
     )
+    clear_partial_on_open: bool = _flag(
+        False,
+        "forget a half-typed command line when a new client opens (a real UART keeps it; for CI)",
+    )
+    err_max_per_s: int = _num(
+        20,
+        0,
+        100_000,
+        "at most this many err events a second on the wire; the rest are counted and reported "
+        "in a periodic err event with a suppressed count (0: no limit)",
+    )
 
 
 @dataclass(frozen=True, slots=True)

@@ -61,6 +61,8 @@ class Daemon:
         self.out = out or sys.stdout
         self.emu = Emulator(opts.profile, clock=MonotonicClock(), seed=opts.seed)
         self.emu.keep_outputs = False
+        # A wrong client baud shows up only as garbage on the wire: say it where a person looks.
+        self.emu.serial.notice_handlers.append(lambda msg: print(msg, file=sys.stderr, flush=True))
         self.loop = Loop(self.emu)
         self.transports: list[Transport] = []
         self.control = ControlServer(self.emu, self.loop, opts.control)

@@ -205,6 +205,10 @@ class Emulator:
         self.board.feed(data, self.board_ms)
         self._dispatch()
 
+    def clear_partial_command(self) -> None:
+        """Forget a half-received command line (``serial.clear_partial_on_open``: a new client)."""
+        self.board.decoder.reset()
+
     # ================================================================== resets
     def _new_board(self, reset: str) -> Board:
         board = Board(self.profile, reset=reset)

@@ -22,12 +22,25 @@ sees commands at the board time they finish arriving, in order. Time is emulator
 
 While no client is connected, board output is dropped (and counted), never queued for a later
 opener; a disconnect also discards TX bytes still in flight.
+
+**Clients.** Every transport given on the command line serves at once: the pty, a TCP and an
+RFC 2217 client can all be connected, each gets every line the board prints (at its own baud:
+garbled if that is wrong) and each one's bytes reach the firmware. One client's coming and
+going never affects another's. A transport whose client does not read drops whole lines and
+reports them with :meth:`SerialLink.count_stall_drop` (``tx_stall_lines``, also counted in
+``tx_overflow_lines``).
+
+**Baud notices.** A client whose baud differs from the board's reads and writes garbage, as on
+a real UART, and nothing on the wire says why; so each change to a wrong baud is announced
+once to :attr:`SerialLink.notice_handlers` (the daemon prints it on stderr) and kept in the
+stats (``client_baud``, ``last_client_baud``, ``baud_mismatch``).
 """
 
 from __future__ import annotations
 
 import heapq
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 from esp32emu.uart import resample
@@ -38,6 +51,16 @@ if TYPE_CHECKING:
 __all__ = ["RX_WINDOW", "SerialLink"]
 
 Sink = Callable[[bytes], None]
+
+
+@dataclass(slots=True)
+class _Client:
+    """One connected client: where its bytes go and the baud its medium reports."""
+
+    sink: Sink
+    baud: int | None = None
+    probe: Callable[[], int | None] | None = None
+    warned: bool = False  # its current baud has been announced as wrong
 
 #: Bytes a paced CH343 accepts from the host ahead of its UART before it applies back-pressure.
 RX_WINDOW = 2048
@@ -54,17 +77,17 @@ class SerialLink:
 
     def __init__(self, emu: Emulator) -> None:
         self.emu = emu
-        self.sink: Sink | None = None
-        self.client_baud: int | None = None
-        #: Set by a transport whose medium can be asked for the client's current baud (a pty's
-        #: termios): asked before every crossing, so a new baud takes effect on the next byte.
-        self.baud_probe: Callable[[], int | None] | None = None
+        #: Connected clients in the order they arrived (the newest is the "current" one).
+        self._clients: dict[Sink, _Client] = {}
+        #: Called with a one-line human message when a client's baud turns wrong or right.
+        self.notice_handlers: list[Callable[[str], None]] = []
+        self.last_client_baud: int | None = None
         #: Transports that close and reopen the port on a cable pull, called with the ms away.
         self.hangup_handlers: list[Callable[[float], None]] = []
         #: Transports that care about a board reset (a USB CDC port re-enumerates).
         self.reset_handlers: list[Callable[[], None]] = []
         #: Called with ("in"|"out", bytes) for every byte crossing the port (control-stream taps).
-        #: "in" is what the client wrote; "out" is what the client receives.
+        #: "in" is what the client wrote; "out" is what the (newest) client receives.
         self.taps: list[Callable[[str, bytes], None]] = []
         #: Called with the bytes exactly as the firmware receives them (after faults and pacing).
         self.board_taps: list[Callable[[bytes], None]] = []
@@ -76,38 +99,132 @@ class SerialLink:
             "rx_bytes": 0,
             "rx_delivered": 0,
             "tx_bytes": 0,
+            "tx_lines": 0,
             "tx_dropped_no_client": 0,
             "tx_overflow_lines": 0,
             "tx_overflow_bytes": 0,
+            "tx_stall_lines": 0,
+            "tx_stall_bytes": 0,
             "fault_dropped": 0,
+            "clients_opened": 0,
+            "baud_notices": 0,
         }
 
     # ------------------------------------------------------------------ wiring
-    def attach(self, sink: Sink | None) -> None:
-        """Set where board output goes (the connected client); None drops it."""
+    def attach(self, sink: Sink | None, probe: Callable[[], int | None] | None = None) -> None:
+        """A client connected: board output goes to ``sink`` too (None disconnects everyone).
+
+        Args:
+            probe: asks the transport's medium for the client's current baud (a pty's termios),
+                before every crossing, so a new baud takes effect on the next byte.
+        """
         if sink is None:
-            self.purge("tx")
-        self.baud_probe = None  # the new client's transport installs its own
-        self.sink = sink
+            for old in list(self._clients):
+                self.detach(old)
+            return
+        if sink in self._clients:
+            self._clients[sink].probe = probe or self._clients[sink].probe
+            return
+        self._clients[sink] = _Client(sink, probe=probe)
+        self.counters["clients_opened"] += 1
+        if self.emu.profile.serial.clear_partial_on_open:
+            self.emu.clear_partial_command()
 
     def detach(self, sink: Sink) -> None:
-        """The client behind ``sink`` left; a no-op if another transport's client is current."""
-        if self.sink == sink:
-            self.attach(None)
-            self.client_baud = None
+        """The client behind ``sink`` left; the others stay connected."""
+        client = self._clients.pop(sink, None)
+        if client is None:
+            return
+        if client.baud is not None:
+            self.last_client_baud = client.baud
+        if not self._clients:
+            self.purge("tx")
 
     def owns(self, sink: Sink) -> bool:
-        """Whether ``sink`` is the current client (only it may set :attr:`client_baud`)."""
-        return self.sink == sink
+        """Whether ``sink`` is a connected client."""
+        return sink in self._clients
 
-    def _probe_baud(self) -> None:
-        if self.baud_probe is not None:
-            self.client_baud = self.baud_probe()
+    @property
+    def sink(self) -> Sink | None:
+        """The newest connected client, or None."""
+        return next(reversed(self._clients), None) if self._clients else None
+
+    @property
+    def clients(self) -> int:
+        return len(self._clients)
+
+    def _newest(self) -> _Client | None:
+        sink = self.sink
+        return None if sink is None else self._clients[sink]
+
+    @property
+    def client_baud(self) -> int | None:
+        """The newest client's baud (None: none connected, or its medium carries none)."""
+        client = self._newest()
+        return None if client is None else client.baud
+
+    @client_baud.setter
+    def client_baud(self, baud: int | None) -> None:
+        client = self._newest()
+        if client is not None:
+            self._set_baud(client, baud)
+
+    @property
+    def baud_probe(self) -> Callable[[], int | None] | None:
+        client = self._newest()
+        return None if client is None else client.probe
+
+    @baud_probe.setter
+    def baud_probe(self, probe: Callable[[], int | None] | None) -> None:
+        client = self._newest()
+        if client is not None:
+            client.probe = probe
+
+    def set_client_baud(self, sink: Sink, baud: int | None) -> None:
+        """The client behind ``sink`` now runs at ``baud`` (ignored if it is not connected)."""
+        client = self._clients.get(sink)
+        if client is not None:
+            self._set_baud(client, baud)
+
+    def _set_baud(self, client: _Client, baud: int | None) -> None:
+        if baud == client.baud:
+            return
+        client.baud = baud
+        if baud is not None:
+            self.last_client_baud = baud
+        wrong = self._wrong(baud)
+        if wrong != client.warned:
+            client.warned = wrong
+            s = self.emu.profile.serial
+            if wrong:
+                msg = (
+                    f"esp32emu: serial client at {baud} baud, the board runs at {s.baud} baud: "
+                    "the client reads and writes garbage (set the client to the board's baud)"
+                )
+            else:
+                msg = f"esp32emu: serial client now at {baud} baud, the board's baud: the line is clean"
+            self.counters["baud_notices"] += 1
+            for handler in list(self.notice_handlers):
+                handler(msg)
+
+    def _wrong(self, baud: int | None) -> bool:
+        s = self.emu.profile.serial
+        return s.kind == "ch343" and s.enforce_baud and baud is not None and baud != s.baud
+
+    def _probe(self, client: _Client) -> None:
+        if client.probe is not None:
+            self._set_baud(client, client.probe())
 
     def baud_mismatch(self) -> bool:
-        """True when a CH343 board enforcing its baud sees a client at another rate."""
-        s = self.emu.profile.serial
-        return s.kind == "ch343" and s.enforce_baud and self.client_baud is not None and self.client_baud != s.baud
+        """True when a CH343 board enforcing its baud sees the newest client at another rate."""
+        return self._wrong(self.client_baud)
+
+    def count_stall_drop(self, nbytes: int) -> None:
+        """A transport dropped one whole line because its client is not reading."""
+        self.counters["tx_stall_lines"] += 1
+        self.counters["tx_stall_bytes"] += nbytes
+        self.counters["tx_overflow_lines"] += 1
+        self.counters["tx_overflow_bytes"] += nbytes
 
     @property
     def paced(self) -> bool:
@@ -115,24 +232,26 @@ class SerialLink:
         s = self.emu.profile.serial
         return s.kind == "ch343" and s.pace
 
-    def _rate(self, direction: str) -> float:
+    def _rate(self, direction: str, client: _Client | None = None) -> float:
         """Wire speed in bytes per second; RX is clocked by the host's (CH343's) baud."""
         baud = self.emu.profile.serial.baud
-        if direction == "rx" and self.baud_mismatch():
-            assert self.client_baud is not None
-            baud = self.client_baud
+        if direction == "rx" and client is not None and self._wrong(client.baud):
+            assert client.baud is not None
+            baud = client.baud
         return baud / 10.0
 
     # ------------------------------------------------------------------ directions
-    def client_rx(self, data: bytes) -> None:
-        """Bytes written by the client, towards the firmware."""
+    def client_rx(self, data: bytes, sink: Sink | None = None) -> None:
+        """Bytes written by a client (``sink`` names it; default the newest), towards the firmware."""
         self.counters["rx_bytes"] += len(data)
         for tap in self.taps:
             tap("in", data)
-        self._probe_baud()
-        if self.baud_mismatch():
-            assert self.client_baud is not None
-            wire = resample(data, self.client_baud, self.emu.profile.serial.baud)
+        client = self._clients.get(sink) if sink is not None else self._newest()
+        if client is not None:
+            self._probe(client)
+        if client is not None and self._wrong(client.baud):
+            assert client.baud is not None
+            wire = resample(data, client.baud, self.emu.profile.serial.baud)
             segments = [(self._faults("rx", wire), len(data))]
         elif self.paced and data.count(b"\n") > 1:
             # each line arrives when its own last byte is through, not when the chunk is
@@ -140,11 +259,11 @@ class SerialLink:
         else:
             segments = [(self._faults("rx", data), len(data))]
         for seg, wire_len in segments:
-            self._send("rx", seg, wire_len)
+            self._send("rx", seg, wire_len, client)
 
     def board_tx(self, data: bytes) -> None:
-        """Bytes the firmware prints (one line), towards the client."""
-        if self.sink is None:
+        """Bytes the firmware prints (one line), towards every client."""
+        if not self._clients:
             self.counters["tx_dropped_no_client"] += len(data)
             return
         if self.paced and self.tx_backlog() + len(data) > self.emu.profile.serial.tx_buffer:
@@ -153,18 +272,14 @@ class SerialLink:
             return
         wire_len = len(data)
         data = self._faults("tx", data)
-        self._probe_baud()
-        if self.baud_mismatch():
-            assert self.client_baud is not None
-            data = resample(data, self.emu.profile.serial.baud, self.client_baud)
         self._send("tx", data, wire_len)
 
-    def _send(self, direction: str, data: bytes, wire_len: int) -> None:
+    def _send(self, direction: str, data: bytes, wire_len: int, client: _Client | None = None) -> None:
         now = float(self.emu.us)
         due = now
         if self.paced:
             start = max(now, self._wire_free[direction])
-            due = start + wire_len * 1e6 / self._rate(direction)
+            due = start + wire_len * 1e6 / self._rate(direction, client)
             self._wire_free[direction] = due
         if not data:
             return
@@ -185,13 +300,22 @@ class SerialLink:
             for board_tap in self.board_taps:
                 board_tap(data)
             self.emu.deliver_to_board(data)
-        elif self.sink is not None:
-            self.counters["tx_bytes"] += len(data)
-            for tap in self.taps:
-                tap("out", data)
-            self.sink(data)
-        else:
+            return
+        if not self._clients:
             self.counters["tx_dropped_no_client"] += len(data)
+            return
+        newest = self.sink
+        board_baud = self.emu.profile.serial.baud
+        for sink, client in list(self._clients.items()):  # a sink may detach while we write
+            self._probe(client)
+            out = resample(data, board_baud, client.baud) if self._wrong(client.baud) else data
+            assert client.baud is not None or out is data
+            self.counters["tx_bytes"] += len(out)
+            self.counters["tx_lines"] += 1
+            if sink == newest:
+                for tap in self.taps:
+                    tap("out", out)
+            sink(out)
 
     @property
     def queued(self) -> bool:
@@ -223,7 +347,7 @@ class SerialLink:
         if not self.paced:
             return 0
         busy_us = self._wire_free[direction] - self.emu.us
-        return max(0, int(busy_us * self._rate(direction) / 1e6 + 0.999))
+        return max(0, int(busy_us * self._rate(direction, self._newest()) / 1e6 + 0.999))
 
     def tx_backlog(self) -> int:
         """Bytes in the firmware's TX buffer not yet shifted out."""
@@ -245,7 +369,7 @@ class SerialLink:
             return 0.0
         target = RX_WINDOW // 2
         excess = self.rx_backlog() - target
-        return max(0.005, excess / self._rate("rx"))
+        return max(0.005, excess / self._rate("rx", self._newest()))
 
     def purge(self, direction: str) -> None:
         """Discard bytes in flight one way (``rx``: towards the firmware, ``tx``: to the client)."""
@@ -295,7 +419,12 @@ class SerialLink:
         return {
             **self.counters,
             "client_baud": self.client_baud,
-            "connected": self.sink is not None,
+            "last_client_baud": self.last_client_baud,
+            "board_baud": self.emu.profile.serial.baud,
+            "baud_mismatch": self._wrong(self.client_baud if self._clients else self.last_client_baud),
+            "clients": len(self._clients),
+            "err_suppressed": self.emu.board.err_limit.total,
+            "connected": bool(self._clients),
             "paced": self.paced,
             "rx_backlog": self.rx_backlog(),
             "tx_backlog": self.tx_backlog(),

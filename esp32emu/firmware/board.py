@@ -18,6 +18,7 @@ from esp32emu.firmware.balance import BalanceController
 from esp32emu.firmware.banner import boot_banner
 from esp32emu.firmware.calibration import GyroCalibrator
 from esp32emu.firmware.dialect import Dialect, make_dialect
+from esp32emu.firmware.err_limit import ErrLimiter
 from esp32emu.firmware.mode import blend_drive, select_mode, stick_to_drive
 from esp32emu.firmware.protocol import Command, CommandKind, DecodeError
 from esp32emu.firmware.safety import ArmState, Conditions, Safety
@@ -61,6 +62,7 @@ class Board:
         self.reset_reason = reset
         self.dialect: Dialect = make_dialect(profile.telemetry.dialect, profile.extra.get("dialect"))
         self.decoder = self.dialect.decoder(max_line=profile.serial.max_line, drive_max=profile.jetson.drive_max)
+        self.err_limit = ErrLimiter(profile.serial.err_max_per_s)
         self.safety = Safety(profile.safety, profile.estop, self._event)
         self.calibrator = GyroCalibrator(window_ms=profile.imu.cal_ms, motion_dps=profile.imu.cal_motion_dps)
         self.attitude = make_attitude_filter(profile.imu)
@@ -138,7 +140,8 @@ class Board:
         self.now_ms = now_ms
         for item in self.decoder.feed(data):
             if isinstance(item, DecodeError):
-                self._event({"ev": "err", "why": item.why})
+                if self.err_limit.allow(item.why, now_ms):
+                    self._event({"ev": "err", "why": item.why})
             else:
                 self._command(item)
         self._after_change()
@@ -224,6 +227,9 @@ class Board:
             self._send_motor_frame(cut=False)
         if self._telem_every and self._tick_count % self._telem_every == 0:
             self._send_telemetry()
+        if self.err_limit.pending and self.err_limit.report_due(now_ms):
+            why, n = self.err_limit.take_report(now_ms)
+            self._event({"ev": "err", "why": why, "suppressed": n})
         self._tick_count += 1
 
     # ================================================================== internals

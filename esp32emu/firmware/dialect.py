@@ -317,6 +317,7 @@ class AliasDecoder(LineDecoder):
         self._streaming = False
 
     def feed(self, data: bytes) -> list[Command | DecodeError]:
+        data = self._one_ending(data)  # the base decoder then sees '\n' endings only
         out = bytearray()
         start = 0
         while start <= len(data):

@@ -1,6 +1,8 @@
 """The Jetson -> board line protocol (SPEC §3): a strict, incremental line decoder.
 
-Lines are ASCII ending in ``\\n``; one ``\\r`` before it is dropped and blank lines are ignored.
+Lines are ASCII ending in ``\\n``, ``\\r`` or ``\\r\\n`` — one line, not two: terminal programs
+(picocom, screen, minicom) send ``\\r`` on Enter, C and Python programs ``\\n``, Windows-minded
+ones ``\\r\\n`` — and blank lines are ignored.
 Every invalid line produces exactly one :class:`DecodeError` and nothing else, so a corrupted
 command can never be half-applied.
 """
@@ -63,15 +65,28 @@ class LineDecoder:
         self.drive_max = drive_max
         self._buf = bytearray()
         self._discarding = False
+        self._after_cr = False  # the last byte seen was a '\r': a '\n' now is the same ending
 
     def reset(self) -> None:
         """Forget any partial line (board reset)."""
         self._buf.clear()
         self._discarding = False
+        self._after_cr = False
+
+    def _one_ending(self, data: bytes) -> bytes:
+        """Every line ending as one ``\\n``, also when ``\\r`` and ``\\n`` arrive in two chunks."""
+        if self._after_cr and data[:1] == b"\n":
+            data = data[1:]
+        if b"\r" not in data:
+            self._after_cr = False
+            return data
+        self._after_cr = data.endswith(b"\r")
+        return data.replace(b"\r\n", b"\n").replace(b"\r", b"\n")
 
     def feed(self, data: bytes) -> list[Command | DecodeError]:
         """Decode ``data``; returns the commands and errors of every line it completes."""
         out: list[Command | DecodeError] = []
+        data = self._one_ending(data)
         start = 0
         while True:
             nl = data.find(b"\n", start)
@@ -81,9 +96,7 @@ class LineDecoder:
                     self._discarding = False
             else:
                 self._buf += chunk
-                # A trailing '\r' may still be followed by '\n', so it does not count yet.
-                pending = len(self._buf) - (1 if self._buf.endswith(b"\r") else 0)
-                if pending > self.max_line:
+                if len(self._buf) > self.max_line:
                     out.append(DecodeError("too_long", bytes(self._buf[: self.max_line])))
                     self._buf.clear()
                     self._discarding = nl < 0
@@ -98,8 +111,6 @@ class LineDecoder:
             start = nl + 1
 
     def _decode_line(self, line: bytes) -> Command | DecodeError | None:
-        if line.endswith(b"\r"):
-            line = line[:-1]
         if not line:
             return None
         if any(b < 0x20 or b > 0x7E for b in line):

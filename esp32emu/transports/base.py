@@ -58,8 +58,8 @@ class Transport(abc.ABC):
     """One way of exposing the board's serial port.
 
     Subclasses call ``self.line.attach(self.write)`` when a client connects and
-    ``self.line.detach(self.write)`` when it goes, set ``self.line.client_baud`` (only while
-    they own the line) where the medium has a baud rate, hand received bytes to
+    ``self.line.detach(self.write)`` when it goes (every transport's client is served at
+    once), report the client's baud with :meth:`set_client_baud` where the medium has one, hand received bytes to
     :meth:`received`, and read no more than :meth:`read_budget` bytes at a time so a paced
     line can push back on the client.
     """
@@ -75,7 +75,7 @@ class Transport(abc.ABC):
     def received(self, data: bytes) -> None:
         """Bytes from the client: catch the board up with the clock, then feed them."""
         self.line.emu.sync()
-        self.line.client_rx(data)
+        self.line.client_rx(data, self.write)
 
     def read_budget(self) -> int:
         """How many bytes to read now; 0 means pause (the paced CH343 is NAKing the host)."""
@@ -83,8 +83,7 @@ class Transport(abc.ABC):
 
     def set_client_baud(self, baud: int | None) -> None:
         """Report the client's baud, if this transport's client is the one on the line."""
-        if self.line.owns(self.write):
-            self.line.client_baud = baud
+        self.line.set_client_baud(self.write, baud)
 
     @abc.abstractmethod
     def start(self) -> str:
@@ -100,7 +99,7 @@ class Transport(abc.ABC):
 
     @property
     def connected(self) -> bool:
-        """Whether this transport's client is the one on the line."""
+        """Whether this transport has a client connected to the line."""
         return self.line.owns(self.write)
 
 

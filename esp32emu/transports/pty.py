@@ -2,11 +2,22 @@
 
 Linux pty facts this module is built around (each measured):
 - with no process holding the slave open, the master polls as POLLHUP continuously
-  (hundreds of thousands of wake-ups a second), so a disconnected master is *not* watched by
-  the selector; a cheap ``poll(0)`` every ``RECONNECT_POLL_S`` notices the next opener;
-- bytes written to the master with no client are delivered to the next opener, and only a
-  ``tcflush`` on a slave fd removes them, so nothing is written while disconnected and the
-  slave input queue is flushed when a client arrives;
+  (hundreds of thousands of wake-ups a second), and POLLHUP is a level: a client that closes
+  and reopens between two polls is never seen. So the transport holds the slave open itself
+  (the master then never hangs up) and learns of every client ``open``/``close`` from inotify
+  (:mod:`.tty_watch`), queued and in order, whatever program the client is;
+- the kernel does not flush a pty slave's input queue on its last close (a real serial
+  port's driver does): bytes the last client left unread would reach the next opener, and a
+  client that does not flush on open (a plain termios program, socat, picocom) would read
+  them as a burst of stale lines. So the queue is flushed (``tcflush`` on the held slave fd)
+  the moment the last client closes, again when the next one arrives, and nothing is
+  written while nobody has the port open;
+- a client that stops reading fills the slave's queue (about 20 KB: the 4 KB line
+  discipline buffer and the tty flip buffers), then the master's ``write`` takes part of a
+  line or nothing. Board output is then dropped **by whole lines** and counted
+  (``tx_stall_lines``, also in ``tx_overflow_lines``); a line the kernel took only part of
+  is finished first (when the master is writable again), so a JSON-lines reader never sees
+  half a line;
 - termios settings (raw mode, baud) persist across client close/reopen, and ``tcgetattr``
   on the master reports the baud the client set on the slave;
 - closing the master makes every open slave fd fail with EIO (pyserial raises
@@ -22,20 +33,19 @@ the link (udev removes ``/dev/serial/by-id/...`` too) and opens a fresh pair aft
 
 from __future__ import annotations
 
+import array
 import contextlib
 import errno
+import fcntl
 import os
-import select
 import termios
 import tty
 from typing import Any
 
 from esp32emu.transports.base import Transport
+from esp32emu.transports.tty_watch import OpenWatch
 
-__all__ = ["RECONNECT_POLL_S", "PtyTransport", "baud_from_termios"]
-
-#: How often a disconnected pty is checked for a new client.
-RECONNECT_POLL_S = 0.02
+__all__ = ["PtyTransport", "baud_from_termios"]
 
 _SPEEDS = {getattr(termios, f"B{n}"): n for n in (
     50, 75, 110, 134, 150, 200, 300, 600, 1200, 1800, 2400, 4800, 9600, 19200, 38400, 57600,
@@ -87,14 +97,21 @@ class PtyTransport(Transport):
         self.on_path = options.get("on_path")
         self.master: int | None = None
         self.path = ""
-        self._poller: select.poll | None = None
+        self._held: int | None = None  # our own slave fd: the master never hangs up
+        self._watch: OpenWatch | None = None
         self._away = False
         self._closed = False
         self._generation = 0  # bumps on every close, so stale timers do nothing
         self._paused = False
+        self._attached = False
+        self._unfinished = b""  # the rest of a line the kernel took only part of
+        self._changes: list[int] = []  # open counts read from inotify, not yet acted on
+        self._apply_scheduled = False
+        self._closing = False  # the last client closed; the link is told right after this output
         self.opens = 0
         self.enumerations = 1
-        self.write_drops = 0
+        self.write_drops = 0  # bytes of whole lines dropped because the client was not reading
+        self.stale_flushes = 0  # bytes removed from the slave queue when the last client left
 
     # ------------------------------------------------------------------ lifecycle
     def start(self) -> str:
@@ -107,26 +124,34 @@ class PtyTransport(Transport):
         master, slave = os.openpty()
         _set_raw(slave, self.line.emu.profile.serial.baud)
         self.path = os.ttyname(slave)
-        os.close(slave)
         os.set_blocking(master, False)
         self.master = master
-        self._poller = select.poll()
-        self._poller.register(master, select.POLLIN)
+        self._held = slave
+        self._watch = OpenWatch(self.path)  # after our own open, so it does not count
+        self.loop.add_reader(self._watch.fd, self._opens_changed)
+        self.loop.add_reader(master, self._readable)
         if self.link_path:
             replace_symlink(self.path, self.link_path)
         if self.on_path is not None:
             self.on_path(self.path)
-        self._watch_for_client()
 
     def _close_pair(self) -> None:
         self._detach()
         self._generation += 1
         self._paused = False
+        self._changes = []
+        if self._watch is not None:
+            self.loop.remove_reader(self._watch.fd)
+            self._watch.close()
+            self._watch = None
         if self.master is not None:
             self.loop.remove_reader(self.master)
+            self.loop.remove_writer(self.master)
             os.close(self.master)
             self.master = None
-        self._poller = None
+        if self._held is not None:
+            os.close(self._held)
+            self._held = None
 
     def close(self) -> None:
         self._closed = True
@@ -144,52 +169,91 @@ class PtyTransport(Transport):
                 pass
 
     # ------------------------------------------------------------------ clients
-    def _watch_for_client(self) -> None:
-        if self._away or self._closed or self.master is None:
-            return
-        assert self._poller is not None
-        events = self._poller.poll(0)
-        hup = any(mask & select.POLLHUP for _, mask in events)
-        if hup:
-            self.loop.call_later(RECONNECT_POLL_S, self._watch_for_client)
-        else:
-            self._client_arrived()
+    def _opens_changed(self) -> None:
+        """inotify: someone opened or closed the slave; the first arrives, the last leaves."""
+        if self._watch is not None:
+            self._changes += self._watch.read_changes()
+        self._apply_changes()
+
+    def _apply_changes(self) -> None:
+        self._apply_scheduled = False
+        changes, self._changes = self._changes, []
+        self._closing = False
+        for count in changes:
+            if count == 0 and self._attached:
+                self._client_left()
+            elif count > 0 and not self._attached:
+                self._client_arrived()
+
+    def _closed_just_now(self) -> bool:
+        """Checked before each write: has the last client closed since the loop last looked?
+
+        Applying the change means reading the master and calling the link, which must not
+        happen from inside the board's output; so only the flush happens now (nothing of the
+        old session may wait in the queue for the next opener) and the rest right after.
+        """
+        if self._closing:
+            return True
+        if self._watch is None:
+            return False
+        changes = self._watch.read_changes()
+        if not changes:
+            return False
+        self._changes += changes
+        if not self._apply_scheduled:
+            self._apply_scheduled = True
+            self.loop.call_later(0.0, self._apply_changes)
+        if 0 in changes:
+            self._closing = True
+            self._flush_stale()
+        return self._closing
 
     def _client_arrived(self) -> None:
         assert self.master is not None
         self.opens += 1
         self._flush_stale()
-        self.line.attach(self.write)
+        self._attached = True
+        self.line.attach(self.write, probe=self._termios_baud)
         self.set_client_baud(baud_from_termios(self.master))
-        self.line.baud_probe = self._termios_baud  # a tcsetattr counts from the next byte on
-        self.loop.add_reader(self.master, self._readable)
         if self.line.emu.profile.serial.reset_on_open:
             # DTR/RTS auto-reset: the CH343 toggles EN when the port opens.
             self.line.emu.sync()
             self.line.emu.reset("poweron")
 
-    def _flush_stale(self) -> None:
+    def _unread(self) -> int:
+        """Bytes in the slave's input queue the client has not read yet."""
+        if self._held is None:
+            return 0
+        buf = array.array("i", [0])
         try:
-            fd = os.open(self.path, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+            fcntl.ioctl(self._held, termios.FIONREAD, buf)
         except OSError:
+            return 0
+        return buf[0]
+
+    def _flush_stale(self) -> None:
+        """Discard board output no client will read (what a serial driver does on last close)."""
+        if self._held is None:
             return
-        try:
-            termios.tcflush(fd, termios.TCIFLUSH)
-        finally:
-            os.close(fd)
+        self.stale_flushes += self._unread()
+        with contextlib.suppress(termios.error, OSError):
+            termios.tcflush(self._held, termios.TCIFLUSH)
 
     def _termios_baud(self) -> int | None:
         return None if self.master is None else baud_from_termios(self.master)
 
     def _detach(self) -> None:
+        self._attached = False
+        self._closing = False
+        self._unfinished = b""
+        if self.master is not None:
+            self.loop.remove_writer(self.master)
         self.line.detach(self.write)
 
     def _client_left(self) -> None:
-        if self.master is not None:
-            self.loop.remove_reader(self.master)
-        self._paused = False
+        self._readable()  # what it wrote before closing still reaches the board
         self._detach()
-        self._watch_for_client()
+        self._flush_stale()
 
     def _resume(self, generation: int) -> None:
         if generation != self._generation or self.master is None or not self._paused:
@@ -211,7 +275,6 @@ class PtyTransport(Transport):
             return
         chunks: list[bytes] = []
         taken = 0
-        gone = False
         while True:
             budget = self.read_budget() - taken
             if budget <= 0:
@@ -224,29 +287,52 @@ class PtyTransport(Transport):
             except OSError as exc:
                 if exc.errno != errno.EIO:
                     raise
-                gone = True
                 break
             if not data:
-                gone = True
                 break
             chunks.append(data)
             taken += len(data)
         if chunks:
             self.received(b"".join(chunks))  # the link asks termios for the baud first
-        if gone:
-            self._client_left()
 
     def write(self, data: bytes) -> None:
-        if self.master is None:
+        """One line of board output: written whole, or dropped whole if the client is not reading."""
+        if self.master is None or not self._attached or not data:
+            return
+        if self._closed_just_now():
+            return
+        if self._unfinished:
+            self.write_drops += len(data)
+            self.line.count_stall_drop(len(data))
             return
         try:
             n = os.write(self.master, data)
-        except BlockingIOError:
+        except (BlockingIOError, InterruptedError):
             n = 0
         except OSError:
             n = 0
-        if n < len(data):
-            self.write_drops += len(data) - n
+        if n == 0:
+            self.write_drops += len(data)
+            self.line.count_stall_drop(len(data))
+        elif n < len(data):
+            self._unfinished = data[n:]
+            self.loop.add_writer(self.master, self._finish_line)
+
+    def _finish_line(self) -> None:
+        """The kernel has room again: send the rest of the torn line, so it arrives whole."""
+        if self.master is None or not self._unfinished:
+            if self.master is not None:
+                self.loop.remove_writer(self.master)
+            return
+        try:
+            n = os.write(self.master, self._unfinished)
+        except (BlockingIOError, InterruptedError):
+            return
+        except OSError:
+            n = len(self._unfinished)
+        self._unfinished = self._unfinished[n:]
+        if not self._unfinished:
+            self.loop.remove_writer(self.master)
 
     # ------------------------------------------------------------------ port events
     def hangup(self, ms: float) -> None:

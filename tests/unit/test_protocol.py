@@ -38,7 +38,7 @@ def test_drive_grammar_and_clamp(line: bytes, speed: int, steer: int) -> None:
      (b"C200,0 ", "bad_args"), (b"C1.5,0", "bad_args"), (b"C200,0,1", "bad_args"), (b"C--1,0", "bad_args"),
      (b"AA", "bad_args"), (b"A ", "bad_args"), (b"H1", "bad_args"), (b"a", "unknown_cmd"),
      (b"X", "unknown_cmd"), (b" A", "unknown_cmd"), (b"{}", "unknown_cmd"), (b"A\x00", "non_ascii"),
-     (b"\xffA", "non_ascii"), (b"A\rB", "non_ascii"), (b"\tH", "non_ascii"), (b"C\xb2,0", "non_ascii")],
+     (b"\xffA", "non_ascii"), (b"\tH", "non_ascii"), (b"C\xb2,0", "non_ascii")],
 )  # fmt: skip
 def test_invalid_lines(line: bytes, why: str) -> None:
     out = decode(line + b"\n")
@@ -47,6 +47,26 @@ def test_invalid_lines(line: bytes, why: str) -> None:
 
 def test_blank_lines_ignored() -> None:
     assert decode(b"\n\r\n\n") == []
+
+
+@pytest.mark.parametrize("eol", [b"\n", b"\r", b"\r\n"])
+def test_every_line_ending_ends_one_line(eol: bytes) -> None:
+    """picocom, screen and minicom send CR on Enter; C programs LF; some CR LF."""
+    assert decode(b"H" + eol + b"A" + eol + b"C10,-2" + eol) == [
+        Command(CommandKind.HEARTBEAT), Command(CommandKind.ARM), Command(CommandKind.DRIVE, 10, -2)
+    ]  # fmt: skip
+
+
+def test_cr_completes_the_line_at_once_and_a_following_lf_is_not_another_line() -> None:
+    dec = LineDecoder()
+    assert dec.feed(b"H\r") == [Command(CommandKind.HEARTBEAT)]  # Enter in picocom: no wait
+    assert dec.feed(b"\nX\r") == [DecodeError("unknown_cmd", b"X")]  # the LF of CR LF is not a line
+    assert dec.feed(b"\r\n") == []  # a bare CR LF is one blank line, ignored
+    assert decode(b"A\rB\n") == [Command(CommandKind.ARM), DecodeError("unknown_cmd", b"B")]
+
+
+def test_too_long_line_ends_at_a_cr_too() -> None:
+    assert decode(b"A" * 70 + b"\rE\r") == [DecodeError("too_long", b"A" * 64), Command(CommandKind.ESTOP)]
 
 
 def test_line_limit_is_64_bytes_by_default() -> None:
@@ -87,15 +107,12 @@ def test_fuzz_random_bytes_never_raise_and_one_error_per_invalid_line() -> None:
         body = body.replace(b"\n", b"")
         out = dec.feed(body + b"\n")
         lines += 1
-        stripped = body[:-1] if body.endswith(b"\r") else body
-        if not stripped:
-            assert out == []
-            continue
-        assert len(out) == 1, (body, out)
-        item = out[0]
-        if isinstance(item, DecodeError):
-            assert item.why in ERR_REASONS
-        else:
-            assert len(stripped) <= 64
-            assert stripped in (b"A", b"D", b"E", b"Z", b"H") or stripped.startswith(b"C")
+        pieces = [p for p in body.split(b"\r") if p]  # a CR ends a line too
+        assert len(out) == len(pieces), (body, out)
+        for piece, item in zip(pieces, out):
+            if isinstance(item, DecodeError):
+                assert item.why in ERR_REASONS
+            else:
+                assert len(piece) <= 64
+                assert piece in (b"A", b"D", b"E", b"Z", b"H") or piece.startswith(b"C")
     assert lines == 100_000
