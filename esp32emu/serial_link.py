@@ -193,7 +193,7 @@ class SerialLink:
         if baud is not None:
             self.last_client_baud = baud
         wrong = self._wrong(baud)
-        if wrong != client.warned:
+        if wrong or client.warned:  # every change to a wrong baud, and the fix
             client.warned = wrong
             s = self.emu.profile.serial
             if wrong:

@@ -140,6 +140,7 @@ class Board:
         self.now_ms = now_ms
         for item in self.decoder.feed(data):
             if isinstance(item, DecodeError):
+                self._report_suppressed_errs(now_ms)
                 if self.err_limit.allow(item.why, now_ms):
                     self._event({"ev": "err", "why": item.why})
             else:
@@ -227,9 +228,8 @@ class Board:
             self._send_motor_frame(cut=False)
         if self._telem_every and self._tick_count % self._telem_every == 0:
             self._send_telemetry()
-        if self.err_limit.pending and self.err_limit.report_due(now_ms):
-            why, n = self.err_limit.take_report(now_ms)
-            self._event({"ev": "err", "why": why, "suppressed": n})
+        if self.err_limit.pending:
+            self._report_suppressed_errs(now_ms)
         self._tick_count += 1
 
     # ================================================================== internals
@@ -358,6 +358,12 @@ class Board:
             roll_deg=self.roll_deg,
             remote_estop=self.remote_estop,
         )
+
+    def _report_suppressed_errs(self, now_ms: int) -> None:
+        """Once a second while ``err`` events are being held back: how many were."""
+        if self.err_limit.report_due(now_ms):
+            why, n = self.err_limit.take_report(now_ms)
+            self._event({"ev": "err", "why": why, "suppressed": n})
 
     def _event(self, ev: dict[str, Any]) -> None:
         self._out.append(Emission("event", self.now_ms, ev, self.dialect.event(ev)))

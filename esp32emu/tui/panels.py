@@ -80,6 +80,14 @@ def _flag(name: str, on: Any, bad_when_on: bool = True) -> Text:
 
 
 # ---------------------------------------------------------------------- panels
+def baud_warning(serial: Any) -> str:
+    """``client 9600 baud != board 115200`` while the (last) client's baud garbles the line."""
+    if not isinstance(serial, Mapping) or not serial.get("baud_mismatch"):
+        return ""
+    client = serial.get("client_baud") or serial.get("last_client_baud")
+    return f"client {client} baud != board {serial.get('board_baud')}"
+
+
 def _header(s: Snapshot) -> Text:
     st = s.value("st", "?")
     t = Text(no_wrap=True, overflow="ellipsis")
@@ -91,6 +99,9 @@ def _header(s: Snapshot) -> Text:
         t.append(f" {st} ", _STATE_STYLE.get(str(st), "bold") + " reverse")
         if s.faults:
             t.append(" " + " ".join(_fault_summary(n, p) for n, p in s.faults.items()) + " ", "bold white on red")
+        baud = baud_warning(s.state.get("serial"))
+        if baud:
+            t.append(f" {baud} ", "bold white on red")
         up = s.state.get("uptime_ms")
         if isinstance(up, (int, float)):
             t.append(f" {(up / 1000 + s.state_age_s):.1f}s", "grey70")

@@ -180,3 +180,20 @@ def test_raw_terminal_restores_on_exception() -> None:
     finally:
         os.close(master)
         os.close(slave)
+
+
+def test_header_names_a_wrong_client_baud_and_the_board_baud() -> None:
+    m, _ = _model()
+    state = dict(m.snapshot().state)
+    state["serial"] = {"baud_mismatch": True, "client_baud": None, "last_client_baud": 9600, "board_baud": 115200}
+    m.on_state(state)
+    console = Console(width=140, height=30, color_system=None, force_terminal=False)
+    with console.capture() as cap:
+        console.print(render(m.snapshot(fps=15), 140, 30), height=30)
+    header = cap.get().splitlines()[0]
+    assert "client 9600 baud != board 115200" in header
+    state["serial"] = {"baud_mismatch": False, "client_baud": 115200, "last_client_baud": 115200, "board_baud": 115200}
+    m.on_state(state)
+    with console.capture() as cap:
+        console.print(render(m.snapshot(fps=15), 140, 30), height=30)
+    assert "baud" not in cap.get().splitlines()[0]
