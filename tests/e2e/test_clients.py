@@ -294,3 +294,54 @@ def test_echo_left_on_is_answered_but_err_events_are_rate_limited(rboard: Daemon
     assert summaries and all(isinstance(e["suppressed"], int) and e["suppressed"] > 0 for e in summaries)
     assert rboard.state()["serial"]["err_suppressed"] >= sum(int(str(e["suppressed"])) for e in summaries)
     assert rboard.proc.poll() is None
+
+
+# ====================================================================== asyncio, URLs
+def test_pyserial_asyncio_session(rboard: Daemon) -> None:
+    import asyncio
+    import json as _json
+
+    import serial_asyncio
+
+    async def session() -> list[str]:
+        reader, writer = await serial_asyncio.open_serial_connection(url=rboard.link, baudrate=115200)
+        seen: list[str] = []
+        try:
+            writer.write(b"H\nA\n")
+            deadline = time.monotonic() + 5
+            while "armed" not in seen and time.monotonic() < deadline:
+                line = await asyncio.wait_for(reader.readline(), 2)
+                obj = _json.loads(line)
+                if "ev" in obj:
+                    seen.append(obj["ev"])
+                else:
+                    writer.write(b"H\n")
+            writer.write(b"E\n")
+            while "estop" not in seen and time.monotonic() < deadline:
+                obj = _json.loads(await asyncio.wait_for(reader.readline(), 2))
+                seen.append(obj.get("ev", ""))
+        finally:
+            writer.close()
+        return seen
+
+    seen = asyncio.run(session())
+    assert seen.index("arming") < seen.index("armed") < seen.index("estop")
+
+
+@pytest.mark.parametrize("scheme", ["socket", "rfc2217"])
+def test_pyserial_url_clients_beside_the_pty(tmp_path: Path, scheme: str) -> None:
+    flag = "--tcp" if scheme == "socket" else "--rfc2217"
+    d = Daemon(tmp_path, flag, "127.0.0.1:0")
+    try:
+        assert d.proc.stdout is not None
+        url = d.proc.stdout.readline().strip()
+        assert url.startswith(f"{scheme}://")
+        d.wait_state(lambda s: s["cal"] == 1)
+        with serial.serial_for_url(url, baudrate=115200, timeout=0.2) as net, d.open() as local:
+            net.write(b"H\rA\r")
+            wait_line(net, ev("armed"), keepalive=b"H\n")
+            wait_line(local, tel(st="ARMED"), keepalive=b"")  # the pty client sees it too
+            local.write(b"E\n")
+            wait_line(net, ev("estop"), keepalive=b"")
+    finally:
+        d.stop()
