@@ -62,6 +62,7 @@ class _Client:
     probe: Callable[[], int | None] | None = None
     warned: bool = False  # its current baud has been announced as wrong
 
+
 #: Bytes a paced CH343 accepts from the host ahead of its UART before it applies back-pressure.
 RX_WINDOW = 2048
 #: While more than one paced release is pending, the loop wakes at most this often.
@@ -308,8 +309,8 @@ class SerialLink:
         board_baud = self.emu.profile.serial.baud
         for sink, client in list(self._clients.items()):  # a sink may detach while we write
             self._probe(client)
-            out = resample(data, board_baud, client.baud) if self._wrong(client.baud) else data
-            assert client.baud is not None or out is data
+            baud = client.baud
+            out = resample(data, board_baud, baud) if baud is not None and self._wrong(baud) else data
             self.counters["tx_bytes"] += len(out)
             self.counters["tx_lines"] += 1
             if sink == newest:

@@ -15,6 +15,7 @@ it sends commands, and the gap before the next open (0, 1, 5 or 20 ms). It repor
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import random
@@ -69,10 +70,8 @@ def _read_for(fd: int, seconds: float) -> bytes:
             break
         ready, _, _ = select.select([fd], [], [], rest)
         if ready:
-            try:
+            with contextlib.suppress(BlockingIOError):
                 chunks.append(os.read(fd, 65536))
-            except BlockingIOError:
-                pass
     return b"".join(chunks)
 
 

@@ -270,7 +270,9 @@ def test_echo_left_on_is_answered_but_err_events_are_rate_limited(rboard: Daemon
 
     with ControlClient(rboard.control) as sub:
         sub.request("subscribe", streams=["event"])
-        cat = subprocess.Popen(["sh", "-c", "stty sane; exec cat >/dev/null"], stdin=open(rboard.port, "rb"))
+        tty = open(rboard.port, "rb")  # noqa: SIM115 - the shell's stdin for as long as it runs
+        cat = subprocess.Popen(["sh", "-c", "stty sane; exec cat >/dev/null"], stdin=tty)
+        tty.close()
         try:
             t_end = time.monotonic() + 3.0
             errs: list[dict[str, object]] = []

@@ -109,7 +109,7 @@ def test_fuzz_random_bytes_never_raise_and_one_error_per_invalid_line() -> None:
         lines += 1
         pieces = [p for p in body.split(b"\r") if p]  # a CR ends a line too
         assert len(out) == len(pieces), (body, out)
-        for piece, item in zip(pieces, out):
+        for piece, item in zip(pieces, out, strict=True):
             if isinstance(item, DecodeError):
                 assert item.why in ERR_REASONS
             else:
