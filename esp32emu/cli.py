@@ -70,8 +70,14 @@ def _daemon_parser() -> argparse.ArgumentParser:
         "--foreground",
         action="store_true",
         help="never detach (by default, when a piped stdout's reader exits, as in "
-        "PORT=$(esp32emu --pty | head -1), the daemon detaches and serves on; "
-        "stop it with 'esp32emu ctl shutdown')",
+        "PORT=$(esp32emu --pty | head -1), the daemon detaches and serves on, its stdin, "
+        "stdout and stderr closed; stop it with 'esp32emu ctl shutdown')",
+    )
+    p.add_argument(
+        "--log",
+        metavar="FILE",
+        help="once detached, append the daemon's messages (warnings, errors) to FILE; "
+        "without it a detached daemon's messages are discarded",
     )
     p.add_argument("--version", action="version", version=f"esp32emu {_version()}")
     return p
@@ -113,6 +119,7 @@ def _run_daemon(argv: Sequence[str]) -> int:
         rfc2217=args.rfc2217,
         record=args.record,
         foreground=args.foreground,
+        log=args.log,
     )
     try:
         daemon = Daemon(opts)

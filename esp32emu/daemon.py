@@ -10,6 +10,12 @@ goes away (``head`` exited), the daemon detaches: it forks, the original process
 the pipeline ends, and the child serves on with the same pty, link and control socket (stop it
 with ``esp32emu ctl shutdown``). A reader that keeps the pipe open (a test harness) keeps the
 daemon as its own child, and ``--foreground`` never detaches.
+
+A detached daemon must not hold anything of the caller's: in ``bash -c '...' 2>&1 | cat`` the
+``cat`` waits until every holder of the pipe has closed it, so a daemon that kept its inherited
+stderr would hang any CI step that captures logs. On detaching, stdin, stdout and stderr are
+therefore replaced by ``/dev/null``, or stderr (and stdout) by the ``--log FILE`` when given, where
+the daemon's later messages go.
 """
 
 from __future__ import annotations
@@ -50,6 +56,7 @@ class DaemonOptions:
     rfc2217: str | None = None
     record: str | None = None
     foreground: bool = False
+    log: str | None = None
     transport_options: dict[str, Any] = field(default_factory=dict)
 
 
@@ -114,13 +121,34 @@ class Daemon:
         self.loop.call_later(STDOUT_CHECK_S, check)
 
     def _detach(self, fd: int) -> None:
-        """Leave the pipeline: the parent exits 0 at once, the child serves on."""
+        """Leave the pipeline: the parent exits 0 at once, the child serves on.
+
+        The child lets go of the stdio it inherited (``fd`` is the stdout it printed to): stdin
+        reads ``/dev/null``; stdout and stderr go to the ``--log`` file, else to ``/dev/null``.
+        """
+        log_fd = -1
+        if self.opts.log:
+            try:  # opened before the fork, so a bad path is still reported on the caller's stderr
+                log_fd = os.open(self.opts.log, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o600)
+            except OSError as exc:
+                print(f"esp32emu: cannot open --log {self.opts.log}: {exc.strerror}", file=sys.stderr, flush=True)
+        with contextlib.suppress(Exception):
+            sys.stdout.flush()
+        with contextlib.suppress(Exception):
+            sys.stderr.flush()
         if os.fork() > 0:
             os._exit(0)  # no cleanup here: the child owns the pty, link and socket now
         os.setsid()
-        devnull = os.open(os.devnull, os.O_WRONLY)
-        os.dup2(devnull, fd)
-        os.close(devnull)
+        null_in = os.open(os.devnull, os.O_RDONLY)
+        null_out = os.open(os.devnull, os.O_WRONLY)
+        out = log_fd if log_fd >= 0 else null_out
+        os.dup2(null_in, 0)
+        for target in {fd, 1, 2}:
+            os.dup2(out, target)
+        for extra in {null_in, null_out, log_fd} - {-1, 0, 1, 2}:
+            os.close(extra)
+        if log_fd >= 0:
+            print(f"esp32emu: detached (pid {os.getpid()}); messages from now on go here", file=sys.stderr, flush=True)
 
     def close(self) -> None:
         for closer in self._closers:

@@ -61,8 +61,13 @@ class Emulator:
         self.outputs: list[Emission] = []
         self.keep_outputs = isinstance(self.clock, VirtualClock)
         self._board_boot_us = 0
+        #: What the first boot emitted here, before anyone could listen (the control server's
+        #: history starts with it, so a late subscriber still sees the ``boot`` event).
+        self.boot_emissions: list[Emission] = []
+        self._listeners.append(self.boot_emissions.append)
         self.board.boot()
         self._dispatch()
+        self._listeners.clear()
 
     # ================================================================== time
     @property

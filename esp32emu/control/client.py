@@ -73,9 +73,15 @@ class ControlClient:
             raise ControlError(str(reply.get("error", "request failed")))
         return reply
 
-    def subscribe(self, streams: list[str] | None = None) -> dict[str, Any]:
-        """Turn this connection into a stream; read it with :meth:`messages`."""
+    def subscribe(self, streams: list[str] | None = None, *, history: bool = False) -> dict[str, Any]:
+        """Turn this connection into a stream; read it with :meth:`messages`.
+
+        ``history=True`` first replays every event and control message since the daemon
+        started (marked ``"history": true``), then the live stream follows without a gap.
+        """
         fields: dict[str, Any] = {} if streams is None else {"streams": streams}
+        if history:
+            fields["history"] = True
         return self.request("subscribe", **fields)
 
     def messages(self) -> Iterator[dict[str, Any]]:

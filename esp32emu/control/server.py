@@ -12,6 +12,10 @@ keep a misbehaving client from costing the board its period:
   does not read the replies is no longer read from once its queue is full.
 - **Bounded work per wake-up.** At most :data:`REQUESTS_PER_WAKE` requests are handled per
   client per loop iteration; the rest wait for the next iteration, after the board has run.
+- **History from boot.** Events (and the control log) are few, so every one since the daemon
+  started is kept (up to :data:`HISTORY_LIMIT`) and a ``subscribe`` with ``"history": true``
+  gets them replayed, in order, right after its reply and before any live message: a client
+  that connects late (a loaded CI machine) still sees ``boot`` and ``ready``.
 - **Nothing escapes.** A request that trips an unexpected exception gets an error reply; a
   client that vanishes (mid-request, mid-reply) is dropped and forgotten; running out of file
   descriptors pauses accepting instead of spinning on a readable listening socket.
@@ -34,12 +38,16 @@ from esp32emu.emulator import Emission, Emulator
 from esp32emu.errors import ControlError
 from esp32emu.runtime import Loop
 
-__all__ = ["QUEUE_LIMIT", "REQUESTS_PER_WAKE", "ControlServer"]
+__all__ = ["HISTORY_LIMIT", "QUEUE_LIMIT", "REQUESTS_PER_WAKE", "ControlServer"]
 
 #: Stream messages kept per client before the oldest are dropped (~20 s of every stream).
 QUEUE_LIMIT = 4096
 #: Requests handled per client per loop iteration.
 REQUESTS_PER_WAKE = 32
+#: Event-stream and control-stream messages kept since the daemon started, for late subscribers.
+HISTORY_LIMIT = 20_000
+#: The streams whose messages are kept in the history (telemetry and motor frames are not).
+HISTORY_STREAMS = ("event", "control")
 _MAX_REQUEST = 1 << 20
 _ACCEPT_PAUSE_S = 0.1
 
@@ -76,6 +84,10 @@ class ControlServer:
         self.sock: socket.socket | None = None
         self._serial_tap_on = False
         self._accepting = False
+        self.history: collections.deque[tuple[str, dict[str, Any]]] = collections.deque(maxlen=HISTORY_LIMIT)
+        self.history_total = 0
+        for item in emu.boot_emissions:
+            self._on_emission(item)
         self.stats = {"accepted": 0, "requests": 0, "dropped_clients": 0, "internal_errors": 0}
 
     # ------------------------------------------------------------------ lifecycle
@@ -214,7 +226,11 @@ class ControlServer:
         try:
             req = parse_request(line)
             if req["cmd"] == "subscribe":
-                reply = self._subscribe(client, req)
+                reply, replay = self._subscribe(client, req)
+                self._send(client, reply, force=True)
+                for data in replay:  # before any live message: nothing is missed, nothing twice
+                    self._enqueue(client, data, force=True)
+                return
             elif req["cmd"] == "shutdown":  # the daemon stops as on SIGTERM, after this reply
                 self.loop.stop()
                 reply = {"ok": True, "shutdown": True}
@@ -228,13 +244,22 @@ class ControlServer:
             reply = {"ok": False, "error": f"internal error: {type(exc).__name__}: {exc}"}
         self._send(client, reply, force=True)
 
-    def _subscribe(self, client: _Client, req: dict[str, Any]) -> dict[str, Any]:
+    def _subscribe(self, client: _Client, req: dict[str, Any]) -> tuple[dict[str, Any], list[bytes]]:
+        """Subscribe ``client``; returns the reply and the history messages to send after it."""
         streams = req.get("streams", list(STREAMS))
         if not isinstance(streams, list) or not all(s in STREAMS for s in streams):
             raise ControlError(f"subscribe: 'streams' must be a list drawn from {', '.join(STREAMS)}")
+        history = req.get("history", False)
+        if not isinstance(history, bool):
+            raise ControlError(f"subscribe: 'history' must be true or false, got {history!r}")
         client.streams = set(streams)
         self._update_serial_tap()
-        return {"ok": True, "streams": sorted(client.streams), "state": self.emu.state()}
+        reply: dict[str, Any] = {"ok": True, "streams": sorted(client.streams), "state": self.emu.state()}
+        replay: list[bytes] = []
+        if history:
+            replay = [_encode({**msg, "history": True}) for stream, msg in self.history if stream in client.streams]
+            reply["history"] = {"replayed": len(replay), "lost": self.history_total - len(self.history)}
+        return reply, replay
 
     def _update_serial_tap(self) -> None:
         want = any("serial" in c.streams for c in self.clients.values())
@@ -297,20 +322,25 @@ class ControlServer:
                     plain = _encode(msg)
                 self._enqueue(client, plain)
 
+    def _remember(self, stream: str, msg: dict[str, Any]) -> None:
+        self.history.append((stream, msg))
+        self.history_total += 1
+
     def _on_emission(self, item: Emission) -> None:
+        kind = item.kind
+        if kind in ("event", "text", "control"):
+            stream = "control" if kind == "control" else "event"
+            msg = {"type": kind, "t": item.t, "data": item.data}
+            self._remember(stream, msg)
+            if self.clients:
+                self._broadcast(stream, msg)
+            return
         if not self.clients:
             return
-        kind = item.kind
         if kind == "motor":
             self._broadcast("motor", {"type": "motor", **item.data})
         elif kind == "telemetry":
             self._broadcast("telemetry", {"type": "telemetry", "t": item.t, "data": item.data})
-        elif kind == "event":
-            self._broadcast("event", {"type": "event", "t": item.t, "data": item.data})
-        elif kind == "control":
-            self._broadcast("control", {"type": "control", "t": item.t, "data": item.data})
-        elif kind == "text":
-            self._broadcast("event", {"type": "text", "t": item.t, "data": item.data})
 
     def _on_serial(self, direction: str, data: bytes) -> None:
         self._broadcast(

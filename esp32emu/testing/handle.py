@@ -7,6 +7,11 @@ handle talks to the daemon only through its control socket, like ``esp32emu ctl`
 background thread holds one subscription to the event, motor, telemetry and control streams
 and files every message into lists the test can read at any moment.
 
+The subscription asks the daemon to replay its event and control history first, so
+``.events`` starts at the board's first ``boot`` however late the handle connected: on a
+loaded machine (``pytest -n 8`` on two cores) the board can be calibrated before the handle
+subscribes, and a ``wait_for("ready")`` must still find that ``ready``.
+
 Why a subprocess and not an in-process daemon: the client under test may block, fork or hold
 the GIL; a separate process keeps the board's real-time loop honest and makes teardown
 checkable (the process is gone, or it leaked).
@@ -72,6 +77,15 @@ def format_event(t: int | None, ev: dict[str, Any]) -> str:
     return f"{when}  {ev.get('ev', ev)} {rest}".rstrip()
 
 
+def _caller() -> str:
+    """``test_x.py:12`` of the code that called into the handle (for leak messages)."""
+    frame = sys._getframe(2)
+    here = os.path.dirname(os.path.abspath(__file__))
+    while frame.f_back is not None and os.path.dirname(os.path.abspath(frame.f_code.co_filename)) == here:
+        frame = frame.f_back
+    return f"{os.path.basename(frame.f_code.co_filename)}:{frame.f_lineno}"
+
+
 def _option_args(options: dict[str, Any]) -> list[str]:
     """``tcp="127.0.0.1:0"`` -> ``--tcp 127.0.0.1:0``; ``True`` -> a bare flag."""
     args: list[str] = []
@@ -135,7 +149,8 @@ class BoardHandle:
         self._req_lock = threading.Lock()
         self._stream: ControlClient | None = None
         self._reader: threading.Thread | None = None
-        self._serials: list[Any] = []
+        self._serials: list[tuple[Any, str]] = []  # (Serial, where the test opened it)
+        self.unclosed_serials: list[str] = []
         self._stderr_path = os.path.join(self.workdir, "daemon.stderr")
         self._stderr_file: Any = None
         self._baud: int | None = None
@@ -143,6 +158,7 @@ class BoardHandle:
         self._uptime_ref: tuple[float, int] = (time.monotonic(), 0)
         self.closed = False
         self.leftover_paths: list[str] = []
+        self.history_lost = 0
 
     # ================================================================== lifecycle
     def start(self) -> BoardHandle:
@@ -167,8 +183,9 @@ class BoardHandle:
             self.endpoints = self._read_endpoints(wanted)
             self._req = ControlClient(self.control_path, timeout=10.0)
             self._stream = ControlClient(self.control_path, timeout=None)  # type: ignore[arg-type]
-            reply = self._stream.subscribe(_STREAMS)
+            reply = self._stream.subscribe(_STREAMS, history=True)
             self.start_state = reply.get("state", {})
+            self.history_lost = int(reply.get("history", {}).get("lost", 0))
             self._uptime_ref = (time.monotonic(), int(self.start_state.get("uptime_ms", 0)))
             self._reader = threading.Thread(target=self._read_stream, name=f"esp32emu-reader-{self.seed}", daemon=True)
             self._reader.start()
@@ -215,7 +232,9 @@ class BoardHandle:
         if self.closed:
             return
         self.closed = True
-        for ser in self._serials:
+        for ser, where in self._serials:
+            if getattr(ser, "is_open", False):
+                self.unclosed_serials.append(f"serial() handle on {ser.port} opened at {where} was not closed")
             with contextlib.suppress(Exception):
                 ser.close()
         self._serials.clear()
@@ -315,8 +334,11 @@ class BoardHandle:
         return self._baud
 
     def serial(self, **kw: Any) -> Any:
-        """An open pyserial ``Serial`` on the port at the profile baud (closed at teardown).
+        """An open pyserial ``Serial`` on the port at the profile baud.
 
+        Close it when done (``with board.serial() as ser:``), as a client must close its port.
+        :meth:`close` closes any still open, and lists each in :attr:`unclosed_serials` with the
+        line that opened it: the pytest fixture's leak check reports them.
         Keyword arguments go to ``serial.Serial`` (``timeout`` defaults to 1 s).
         """
         import serial  # pyserial: imported here so loading the plugin stays cheap
@@ -324,7 +346,7 @@ class BoardHandle:
         kw.setdefault("baudrate", self.baud)
         kw.setdefault("timeout", 1.0)
         ser = serial.Serial(self.port, **kw)
-        self._serials.append(ser)
+        self._serials.append((ser, _caller()))
         return ser
 
     # ================================================================== control
@@ -414,7 +436,8 @@ class BoardHandle:
         ``wait_for(lambda board: board.telemetry and board.telemetry[-1]["st"] == "ARMED")``
         polls the predicate with this handle every 20 ms and returns its first truthy value.
 
-        The failure message says what was awaited, for how long, and shows the last events.
+        The failure message says what was awaited, for how long, which window it searched
+        (which events, between which board times) and shows the last events.
         """
         __tracebackhide__ = True  # pytest shows the test's line, not this method
         deadline = time.monotonic() + timeout
@@ -422,6 +445,7 @@ class BoardHandle:
             return self._wait_event(what, fields, deadline, timeout)
         if fields:
             raise TypeError("field filters only apply to an event name")
+        up0 = self.uptime_ms()
         while True:
             value = what(self)
             if value:
@@ -429,13 +453,15 @@ class BoardHandle:
             left = deadline - time.monotonic()
             if left <= 0 or not self.reader_alive:
                 desc = getattr(what, "__name__", repr(what))
-                raise WaitTimeout(self._timeout_message(f"predicate {desc}", timeout))
+                window = f"polled the predicate from board uptime ~{up0} ms to ~{self.uptime_ms()} ms"
+                raise WaitTimeout(self._timeout_message(f"predicate {desc}", timeout, window))
             with self._cond:
                 self._cond.wait(min(0.02, left))
 
     def _wait_event(self, name: str, fields: dict[str, Any], deadline: float, timeout: float) -> dict[str, Any]:
         __tracebackhide__ = True
         with self._cond:
+            first = self._cursor
             while True:
                 for i in range(self._cursor, len(self.events)):
                     ev = self.events[i]
@@ -446,10 +472,21 @@ class BoardHandle:
                 if left <= 0 or not self.reader_alive:
                     break
                 self._cond.wait(left)
+            window = self._event_window(first)
         want = name + "".join(f" {k}={v!r}" for k, v in fields.items())
-        raise WaitTimeout(self._timeout_message(f"event {want!r}", timeout))
+        raise WaitTimeout(self._timeout_message(f"event {want!r}", timeout, window))
 
-    def _timeout_message(self, what: str, timeout: float) -> str:
+    def _event_window(self, first: int) -> str:
+        """Which events a failed event wait looked at, for its message (``_cond`` held)."""
+        n = len(self.events)
+        since = "since the board booted" if not self.history_lost else f"(the first {self.history_lost} were lost)"
+        consumed = f"; events #1..#{first} were consumed by earlier waits" if first else ""
+        if first >= n:
+            return f"no new events: {n} received {since}{consumed}"
+        t_a, t_b = self.event_times[first], self.event_times[n - 1]
+        return f"events #{first + 1}..#{n} of {n} received {since} (board {t_a} ms .. {t_b} ms){consumed}"
+
+    def _timeout_message(self, what: str, timeout: float, window: str = "") -> str:
         status = "" if self.reader_alive else " (the board's stream ended: daemon gone?)"
         tel = self.telemetry[-1] if self.telemetry else None
         last = (
@@ -458,8 +495,9 @@ class BoardHandle:
             if tel
             else ""
         )
+        searched = f"\nsearched: {window}" if window else ""
         return (
-            f"esp32emu: timed out after {timeout:g} s waiting for {what}{status}\n"
+            f"esp32emu: timed out after {timeout:g} s waiting for {what}{status}{searched}\n"
             f"last events (board ms since boot):\n{self.last_events()}{last}"
         )
 

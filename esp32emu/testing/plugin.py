@@ -3,16 +3,17 @@
 Installing esp32emu is all a client project does; then::
 
     def test_arms(esp32emu):
-        ser = esp32emu.serial()
-        esp32emu.wait_for("ready", timeout=10)
-        ser.write(b"H\\nA\\n")
-        esp32emu.wait_for("armed", src="jetson", timeout=3)
+        with esp32emu.serial() as ser:
+            esp32emu.wait_for("ready", timeout=10)
+            ser.write(b"H\\nA\\n")
+            esp32emu.wait_for("armed", src="jetson", timeout=3)
 
 ``esp32emu`` is a fresh daemon on its own pty per test; ``esp32emu_factory(profile=...,
 seed=..., **options)`` starts more (other profiles, extra daemon flags). The marker
 ``@pytest.mark.esp32emu(profile=..., seed=...)`` configures the plain fixture. Teardown stops
 every board and then fails the test if a pty, socket, thread or child process it started is
-still there.
+still there, or a ``serial()`` handle it was given was left open (the failure names
+``--esp32emu-no-leak-check``, which turns the check off).
 
 Command-line options: ``--esp32emu-profile``, ``--esp32emu-seed`` (defaults of the fixtures),
 ``--esp32emu-record-dir DIR`` (record each board to ``DIR/<test>-<n>.jsonl``, for CI
@@ -34,6 +35,8 @@ from esp32emu.testing.leaks import Snapshot, find_leaks
 __all__ = ["esp32emu", "esp32emu_factory", "pytest_addoption", "pytest_configure"]
 
 Factory = Callable[..., BoardHandle]
+#: The command-line option that turns the teardown leak check off (named in its failure message).
+NO_LEAK_CHECK = "--esp32emu-no-leak-check"
 
 
 def pytest_addoption(parser: pytest.Parser) -> None:
@@ -42,9 +45,9 @@ def pytest_addoption(parser: pytest.Parser) -> None:
     group.addoption("--esp32emu-seed", type=int, default=0, help="default seed of the board's random sources")
     group.addoption("--esp32emu-record-dir", default=None, metavar="DIR", help="record each board to DIR")
     group.addoption(
-        "--esp32emu-no-leak-check",
+        NO_LEAK_CHECK,
         action="store_true",
-        help="do not fail tests that leak ptys/sockets/threads",
+        help="do not fail tests that leak ptys, sockets, threads, child processes or unclosed serial() handles",
     )
 
 
@@ -86,16 +89,23 @@ def esp32emu_factory(request: pytest.FixtureRequest) -> Iterator[Factory]:
     yield start
 
     paths: list[str] = []
+    unclosed: list[str] = []
     for board in boards:
         board.close()
         paths += board.leftover_paths
-    if config.getoption("--esp32emu-no-leak-check"):
+        unclosed += board.unclosed_serials
+    if config.getoption(NO_LEAK_CHECK):
         return
-    leaks = find_leaks(before, paths=paths)
+    leaks = unclosed + find_leaks(before, paths=paths)
     dirty = [b for b in boards if b.returncode not in (0, None)]
     leaks += [f"daemon exited with status {b.returncode} (expected 0 after SIGTERM)" for b in dirty]
     if leaks:
-        pytest.fail("esp32emu teardown found leaks:\n  " + "\n  ".join(leaks), pytrace=False)
+        pytest.fail(
+            "esp32emu teardown found leaks:\n  "
+            + "\n  ".join(leaks)
+            + f"\n(close what the test opened, e.g. 'with esp32emu.serial() as ser:'; {NO_LEAK_CHECK} turns this check off)",
+            pytrace=False,
+        )
 
 
 @pytest.fixture
