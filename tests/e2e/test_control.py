@@ -18,6 +18,7 @@ from pathlib import Path
 import pytest
 
 from esp32emu.control.client import ControlClient
+from esp32emu.errors import ControlError
 from tests.e2e.test_faults_harness import DaemonProc, Jetson, StreamTap, calibrated_board
 
 pytestmark = pytest.mark.e2e
@@ -241,3 +242,24 @@ def test_stalled_subscriber_drops_oldest_and_counts(rig: tuple[DaemonProc, Jetso
     assert len(msgs) <= 4096 + 3000, "a stalled subscriber's queue was not bounded"
     assert counts and max(counts) > 3000, "drops were not counted in the stream"
     assert counts == sorted(counts)
+
+
+def test_subscribe_with_history_replays_every_event_since_boot_then_goes_live(
+    rig: tuple[DaemonProc, Jetson],
+) -> None:
+    """A subscriber that connects after calibration still gets ``boot`` and ``ready``, once each."""
+    d, j = rig  # calibrated: boot and ready are long gone on the live stream
+    with ControlClient(d.control, timeout=5.0) as late:
+        reply = late.subscribe(["event"], history=True)
+        assert reply["history"]["replayed"] >= 2 and reply["history"]["lost"] == 0
+        replayed = [next(late.messages()) for _ in range(reply["history"]["replayed"])]
+        names = [m["data"]["ev"] for m in replayed if m["type"] == "event"]
+        assert names[0] == "boot" and "ready" in names
+        assert all(m["history"] is True for m in replayed)
+        j.send("X")  # unknown command: a live err event, after the history and not marked
+        live = next(m for m in late.messages() if m["type"] == "event")
+        assert live["data"] == {"ev": "err", "why": "unknown_cmd"} and "history" not in live
+    with ControlClient(d.control, timeout=5.0) as plain:  # without history: live only, as before
+        assert "history" not in plain.subscribe(["event"])
+        with pytest.raises(ControlError, match="'history' must be true or false"):
+            plain.request("subscribe", streams=["event"], history="yes")

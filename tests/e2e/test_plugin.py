@@ -10,9 +10,11 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import subprocess
 import sys
 import textwrap
+import time
 from pathlib import Path
 
 import pytest
@@ -25,17 +27,17 @@ pytestmark = pytest.mark.e2e
 # ---------------------------------------------------------------------- the fixtures in-process
 def test_fixture_arms_over_the_pty(esp32emu: BoardHandle) -> None:
     assert esp32emu.port.startswith("/dev/pts/")
-    ser = esp32emu.serial()
-    assert ser.baudrate == 115200
-    esp32emu.wait_for("ready", timeout=15)
-    ser.write(b"H\nA\n")
-    ev = esp32emu.wait_for("armed", timeout=5, src="jetson")
-    assert ev == {"ev": "armed", "src": "jetson"}
-    assert esp32emu.state()["st"] == "ARMED"
-    # the Jetson reads JSON telemetry on the same port
-    line = json.loads(ser.readline())
-    assert "st" in line or "ev" in line
-    ser.write(b"D\n")
+    with esp32emu.serial() as ser:
+        assert ser.baudrate == 115200
+        esp32emu.wait_for("ready", timeout=15)
+        ser.write(b"H\nA\n")
+        ev = esp32emu.wait_for("armed", timeout=5, src="jetson")
+        assert ev == {"ev": "armed", "src": "jetson"}
+        assert esp32emu.state()["st"] == "ARMED"
+        # the Jetson reads JSON telemetry on the same port
+        line = json.loads(ser.readline())
+        assert "st" in line or "ev" in line
+        ser.write(b"D\n")
     esp32emu.wait_for("disarmed", timeout=5, why="cmd")
     esp32emu.wait_for(lambda b: b.motor_frames and b.motor_frames[-1][1:] == (0, 0), timeout=2)
     assert isinstance(esp32emu.motor_frames[-1], MotorFrame)
@@ -67,12 +69,43 @@ def test_wait_for_failure_names_what_and_shows_last_events(esp32emu: BoardHandle
     assert "timed out after 0.3 s waiting for event \"armed src='rc'\"" in msg
     assert "last events" in msg and "ready" in msg
     assert "last telemetry: st=DISARMED" in msg
-    with pytest.raises(WaitTimeout, match="predicate never_true"):
+    # the window it searched: the events after the consumed 'ready', since the board booted
+    n = len(esp32emu.events)
+    assert f"searched: no new events: {n} received since the board booted; events #1..#{n} were consumed" in msg
+    with pytest.raises(WaitTimeout, match="predicate never_true") as info:
 
         def never_true(board: BoardHandle) -> bool:
             return False
 
         esp32emu.wait_for(never_true, timeout=0.2)
+    assert re.search(r"searched: polled the predicate from board uptime ~\d+ ms to ~\d+ ms", str(info.value))
+    fresh = BoardHandle(seed=6).start()
+    try:
+        with pytest.raises(WaitTimeout) as info:
+            fresh.wait_for("armed", timeout=0.2)
+        assert re.search(r"searched: events #1\.\.#\d+ of \d+ received since the board booted \(board 0 ms", str(info.value))
+    finally:
+        fresh.close()
+
+
+class _LateHandle(BoardHandle):
+    """A handle that connects 2.5 s after the daemon printed its port, as on a loaded machine."""
+
+    def _read_endpoints(self, count: int) -> list[str]:
+        endpoints = super()._read_endpoints(count)
+        time.sleep(2.5)  # the board boots and calibrates (~1 s) before the handle subscribes
+        return endpoints
+
+
+def test_a_handle_that_connects_late_still_sees_boot_and_ready() -> None:
+    with _LateHandle(seed=8) as board:
+        assert board.start_state["cal"] == 1  # really late: calibration was over at subscribe
+        assert board.wait_for("ready", timeout=0.5) == {"ev": "ready"}
+        assert board.events[0]["ev"] == "boot" and board.event_times[0] == 0
+        assert board.history_lost == 0
+        board.send("X")  # and the live stream follows the history without a gap
+        assert board.wait_for("err", timeout=5)["why"] == "unknown_cmd"
+        assert [e["ev"] for e in board.events].count("ready") == 1
 
 
 def test_wait_for_consumes_like_expect(esp32emu: BoardHandle) -> None:
@@ -119,14 +152,14 @@ _CLIENT_TESTS = """
 import serial
 
 def test_arm_and_drive(esp32emu):
-    ser = esp32emu.serial()
-    esp32emu.wait_for("ready", timeout=20)
-    ser.write(b"H\\nA\\n")
-    assert esp32emu.wait_for("armed", timeout=5)["src"] == "jetson"
-    for _ in range(10):
-        ser.write(b"C300,0\\n")
-        esp32emu.wait_for(lambda b: len(b.motor_frames) > 0, timeout=1)
-    assert esp32emu.state()["st"] == "ARMED"
+    with esp32emu.serial() as ser:
+        esp32emu.wait_for("ready", timeout=20)
+        ser.write(b"H\\nA\\n")
+        assert esp32emu.wait_for("armed", timeout=5)["src"] == "jetson"
+        for _ in range(10):
+            ser.write(b"C300,0\\n")
+            esp32emu.wait_for(lambda b: len(b.motor_frames) > 0, timeout=1)
+        assert esp32emu.state()["st"] == "ARMED"
 """
 
 _WRONG_TEST = """
@@ -142,6 +175,7 @@ KEEP = []
 
 def test_leaks_a_port_and_a_thread(esp32emu):
     KEEP.append(serial.Serial(esp32emu.port))          # never closed
+    esp32emu.serial()                                  # never closed either
     t = threading.Thread(target=time.sleep, args=(30,), name="forgotten", daemon=True)
     t.start()
 """
@@ -195,6 +229,10 @@ def test_client_project_leak_fails_at_teardown(project: Path) -> None:
     assert "esp32emu teardown found leaks" in out
     assert "/dev/pts/" in out and "left open" in out
     assert "thread 'forgotten' still running" in out
+    assert re.search(r"serial\(\) handle on /dev/pts/\d+ opened at test_leaky.py:7 was not closed", out), out
+    assert "--esp32emu-no-leak-check turns this check off" in out
+    res = _pytest(project, "--esp32emu-no-leak-check")
+    assert res.returncode == 0 and "1 passed" in res.stdout, res.stdout + res.stderr
 
 
 def test_client_project_under_xdist_each_worker_has_its_boards(project: Path) -> None:

@@ -191,3 +191,53 @@ def test_sigterm_right_after_the_port_line_is_still_clean(tmp_path: Path) -> Non
         d = Daemon(tmp_path)
         assert d.stop() == 0
         assert not os.path.exists(d.control) and not os.path.lexists(d.link)
+
+
+def test_detached_daemon_lets_go_of_the_callers_stdio(tmp_path: Path) -> None:
+    """``bash -c 'PORT=$(esp32emu --pty | head -1)' 2>&1 | cat`` returns: the daemon holds no pipe.
+
+    ``cat`` ends only when every holder of its pipe closed it, so a detached daemon that kept
+    its inherited stderr kept the whole pipeline (and any CI step capturing it) waiting until
+    ``ctl shutdown``. The bound here is generous (loaded CI); the target, well under a second,
+    is what the issue's pipeline is timed at by hand.
+    """
+    import subprocess
+    import sys
+
+    control, link, log = tmp_path / "c.sock", tmp_path / "esp32", tmp_path / "daemon.log"
+    inner = (
+        f"PORT=$({sys.executable} -m esp32emu --pty --control {control} --link {link} --log {log} | head -1);"
+        ' echo "port=$PORT"'
+    )
+    try:
+        out = subprocess.run(
+            ["bash", "-c", f"bash -c '{inner}' 2>&1 | cat"], capture_output=True, text=True, timeout=30
+        )
+        assert out.returncode == 0 and "port=/dev/pts/" in out.stdout, out
+        assert f"control socket {control}" in out.stdout  # stderr before detaching reached the pipe
+        deadline = time.monotonic() + 10
+        while not (log.exists() and "detached" in log.read_text()):
+            assert time.monotonic() < deadline, "no 'detached' line in the --log file"
+            time.sleep(0.05)
+        pid = int(log.read_text().split("(pid ")[1].split(")")[0])
+        targets = [os.readlink(f"/proc/{pid}/fd/{n}") for n in (0, 1, 2)]
+        assert targets == [os.devnull, str(log), str(log)], targets
+    finally:
+        subprocess.run(
+            [sys.executable, "-m", "esp32emu", "ctl", "--control", str(control), "shutdown"],
+            capture_output=True, text=True, timeout=30,
+        )  # fmt: skip
+    deadline = time.monotonic() + 10
+    while os.path.exists(control):
+        assert time.monotonic() < deadline, "the detached daemon did not stop on shutdown"
+        time.sleep(0.05)
+
+
+def test_help_says_where_a_detached_daemons_messages_go() -> None:
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-m", "esp32emu", "--help"], capture_output=True, text=True, timeout=30)
+    text = " ".join(out.stdout.split())
+    assert "--log FILE" in text and "once detached, append the daemon's messages" in text
+    assert "stdin, stdout and stderr closed" in text
