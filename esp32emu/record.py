@@ -218,6 +218,9 @@ class Recorder:
         if emu.keep_outputs and emu.boots == 1:
             for item in emu.outputs:  # a virtual-clock emulator kept what it emitted before us
                 self._write(item, ts=item.t)
+        elif emu.boots == 1:
+            for item in emu.boot_emissions:  # the ROM banner and ``boot``, emitted at construction
+                self._write(item, ts=item.t)
         emu.add_listener(self._on_emission)
         emu.serial.taps.append(self._on_serial)
 

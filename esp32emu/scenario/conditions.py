@@ -9,12 +9,25 @@ line; ``{ motor = { l = 0, r = 0 } }`` one motor frame. A field value is either 
 
 from __future__ import annotations
 
+import difflib
+import math
 import operator
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import Any
 
-__all__ = ["KINDS", "OPS", "Condition", "parse_condition"]
+from esp32emu.firmware.dialect import EVENT_FIELDS, TELEMETRY_FIELDS
+
+__all__ = ["KINDS", "MOTOR_FIELDS", "OPS", "Condition", "did_you_mean", "parse_condition"]
+
+#: Fields of a motor frame an expectation can test (``cut`` marks the extra frame of a cut).
+MOTOR_FIELDS = ("t", "l", "r", "cut")
+#: Long names people write for the short telemetry keys, for the did-you-mean hint.
+_TELEMETRY_HINTS = {
+    "pitch": "p", "roll": "r", "yaw": "gz", "yaw_rate": "gz", "gyro_z": "gz", "speed": "v", "velocity": "v",
+    "state": "st", "estop": "es", "battery": "bat", "calibrated": "cal", "jetson": "jet", "left": "ml",
+    "right": "mr", "motor_left": "ml", "motor_right": "mr", "steer": "str", "time": "t",
+}  # fmt: skip
 
 KINDS = ("event", "telemetry", "motor")
 
@@ -92,9 +105,29 @@ class Condition:
         return f"{head} {fields}".rstrip()
 
 
+def did_you_mean(word: str, known: Iterable[str], hints: dict[str, str] | None = None) -> str:
+    """`` (did you mean 'ready'?)`` for a near miss, else an empty string."""
+    known = list(known)
+    guess = (hints or {}).get(word.lower())
+    if guess is None:
+        close = difflib.get_close_matches(word, known, n=1, cutoff=0.6)
+        guess = close[0] if close else None
+    return f" (did you mean {guess!r}?)" if guess else ""
+
+
+def _check_fields(table: dict[str, Any], known: Iterable[str], where: str, hints: dict[str, str] | None = None) -> None:
+    known = tuple(known)
+    for key in table:
+        if key not in known:
+            hint = did_you_mean(key, known, hints)
+            raise ValueError(f"{where}.{key}: unknown field {key!r}{hint} (fields: {', '.join(known)})")
+
+
 def _tests(table: dict[str, Any], where: str) -> tuple[Test, ...]:
     out: list[Test] = []
     for key, spec in table.items():
+        if isinstance(spec, float) and not math.isfinite(spec):
+            raise ValueError(f"{where}.{key}: {spec!r} can never be matched; give a finite number")
         if isinstance(spec, dict):
             if not spec:
                 raise ValueError(f"{where}.{key}: empty comparison table")
@@ -105,6 +138,8 @@ def _tests(table: dict[str, Any], where: str) -> tuple[Test, ...]:
                     raise ValueError(f"{where}.{key}.in: expected a list")
                 if op not in ("eq", "ne", "in") and (isinstance(value, bool) or not isinstance(value, (int, float))):
                     raise ValueError(f"{where}.{key}.{op}: expected a number, got {value!r}")
+                if isinstance(value, float) and not math.isfinite(value):
+                    raise ValueError(f"{where}.{key}.{op}: expected a finite number, got {value!r}")
                 out.append(Test(key, op, value))
         elif isinstance(spec, list):
             raise ValueError(f"{where}.{key}: a list is ambiguous; write {{ in = [...] }}")
@@ -127,7 +162,11 @@ def parse_condition(value: Any) -> Condition:
         name = value["event"]
         if not isinstance(name, str) or not name:
             raise ValueError(f'event: expected an event name like "armed", got {name!r}')
+        if name not in EVENT_FIELDS:
+            hint = did_you_mean(name, EVENT_FIELDS)
+            raise ValueError(f"event: unknown event {name!r}{hint} (events: {', '.join(EVENT_FIELDS)})")
         rest = {k: v for k, v in value.items() if k != "event"}
+        _check_fields(rest, (f for f in EVENT_FIELDS[name] if f != "ev"), f"event {name}")
         return Condition("event", name, _tests(rest, "event"))
     if len(value) != 1:
         extra = ", ".join(k for k in value if k != kind)
@@ -136,4 +175,8 @@ def parse_condition(value: Any) -> Condition:
     if not isinstance(table, dict) or not table:
         example = "st" if kind == "telemetry" else "l"
         raise ValueError(f"{kind}: expected a table of fields, e.g. {kind} = {{ {example} = 0 }}")
+    if kind == "telemetry":
+        _check_fields(table, TELEMETRY_FIELDS, kind, _TELEMETRY_HINTS)
+    else:
+        _check_fields(table, MOTOR_FIELDS, kind, {"left": "l", "right": "r"})
     return Condition(kind, "", _tests(table, kind))

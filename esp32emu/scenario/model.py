@@ -8,9 +8,10 @@ valid TOML and a bare "unknown key" in a 200-line file is no help.
 
 from __future__ import annotations
 
+import math
 import re
 import shlex
-import tomllib
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -18,6 +19,11 @@ from typing import Any
 from esp32emu.errors import EmuError
 from esp32emu.faults import validate_fault
 from esp32emu.scenario.conditions import Condition, parse_condition
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # Python 3.10 (ROS 2 Humble, JetPack 6): the same parser, as the tomli package
+    import tomli as tomllib
 
 __all__ = ["ACTIONS", "Client", "Scenario", "ScenarioError", "Step", "load_scenario", "parse_scenario"]
 
@@ -132,21 +138,25 @@ class _Lines:
     def __init__(self, text: str) -> None:
         self.lines = text.splitlines()
         self.headers: list[tuple[int, str]] = []  # (1-based line, table name)
+        # table name -> index into headers of each occurrence: a lookup per step must not scan
+        # the whole file, or 20 000 steps take minutes to load
+        self._by_name: dict[str, list[int]] = {}
         for n, raw in enumerate(self.lines, 1):
             m = _HEADER.match(raw)
             if m and not raw.lstrip().startswith("#"):
-                self.headers.append((n, m.group(1).strip().strip("\"'")))
+                name = m.group(1).strip().strip("\"'")
+                self._by_name.setdefault(name, []).append(len(self.headers))
+                self.headers.append((n, name))
 
     def table(self, name: str, occurrence: int = 0) -> tuple[int, int]:
         """(header line, last line) of the ``occurrence``-th table called ``name``; (0, 0) if absent."""
-        seen = -1
-        for i, (n, tname) in enumerate(self.headers):
-            if tname == name:
-                seen += 1
-                if seen == occurrence:
-                    end = self.headers[i + 1][0] - 1 if i + 1 < len(self.headers) else len(self.lines)
-                    return n, end
-        return 0, 0
+        found = self._by_name.get(name, [])
+        if occurrence >= len(found):
+            return 0, 0
+        i = found[occurrence]
+        n = self.headers[i][0]
+        end = self.headers[i + 1][0] - 1 if i + 1 < len(self.headers) else len(self.lines)
+        return n, end
 
     def key(self, key: str, span: tuple[int, int]) -> int | None:
         """Line of ``key = ...`` inside a table span (or the top level when span is (0, 0))."""
@@ -163,6 +173,8 @@ class _Lines:
 def _num(value: Any, what: str, *, lo: float = 0.0) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ValueError(f"{what}: expected a number, got {value!r}")
+    if not math.isfinite(value):  # TOML has nan and inf; no step can wait for them
+        raise ValueError(f"{what}: expected a finite number, got {value!r}")
     if value < lo:
         raise ValueError(f"{what}: must be ≥ {lo:g}, got {value!r}")
     return float(value)
