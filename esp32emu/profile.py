@@ -9,13 +9,13 @@ dotted key, the value and what is allowed, and nothing half-loaded escapes.
 from __future__ import annotations
 
 import dataclasses
-import tomllib
 import typing
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from esp32emu import config as cfg
+from esp32emu._toml import tomllib
 from esp32emu.errors import ProfileError
 from esp32emu.firmware.dialect import validate_dialect_table
 
@@ -98,7 +98,8 @@ def _resolve_path(name_or_path: str, relative_to: Path | None) -> Path:
 def _read(path: Path) -> dict[str, Any]:
     try:
         with path.open("rb") as fh:
-            return tomllib.load(fh)
+            data: dict[str, Any] = tomllib.load(fh)
+            return data
     except tomllib.TOMLDecodeError as exc:
         raise ProfileError(f"{path}: not valid TOML: {exc}", value=str(path)) from exc
     except OSError as exc:

@@ -11,19 +11,14 @@ from __future__ import annotations
 import math
 import re
 import shlex
-import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from esp32emu._toml import tomllib
 from esp32emu.errors import EmuError
 from esp32emu.faults import validate_fault
 from esp32emu.scenario.conditions import Condition, parse_condition
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # Python 3.10 (ROS 2 Humble, JetPack 6): the same parser, as the tomli package
-    import tomli as tomllib
 
 __all__ = ["ACTIONS", "Client", "Scenario", "ScenarioError", "Step", "load_scenario", "parse_scenario"]
 
@@ -200,7 +195,7 @@ def load_scenario(path: str | Path) -> Scenario:
 def parse_scenario(text: str, *, path: str = "<scenario>") -> Scenario:
     """Validate scenario TOML text; ``path`` is used in messages and for relative ``cwd``."""
     try:
-        doc = tomllib.loads(text)
+        doc: dict[str, Any] = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         m = re.search(r"at line (\d+)", str(exc))
         raise ScenarioError(f"not valid TOML: {exc}", path=path, line=int(m.group(1)) if m else None) from None

@@ -6,6 +6,12 @@ re-checks the condition of an ``expect`` step every poll period. The first failu
 run: a failed expectation (exit 1), the client exiting with the wrong status (3), or the
 scenario's ``timeout_s`` passing (4). The client is stopped (SIGTERM to its process group,
 then SIGKILL) and the board closed whatever happens.
+
+That includes SIGTERM, SIGHUP and SIGINT to the runner (a CI job cancelled, a terminal closed):
+inside :func:`stop_on_signals` a signal only sets a flag, which the loop checks every poll
+period, so the run ends through the same cleanup as a failure (board stopped, its temp dir
+removed), with exit status 128 + the signal number. No exception is thrown into the middle of
+a cleanup.
 """
 
 from __future__ import annotations
@@ -17,8 +23,9 @@ import signal
 import subprocess
 import sys
 import tempfile
+import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import Any, TextIO
 
@@ -35,10 +42,44 @@ __all__ = [
     "RunResult",
     "StepResult",
     "run_scenario",
+    "stop_on_signals",
+    "stop_requested",
 ]
 
 EXIT_PASS, EXIT_FAILED, EXIT_BAD_FILE, EXIT_CLIENT, EXIT_TIMEOUT = 0, 1, 2, 3, 4
 _CLIENT_TAIL = 40
+_STOP_SIGNALS = (signal.SIGTERM, signal.SIGHUP, signal.SIGINT)
+_stop_signum: list[int] = []  # the signal that asked the runner to stop, once one did
+
+
+def stop_requested() -> int | None:
+    """The signal number that asked the runner to stop, or None."""
+    return _stop_signum[0] if _stop_signum else None
+
+
+@contextlib.contextmanager
+def stop_on_signals() -> Iterator[None]:
+    """While inside, SIGTERM/SIGHUP/SIGINT make the running scenario (and suite) stop cleanly."""
+
+    def handler(signum: int, frame: object) -> None:
+        if not _stop_signum:
+            _stop_signum.append(signum)
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = {sig: signal.signal(sig, handler) for sig in _STOP_SIGNALS}
+    try:
+        yield
+    finally:
+        for sig, prev in old.items():
+            signal.signal(sig, prev)
+
+
+def _check_stop() -> None:
+    signum = stop_requested()
+    if signum is not None:
+        raise _Abort(128 + signum, f"stopped by {signal.Signals(signum).name}")
 
 
 @dataclass
@@ -71,6 +112,10 @@ class RunResult:
     @property
     def passed(self) -> bool:
         return self.exit_code == EXIT_PASS
+
+    @property
+    def stopped_by_signal(self) -> bool:
+        return self.exit_code > 128
 
 
 class _Abort(Exception):
@@ -175,6 +220,7 @@ class _Run:
         """Advance to ``until_ms``; True as soon as ``cond`` holds (False if time ran out)."""
         d = self.d
         while True:
+            _check_stop()
             now = d.now_ms()
             nxt = self._repeat_due(now)
             self.check_client()
@@ -303,6 +349,7 @@ def run_scenario(
             run.heartbeat = _Repeat(["H"], sc.heartbeat_ms, run.t0, math.inf)
         run.start_client(client_cwd, sc.client.env if sc.client else {})
         prev_end = run.t0
+        _check_stop()
         for step in sc.steps:
             start = step.at if step.at is not None else prev_end + step.after
             r = run.run_step(step, start)

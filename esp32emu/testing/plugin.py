@@ -103,7 +103,8 @@ def esp32emu_factory(request: pytest.FixtureRequest) -> Iterator[Factory]:
         pytest.fail(
             "esp32emu teardown found leaks:\n  "
             + "\n  ".join(leaks)
-            + f"\n(close what the test opened, e.g. 'with esp32emu.serial() as ser:'; {NO_LEAK_CHECK} turns this check off)",
+            + "\n(close what the test opened, e.g. 'with esp32emu.serial() as ser:'; "
+            + f"{NO_LEAK_CHECK} turns this check off)",
             pytrace=False,
         )
 

@@ -83,7 +83,8 @@ def test_wait_for_failure_names_what_and_shows_last_events(esp32emu: BoardHandle
     try:
         with pytest.raises(WaitTimeout) as info:
             fresh.wait_for("armed", timeout=0.2)
-        assert re.search(r"searched: events #1\.\.#\d+ of \d+ received since the board booted \(board 0 ms", str(info.value))
+        searched = r"searched: events #1\.\.#\d+ of \d+ received since the board booted \(board 0 ms"
+        assert re.search(searched, str(info.value))
     finally:
         fresh.close()
 

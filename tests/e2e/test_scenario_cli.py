@@ -167,3 +167,107 @@ def test_example_scenario_passes_in_real_time(path: Path, tmp_path: Path) -> Non
     assert res.returncode == 0, res.stdout + res.stderr
     suite = ET.parse(junit).getroot().find("testsuite")
     assert suite is not None and suite.get("failures") == "0" and suite.get("errors") == "0"
+
+
+# ---------------------------------------------------------------------- every way a run ends cleans up
+def _children(pid: int) -> list[int]:
+    kids = []
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                stat = Path(f"/proc/{entry}/stat").read_text()
+            except OSError:
+                continue
+            if stat.rsplit(")", 1)[-1].split()[1] == str(pid):
+                kids.append(int(entry))
+    return kids
+
+
+def _gone(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[-1].split()[0] == "Z"
+    except OSError:
+        return True
+
+
+_LONG = """
+    [scenario]
+    name = "long"
+    timeout_s = {timeout}
+
+    [[step]]
+    expect = {{ event = "ready" }}
+    within = 20000
+
+    [[step]]
+    {last}
+"""
+
+
+@pytest.mark.parametrize(
+    ("how", "last", "timeout", "want"),
+    [
+        ("SIGTERM", "wait = 60000", 120, 128 + 15),
+        ("SIGHUP", "wait = 60000", 120, 128 + 1),
+        ("timeout", "wait = 60000", 4, 4),
+        ("failure", 'expect = { event = "armed" }\n    within = 300', 120, 1),
+    ],
+)
+def test_every_end_of_a_run_stops_its_board_and_removes_its_temp_dir(
+    tmp_path: Path, how: str, last: str, timeout: int, want: int
+) -> None:
+    """SIGTERM/SIGHUP to the runner, its timeout_s, a failed step: the daemon is gone after, and so
+    is the temp dir it ran in (the runner's TMPDIR is a fresh directory that must end up empty)."""
+    import signal
+    import tempfile
+    import time
+
+    f = _write(tmp_path, _LONG.format(timeout=timeout, last=last))
+    junit = tmp_path / "junit.xml"
+    scratch = tempfile.mkdtemp(prefix="i-", dir="/tmp")  # short: unix socket paths are limited
+    env = {k: v for k, v in os.environ.items() if not k.startswith("ESP32EMU_")}
+    env["TMPDIR"] = scratch
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "esp32emu", "scenario", str(f), "--junit", str(junit)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL, env=env, text=True,
+    )  # fmt: skip
+    try:
+        assert proc.stdout is not None
+        first = proc.stdout.readline()  # printed once the board is up
+        assert first.startswith("scenario long"), first + proc.stderr.read()
+        daemons = _children(proc.pid)
+        assert daemons and os.listdir(scratch), "the board and its temp dir should exist while it runs"
+        if how.startswith("SIG"):
+            deadline = time.monotonic() + 60  # until the board is calibrated: mid-run, not at start
+            while "PASS  #1" not in proc.stdout.readline():
+                assert time.monotonic() < deadline
+            proc.send_signal(getattr(signal, how))
+        rest, err = proc.communicate(timeout=120)
+        assert proc.returncode == want, first + rest + err
+        assert all(_gone(pid) for pid in daemons), f"board {daemons} still running after {how}"
+        assert os.listdir(scratch) == [], f"left in the temp dir after {how}: {os.listdir(scratch)}"
+        root = ET.parse(junit).getroot()
+        if how.startswith("SIG"):
+            assert f"stopped by {how}" in rest
+            error = root.find("testsuite/testcase/error")
+            assert error is not None and error.get("message") == f"stopped by {how}"
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        for pid in _children(proc.pid):
+            os.kill(pid, signal.SIGKILL)
+        for name in os.listdir(scratch):
+            subprocess.run(["rm", "-rf", os.path.join(scratch, name)], check=False)
+        os.rmdir(scratch)
+
+
+def test_two_files_in_real_time_make_one_junit_file(tmp_path: Path) -> None:
+    a = _write(tmp_path, _PASSING, "a.toml")
+    b = _write(tmp_path, _PASSING.replace('name = "ok"', 'name = "ok2"'), "b.toml")
+    junit = tmp_path / "junit.xml"
+    res = _scenario(str(a), str(b), "--junit", str(junit))
+    assert res.returncode == 0, res.stdout + res.stderr
+    assert "suite: 2/2 runs passed (exit 0)" in res.stdout
+    names = [s.get("name") for s in ET.parse(junit).getroot().findall("testsuite")]
+    assert names == ["ok", "ok2"]

@@ -91,6 +91,18 @@ for = 1000
         ("title = 'x'\n[[step]]\nwait = 1\n", 1, "title", "unknown top-level key"),
         ("[[step]\nsend = 'A'\n", 1, "", "not valid TOML"),
         ("[scenario]\nname = 'empty'\n", None, "", "nothing to run"),
+        ("[[step]]\nexpect = { event = 'redy' }\n", 2, "expect", "unknown event 'redy' (did you mean 'ready'?)"),
+        ("[[step]]\nexpect = { event = 'armed', source = 'rc' }\n", 2, "expect", "did you mean 'src'?"),
+        ("[[step]]\nexpect = { telemetry = { pitch = { gt = 1 } } }\n", 2, "expect", "did you mean 'p'?"),
+        ("[[step]]\nexpect = { telemetry = { stt = 'ARMED' } }\n", 2, "expect", "did you mean 'st'?"),
+        ("[[step]]\nexpect = { motor = { left = 0 } }\n", 2, "expect", "did you mean 'l'?"),
+        ("[[step]]\nexpect = { telemetry = { p = { gt = nan } } }\n", 2, "expect", "expected a finite number"),
+        ("[[step]]\nexpect = { telemetry = { p = inf } }\n", 2, "expect", "can never be matched"),
+        ("[[step]]\nwait = nan\n", 2, "wait", "expected a finite number, got nan"),
+        ("[[step]]\nat = inf\nsend = 'A'\n", 2, "at", "expected a finite number, got inf"),
+        ("[[step]]\nexpect = { event = 'ready' }\nwithin = inf\n", 3, "within", "expected a finite number"),
+        ("[scenario]\ntimeout_s = nan\n[[step]]\nwait = 1\n", 2, "timeout_s", "expected a finite number"),
+        ("[scenario]\ntimeout_s = -inf\n[[step]]\nwait = 1\n", 2, "timeout_s", "expected a finite number"),
     ],
 )
 def test_errors_name_line_and_key(text: str, line: int | None, key: str, words: str) -> None:
@@ -131,7 +143,7 @@ def test_client_command_string_is_split_and_cwd_is_the_file_dir(tmp_path: Path) 
         ({"telemetry": {"p": {"lt": 5}}}, {"p": None}, False),  # NaN pitch is null on the wire
         ({"telemetry": {"st": {"in": ["ARMING", "ARMED"]}}}, {"st": "ARMING"}, True),
         ({"telemetry": {"ml": {"ge": -10, "le": 10}}}, {"ml": 11}, False),
-        ({"telemetry": {"missing": 1}}, {"st": "ARMED"}, False),
+        ({"telemetry": {"bat": 1}}, {"st": "ARMED"}, False),  # a field the item lacks
         ({"motor": {"l": 0, "r": 0}}, {"t": 5, "l": 0, "r": 0}, True),
         ({"motor": {"l": {"ne": 0}}}, {"t": 5, "l": 0, "r": 3}, False),
     ],
@@ -144,3 +156,24 @@ def test_condition_describe_reads_like_the_file() -> None:
     c = parse_condition({"telemetry": {"st": "ARMED", "p": {"abs_lt": 5}, "v": {"gt": 0.2}}})
     assert c.describe() == "telemetry st=ARMED |p| < 5 v > 0.2"
     assert parse_condition({"event": "disarmed", "why": "tilt"}).describe() == "event disarmed why=tilt"
+
+
+def test_loading_is_linear_in_the_number_of_steps() -> None:
+    """20 000 steps once took 42 s (a table lookup scanned the file per step: quadratic).
+
+    Relative to a baseline of 2 000 steps measured here: 10x the steps may cost ~10x the time;
+    quadratic loading costs ~100x. The bound (40x) leaves room for a loaded machine.
+    """
+    import time
+
+    def load(n: int) -> float:
+        text = "[scenario]\nname = 'big'\n" + "[[step]]\nsend = 'H'\n" * n
+        t0 = time.perf_counter()
+        sc = parse_scenario(text, path="big.toml")
+        took = time.perf_counter() - t0
+        assert len(sc.steps) == n
+        return took
+
+    base = min(load(2_000) for _ in range(3))
+    big = load(20_000)
+    assert big < 40 * base, f"20000 steps {big:.2f} s vs 2000 steps {base:.3f} s"
