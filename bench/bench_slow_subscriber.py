@@ -290,6 +290,21 @@ def measure(
     return res
 
 
+#: Absolute targets on a quiet machine (the test asserts only relative to its own baseline).
+TARGETS_MS = {"p99": 2.0, "max": 50.0}
+
+
+def _verdict(summary: dict[str, Any]) -> dict[str, str]:
+    """``{"telemetry_period_err_ms.p99": "0.8 <= 2.0 ok", ...}`` for the subscriber-side streams."""
+    out: dict[str, str] = {}
+    for stream in ("telemetry_period_err_ms", "motor_period_err_ms"):
+        for stat, limit in TARGETS_MS.items():
+            got = summary[stream][stat]
+            verdict = f"<= {limit} ok" if got <= limit else f"> {limit} MISSED"
+            out[f"{stream}.{stat}"] = f"{got} {verdict}"
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--seconds", type=float, default=10.0)
@@ -308,7 +323,8 @@ def main(argv: list[str] | None = None) -> int:
             time.sleep(0.01)
         with boosted(proc.pid) if args.rt else contextlib.nullcontext("none") as how:
             res = measure(control, port, proc.pid, seconds=args.seconds, stalled=args.stalled, flood=args.flood)
-        print(json.dumps({"priority": how, **res.summary()}, indent=2))
+        summary = res.summary()
+        print(json.dumps({"priority": how, **summary, "targets": _verdict(summary)}, indent=2))
     finally:
         proc.send_signal(signal.SIGTERM)
         proc.wait(10)

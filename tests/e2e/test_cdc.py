@@ -51,7 +51,7 @@ def read_until_error(port: serial.Serial, trigger: Callable[[], object], timeout
     raise AssertionError("the port never failed")
 
 
-def first_line(port: serial.Serial, timeout: float = 1.0) -> bytes:
+def first_line(port: serial.Serial, timeout: float = 5.0) -> bytes:
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         line: bytes = port.readline()
@@ -72,6 +72,12 @@ def cdc(tmp_path: Path) -> Iterator[Daemon]:
 def test_a_board_reset_re_enumerates_and_a_polling_client_recovers_in_time(cdc: Daemon, how: str) -> None:
     port = reopen(cdc.link, time.monotonic() + 5)
     first_line(port)
+    # baseline, on this machine now: close, reopen and read a first line with no reset at all
+    port.close()
+    t0 = time.monotonic()
+    port = reopen(cdc.link, t0 + 5)
+    first_line(port)
+    baseline = time.monotonic() - t0
 
     off_s = 0.0 if how == "ctl reset" else 0.2  # a brownout's supply dip comes on top
 
@@ -90,7 +96,7 @@ def test_a_board_reset_re_enumerates_and_a_polling_client_recovers_in_time(cdc: 
         recovered = time.monotonic()
         away = recovered - failed
         print(f"{how}: port away {opened - failed:.3f} s, first line after {away:.3f} s")
-        assert away <= off_s + ENUMERATION_S + SLACK_S
+        assert away <= off_s + ENUMERATION_S + SLACK_S + 4 * baseline, f"{away:.3f} s; reopen alone {baseline:.3f} s"
         assert opened - failed >= off_s + ENUMERATION_S - 0.1  # it really was gone for the delay
         assert cdc.state()["boots"] == 2
         assert os.path.realpath(cdc.link).startswith("/dev/pts/")

@@ -77,8 +77,10 @@ def test_rc_kill_switch_estops_without_disarming_and_jetson_rearms(ready_board: 
 def test_rc_failsafe_disarms_after_500ms_of_lost_signal(ready_board: Daemon) -> None:
     b = ready_board
     with b.open() as port:
+        t_up = time.monotonic()
         b.ctl("rc", "up")
         wait_line(port, ev("rc", link="live"))
+        reaction = time.monotonic() - t_up  # baseline: a ctl call and an immediate event, here and now
         port.write(b"H\nA\n")
         wait_line(port, ev("armed"))
         t_down = time.monotonic()
@@ -87,21 +89,23 @@ def test_rc_failsafe_disarms_after_500ms_of_lost_signal(ready_board: Daemon) -> 
         elapsed = time.monotonic() - t_down
         assert lost
         assert wait_line(port, ev("disarmed"))["why"] == "rc_failsafe"
-        assert 0.4 <= elapsed <= 2.0
+        assert 0.4 <= elapsed <= 0.5 + 3 * reaction + 1.5, (elapsed, reaction)
 
 
 def test_heartbeat_timeout_zeroes_the_drive(ready_board: Daemon) -> None:
     with ready_board.open() as port:
         port.write(b"H\nA\n")
         wait_line(port, ev("armed"))
+        t_sent = time.monotonic()
         port.write(b"C300,0\n")
-        assert wait_line(port, tel(spd=300), keepalive=b"", timeout=1.0)
+        assert wait_line(port, tel(spd=300), keepalive=b"", timeout=5.0)
         t_last = time.monotonic()
+        reaction = t_last - t_sent  # baseline: a line written and its effect read back, here and now
         wait_line(port, ev("jetson", link="lost"), keepalive=b"")
         elapsed = time.monotonic() - t_last
         line = wait_line(port, tel(), keepalive=b"")
         assert line["jet"] == 0 and line["spd"] == 0
-        assert 0.3 <= elapsed <= 2.0
+        assert 0.3 <= elapsed <= 0.5 + 3 * reaction + 1.5, (elapsed, reaction)
 
 
 def test_emergency_stop_latch_and_clear(ready_board: Daemon) -> None:

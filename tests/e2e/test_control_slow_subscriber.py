@@ -8,7 +8,7 @@ which reports the absolute p99 against the 2 ms target on a quiet machine.
 CI runs this beside other tests on two loaded cores, where the machine alone moves the p99 by
 a few ms. So the test measures a baseline with no stalled client first and asserts that the
 stalled clients cost nothing beyond it (a stalled board shows as lost lines and period errors
-of hundreds of ms, far past this margin), plus the 2 ms bound wherever the baseline is within it.
+of seconds, far past this margin), plus the 2 ms bound wherever the baseline is within it.
 """
 
 from __future__ import annotations
@@ -53,11 +53,16 @@ def test_stalled_subscriber_keeps_the_50hz_period(tmp_path: Path) -> None:
         print(f"baseline {baseline.summary()}\nstalled  {got}")
         # Nothing lost: ~500 lines and frames in 10 s, on the socket and on the pty.
         assert res.telemetry_n >= 490 and res.motor_n >= 490 and res.pty_n >= 490, got
-        limit = max(P99_LIMIT_MS, 2.0 * base + 1.0)
+        limit = max(P99_LIMIT_MS, 3.0 * base + 5.0)
         tel_p99, mot_p99 = _p99(res)
         assert tel_p99 <= limit and mot_p99 <= limit, (
             f"p99 period error {tel_p99}/{mot_p99} ms with 2 stalled clients; "
             f"baseline without them {base} ms; limit {limit} ms"
         )
-        assert got["telemetry_period_err_ms"]["max"] < 50.0, got
+        # The worst single period, relative to the worst one without stalled clients: a loaded
+        # machine alone pauses the board ~100 ms now and then; a board blocked on a stalled
+        # client's socket pauses for as long as the client stalls (seconds).
+        base_max = max(baseline.summary()[k]["max"] for k in ("telemetry_period_err_ms", "motor_period_err_ms"))
+        max_limit = max(250.0, 4.0 * base_max)
+        assert got["telemetry_period_err_ms"]["max"] < max_limit, (got, base_max)
         assert d.alive()

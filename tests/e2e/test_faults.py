@@ -101,11 +101,15 @@ def test_serial_corrupt_tx_garbles_output(rig: tuple[DaemonProc, Jetson]) -> Non
 def test_serial_latency_delays_the_reply(rig: tuple[DaemonProc, Jetson], direction: str) -> None:
     d, j = rig
     mark = j.mark()
-    t0 = time.monotonic()
-    j.send("Z")  # harmless: no latch, no reply; then a measurable round trip
-    j.send("X")  # unknown command -> err event, a reply with no side effects
-    j.wait_event("err", 5, mark=mark)
-    baseline = j.since(mark)[-1].t - t0
+    baselines = []
+    for _ in range(3):  # the best of three round trips without the fault (a loaded machine adds noise)
+        mark = j.mark()
+        t0 = time.monotonic()
+        j.send("Z")  # harmless: no latch, no reply; then a measurable round trip
+        j.send("X")  # unknown command -> err event, a reply with no side effects
+        j.wait_event("err", 5, mark=mark)
+        baselines.append(next(ln for ln in j.since(mark) if ln.ev == "err").t - t0)
+    baseline = min(baselines)
     d.request("fault", name="serial_latency", params={"direction": direction, "ms": 400})
     time.sleep(0.6)  # let already-delayed output drain
     mark = j.mark()
@@ -114,8 +118,8 @@ def test_serial_latency_delays_the_reply(rig: tuple[DaemonProc, Jetson], directi
     j.wait_event("err", 5, mark=mark)
     err_line = next(ln for ln in j.since(mark) if ln.ev == "err")
     delayed = err_line.t - t0
-    assert baseline < 0.2
     assert delayed >= 0.38, f"reply after {delayed:.3f}s with 400 ms {direction} latency"
+    assert delayed - baseline >= 0.3, f"reply after {delayed:.3f}s, {baseline:.3f}s without the fault"
     d.request("clear", name="serial_latency")
 
 

@@ -17,7 +17,8 @@ pytestmark = pytest.mark.e2e
 
 def test_startup_prints_the_port_first_and_keeps_the_link(board: Daemon) -> None:
     assert os.readlink(board.link) == board.port
-    assert board.startup_s < 5.0  # generous: the target (≤ 300 ms) is measured in bench/
+    # only a sanity bound (a loaded CI machine starts Python slowly); the target, ≤ 300 ms, is bench/'s
+    assert board.startup_s < 20.0
     with open(board.link, "rb", buffering=0):
         pass
 
@@ -25,13 +26,14 @@ def test_startup_prints_the_port_first_and_keeps_the_link(board: Daemon) -> None
 def test_reopen_fifty_times_never_wedges_and_never_delivers_stale_lines(ready_board: Daemon) -> None:
     b = ready_board
     for i in range(50):
+        before = b.state()["t"]
         with b.open(timeout=0.3) as port:
             if i % 10 == 0:
                 port.write(b"H\n")
             line = wait_line(port, tel(), timeout=3.0, keepalive=b"")
-            now = b.state()["t"]
-            # the first whole line is fresh, not a queued one from before this open
-            assert now - line["t"] < 500, (i, line["t"], now)
+            # the first whole line is fresh, not one queued from before this open (board time,
+            # so a loaded machine's delays do not matter; 100 ms for a line in flight at the open)
+            assert line["t"] >= before - 100, (i, line["t"], before)
     assert b.proc.poll() is None
 
 

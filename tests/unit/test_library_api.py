@@ -41,9 +41,13 @@ def test_same_seed_same_bytes() -> None:
 
 
 def test_sixty_seconds_of_board_time_faster_than_real_time() -> None:
-    """60 s balancing with telemetry encoded. The target on this machine is ≤ 1.2 s (50×,
-    ``bench/bench_virtual_clock.py`` reports the number); the assertion keeps a wide margin
-    (10×) because CI machines are shared and loaded."""
+    """60 s balancing with telemetry encoded, faster than real time: what the test's name says.
+
+    The target on a quiet machine (≤ 1.2 s, 50× real time) is ``bench/bench_virtual_clock.py``'s
+    to report; an absolute bound here failed on a shared, loaded CI machine (7.1 s against 6 s
+    under ``pytest -n 8`` beside two busy processes). Real time is the baseline: the test fails
+    only if 60 s of board time take more than 30 s of wall time.
+    """
     emu = Emulator(clock=VirtualClock(), seed=1)
     t0 = time.perf_counter()
     emu.run_for(1.5)
@@ -57,4 +61,4 @@ def test_sixty_seconds_of_board_time_faster_than_real_time() -> None:
     assert emu.board.telemetry()["st"] == "ARMED"  # balanced the whole minute
     assert sum(1 for e in emu.outputs if e.kind == "telemetry") == 3000
     print(f"60 s of board time in {wall:.3f} s wall ({60 / wall:.0f}x real time)")
-    assert wall < 6.0
+    assert wall < 30.0
