@@ -40,6 +40,9 @@ __all__ = ["BoardHandle", "MotorFrame", "StartError", "WaitTimeout", "format_eve
 #: Streams the background reader subscribes to (``serial`` is left out: it doubles the traffic).
 _STREAMS = ["event", "motor", "telemetry", "control"]
 _EVENT_TAIL = 12
+#: Seconds a control request may take before the handle gives up on the daemon. Generous: a
+#: daemon starved of CPU (``pytest -n 8`` on two busy cores) answers late, not never.
+REQUEST_TIMEOUT_S = 60.0
 
 
 class MotorFrame(NamedTuple):
@@ -95,6 +98,33 @@ def _option_args(options: dict[str, Any]) -> list[str]:
         flag = "--" + key.replace("_", "-")
         args += [flag] if value is True else [flag, str(value)]
     return args
+
+
+class _Deadline:
+    """The end of a ``wait_for``: ``timeout`` of wall time and of board time, or a hard wall cap."""
+
+    def __init__(self, handle: BoardHandle, timeout: float) -> None:
+        self.handle, self.timeout = handle, timeout
+        self.wall0 = time.monotonic()
+        self.board0 = handle._board_elapsed_ms
+        self.cap = self.wall0 + max(3 * timeout, timeout + 30.0)
+
+    def left(self) -> float:
+        """Seconds to sleep before looking again; ≤ 0 once the wait is over."""
+        now = time.monotonic()
+        if now >= self.cap:
+            return 0.0
+        wall_left = self.wall0 + self.timeout - now
+        if wall_left > 0:
+            return wall_left
+        if self.handle._board_elapsed_ms - self.board0 >= self.timeout * 1000:
+            return 0.0
+        return min(0.05, self.cap - now)  # the board is behind the wall clock: give it its time
+
+    def __str__(self) -> str:
+        wall = time.monotonic() - self.wall0
+        board = (self.handle._board_elapsed_ms - self.board0) / 1000
+        return f"waited {wall:.2f} s of wall time, {board:.2f} s of board time"
 
 
 class BoardHandle:
@@ -159,6 +189,8 @@ class BoardHandle:
         self.closed = False
         self.leftover_paths: list[str] = []
         self.history_lost = 0
+        self._board_last_t: int | None = None
+        self._board_elapsed_ms = 0  # board time the live stream has shown passing (resets included)
 
     # ================================================================== lifecycle
     def start(self) -> BoardHandle:
@@ -181,7 +213,7 @@ class BoardHandle:
             # the daemon prints one endpoint per line: the pty, then --tcp, then --rfc2217
             wanted = 1 + sum(1 for k in ("tcp", "rfc2217") if self._options.get(k))
             self.endpoints = self._read_endpoints(wanted)
-            self._req = ControlClient(self.control_path, timeout=10.0)
+            self._req = ControlClient(self.control_path, timeout=REQUEST_TIMEOUT_S)
             self._stream = ControlClient(self.control_path, timeout=None)  # type: ignore[arg-type]
             reply = self._stream.subscribe(_STREAMS, history=True)
             self.start_state = reply.get("state", {})
@@ -303,13 +335,22 @@ class BoardHandle:
                 self.event_times.append(msg.get("t", 0))
             elif kind == "motor":
                 self.motor_frames.append(MotorFrame(msg["t"], msg["l"], msg["r"]))
+                self._board_time(msg["t"])
             elif kind == "telemetry":
                 self.telemetry.append(msg["data"])
+                self._board_time(msg.get("t", 0))
             elif kind == "control":
                 self.control_log.append(msg["data"])
             elif kind == "text":
                 self.text.append(str(msg.get("data")))
             self._cond.notify_all()
+
+    def _board_time(self, t: int) -> None:
+        """Count board time passing, as the stream shows it (``_cond`` held); ``t`` restarts at a reset."""
+        last = self._board_last_t
+        if last is not None:
+            self._board_elapsed_ms += t - last if t >= last else t
+        self._board_last_t = t
 
     # ================================================================== ports
     @property
@@ -436,13 +477,19 @@ class BoardHandle:
         ``wait_for(lambda board: board.telemetry and board.telemetry[-1]["st"] == "ARMED")``
         polls the predicate with this handle every 20 ms and returns its first truthy value.
 
+        ``timeout`` is board time: the wait is over once ``timeout`` seconds have passed on the
+        wall clock *and* the board's own stream has shown ``timeout`` seconds of board time go by.
+        On a quiet machine the two are the same; on a loaded one a board starved of CPU runs
+        late, and a deadline on the wall clock alone would fail a test for the machine's sake.
+        A hard limit of ``max(3 * timeout, timeout + 30)`` wall seconds still ends every wait.
+
         The failure message says what was awaited, for how long, which window it searched
         (which events, between which board times) and shows the last events.
         """
         __tracebackhide__ = True  # pytest shows the test's line, not this method
-        deadline = time.monotonic() + timeout
+        deadline = _Deadline(self, timeout)
         if isinstance(what, str):
-            return self._wait_event(what, fields, deadline, timeout)
+            return self._wait_event(what, fields, deadline)
         if fields:
             raise TypeError("field filters only apply to an event name")
         up0 = self.uptime_ms()
@@ -450,15 +497,15 @@ class BoardHandle:
             value = what(self)
             if value:
                 return value
-            left = deadline - time.monotonic()
+            left = deadline.left()
             if left <= 0 or not self.reader_alive:
                 desc = getattr(what, "__name__", repr(what))
-                window = f"polled the predicate from board uptime ~{up0} ms to ~{self.uptime_ms()} ms"
+                window = f"polled the predicate from board uptime ~{up0} ms to ~{self.uptime_ms()} ms; {deadline}"
                 raise WaitTimeout(self._timeout_message(f"predicate {desc}", timeout, window))
             with self._cond:
                 self._cond.wait(min(0.02, left))
 
-    def _wait_event(self, name: str, fields: dict[str, Any], deadline: float, timeout: float) -> dict[str, Any]:
+    def _wait_event(self, name: str, fields: dict[str, Any], deadline: _Deadline) -> dict[str, Any]:
         __tracebackhide__ = True
         with self._cond:
             first = self._cursor
@@ -468,13 +515,13 @@ class BoardHandle:
                     if ev.get("ev") == name and all(ev.get(k) == v for k, v in fields.items()):
                         self._cursor = i + 1
                         return ev
-                left = deadline - time.monotonic()
+                left = deadline.left()
                 if left <= 0 or not self.reader_alive:
                     break
                 self._cond.wait(left)
-            window = self._event_window(first)
+            window = f"{self._event_window(first)}; {deadline}"
         want = name + "".join(f" {k}={v!r}" for k, v in fields.items())
-        raise WaitTimeout(self._timeout_message(f"event {want!r}", timeout, window))
+        raise WaitTimeout(self._timeout_message(f"event {want!r}", deadline.timeout, window))
 
     def _event_window(self, first: int) -> str:
         """Which events a failed event wait looked at, for its message (``_cond`` held)."""

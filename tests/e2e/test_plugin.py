@@ -98,6 +98,35 @@ class _LateHandle(BoardHandle):
         return endpoints
 
 
+def test_wait_for_timeouts_count_board_time_so_a_starved_board_is_not_a_failure() -> None:
+    """A board that gets no CPU for 2.5 s (SIGSTOP: the extreme of a loaded machine) and then
+    catches up still meets a 1 s ``wait_for``: the event is 500 ms of *board* time away."""
+    import signal
+    import threading
+
+    with BoardHandle(seed=9) as board:
+        board.wait_for("ready", timeout=30)
+        assert board.proc is not None
+        for _ in range(3):  # a machine so slow that 500 ms pass before the SIGSTOP: try again
+            board.send("H")
+            board.wait_for("jetson", link="active", timeout=10)
+            os.kill(board.proc.pid, signal.SIGSTOP)
+            time.sleep(0.1)
+            if not board.events_named("jetson") or board.events_named("jetson")[-1]["link"] == "active":
+                break
+            os.kill(board.proc.pid, signal.SIGCONT)
+        else:
+            raise AssertionError("could not stop the board within 500 ms of a heartbeat")
+        resume = threading.Timer(2.5, os.kill, (board.proc.pid, signal.SIGCONT))
+        resume.start()
+        try:
+            t0 = time.monotonic()
+            assert board.wait_for("jetson", link="lost", timeout=1.0) == {"ev": "jetson", "link": "lost"}
+            assert time.monotonic() - t0 >= 2.0  # it really waited out the stop, past the 1 s
+        finally:
+            resume.join()
+
+
 def test_a_handle_that_connects_late_still_sees_boot_and_ready() -> None:
     with _LateHandle(seed=8) as board:
         assert board.start_state["cal"] == 1  # really late: calibration was over at subscribe
