@@ -8,13 +8,14 @@ valid TOML and a bare "unknown key" in a 200-line file is no help.
 
 from __future__ import annotations
 
+import math
 import re
 import shlex
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from esp32emu._toml import tomllib
 from esp32emu.errors import EmuError
 from esp32emu.faults import validate_fault
 from esp32emu.scenario.conditions import Condition, parse_condition
@@ -132,21 +133,25 @@ class _Lines:
     def __init__(self, text: str) -> None:
         self.lines = text.splitlines()
         self.headers: list[tuple[int, str]] = []  # (1-based line, table name)
+        # table name -> index into headers of each occurrence: a lookup per step must not scan
+        # the whole file, or 20 000 steps take minutes to load
+        self._by_name: dict[str, list[int]] = {}
         for n, raw in enumerate(self.lines, 1):
             m = _HEADER.match(raw)
             if m and not raw.lstrip().startswith("#"):
-                self.headers.append((n, m.group(1).strip().strip("\"'")))
+                name = m.group(1).strip().strip("\"'")
+                self._by_name.setdefault(name, []).append(len(self.headers))
+                self.headers.append((n, name))
 
     def table(self, name: str, occurrence: int = 0) -> tuple[int, int]:
         """(header line, last line) of the ``occurrence``-th table called ``name``; (0, 0) if absent."""
-        seen = -1
-        for i, (n, tname) in enumerate(self.headers):
-            if tname == name:
-                seen += 1
-                if seen == occurrence:
-                    end = self.headers[i + 1][0] - 1 if i + 1 < len(self.headers) else len(self.lines)
-                    return n, end
-        return 0, 0
+        found = self._by_name.get(name, [])
+        if occurrence >= len(found):
+            return 0, 0
+        i = found[occurrence]
+        n = self.headers[i][0]
+        end = self.headers[i + 1][0] - 1 if i + 1 < len(self.headers) else len(self.lines)
+        return n, end
 
     def key(self, key: str, span: tuple[int, int]) -> int | None:
         """Line of ``key = ...`` inside a table span (or the top level when span is (0, 0))."""
@@ -163,6 +168,8 @@ class _Lines:
 def _num(value: Any, what: str, *, lo: float = 0.0) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ValueError(f"{what}: expected a number, got {value!r}")
+    if not math.isfinite(value):  # TOML has nan and inf; no step can wait for them
+        raise ValueError(f"{what}: expected a finite number, got {value!r}")
     if value < lo:
         raise ValueError(f"{what}: must be ≥ {lo:g}, got {value!r}")
     return float(value)
@@ -188,7 +195,7 @@ def load_scenario(path: str | Path) -> Scenario:
 def parse_scenario(text: str, *, path: str = "<scenario>") -> Scenario:
     """Validate scenario TOML text; ``path`` is used in messages and for relative ``cwd``."""
     try:
-        doc = tomllib.loads(text)
+        doc: dict[str, Any] = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         m = re.search(r"at line (\d+)", str(exc))
         raise ScenarioError(f"not valid TOML: {exc}", path=path, line=int(m.group(1)) if m else None) from None

@@ -17,7 +17,8 @@ pytestmark = pytest.mark.e2e
 
 def test_startup_prints_the_port_first_and_keeps_the_link(board: Daemon) -> None:
     assert os.readlink(board.link) == board.port
-    assert board.startup_s < 5.0  # generous: the target (≤ 300 ms) is measured in bench/
+    # only a sanity bound (a loaded CI machine starts Python slowly); the target, ≤ 300 ms, is bench/'s
+    assert board.startup_s < 20.0
     with open(board.link, "rb", buffering=0):
         pass
 
@@ -25,13 +26,14 @@ def test_startup_prints_the_port_first_and_keeps_the_link(board: Daemon) -> None
 def test_reopen_fifty_times_never_wedges_and_never_delivers_stale_lines(ready_board: Daemon) -> None:
     b = ready_board
     for i in range(50):
+        before = b.state()["t"]
         with b.open(timeout=0.3) as port:
             if i % 10 == 0:
                 port.write(b"H\n")
             line = wait_line(port, tel(), timeout=3.0, keepalive=b"")
-            now = b.state()["t"]
-            # the first whole line is fresh, not a queued one from before this open
-            assert now - line["t"] < 500, (i, line["t"], now)
+            # the first whole line is fresh, not one queued from before this open (board time,
+            # so a loaded machine's delays do not matter; 100 ms for a line in flight at the open)
+            assert line["t"] >= before - 100, (i, line["t"], before)
     assert b.proc.poll() is None
 
 
@@ -191,3 +193,53 @@ def test_sigterm_right_after_the_port_line_is_still_clean(tmp_path: Path) -> Non
         d = Daemon(tmp_path)
         assert d.stop() == 0
         assert not os.path.exists(d.control) and not os.path.lexists(d.link)
+
+
+def test_detached_daemon_lets_go_of_the_callers_stdio(tmp_path: Path) -> None:
+    """``bash -c 'PORT=$(esp32emu --pty | head -1)' 2>&1 | cat`` returns: the daemon holds no pipe.
+
+    ``cat`` ends only when every holder of its pipe closed it, so a detached daemon that kept
+    its inherited stderr kept the whole pipeline (and any CI step capturing it) waiting until
+    ``ctl shutdown``. The bound here is generous (loaded CI); the target, well under a second,
+    is what the issue's pipeline is timed at by hand.
+    """
+    import subprocess
+    import sys
+
+    control, link, log = tmp_path / "c.sock", tmp_path / "esp32", tmp_path / "daemon.log"
+    inner = (
+        f"PORT=$({sys.executable} -m esp32emu --pty --control {control} --link {link} --log {log} | head -1);"
+        ' echo "port=$PORT"'
+    )
+    try:
+        out = subprocess.run(
+            ["bash", "-c", f"bash -c '{inner}' 2>&1 | cat"], capture_output=True, text=True, timeout=30
+        )
+        assert out.returncode == 0 and "port=/dev/pts/" in out.stdout, out
+        assert f"control socket {control}" in out.stdout  # stderr before detaching reached the pipe
+        deadline = time.monotonic() + 10
+        while not (log.exists() and "detached" in log.read_text()):
+            assert time.monotonic() < deadline, "no 'detached' line in the --log file"
+            time.sleep(0.05)
+        pid = int(log.read_text().split("(pid ")[1].split(")")[0])
+        targets = [os.readlink(f"/proc/{pid}/fd/{n}") for n in (0, 1, 2)]
+        assert targets == [os.devnull, str(log), str(log)], targets
+    finally:
+        subprocess.run(
+            [sys.executable, "-m", "esp32emu", "ctl", "--control", str(control), "shutdown"],
+            capture_output=True, text=True, timeout=30,
+        )  # fmt: skip
+    deadline = time.monotonic() + 10
+    while os.path.exists(control):
+        assert time.monotonic() < deadline, "the detached daemon did not stop on shutdown"
+        time.sleep(0.05)
+
+
+def test_help_says_where_a_detached_daemons_messages_go() -> None:
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-m", "esp32emu", "--help"], capture_output=True, text=True, timeout=30)
+    text = " ".join(out.stdout.split())
+    assert "--log FILE" in text and "once detached, append the daemon's messages" in text
+    assert "stdin, stdout and stderr closed" in text
