@@ -15,15 +15,23 @@ That port object is the CH343 as the network client sees it:
   port never resets the board — as with a real CH343 and pyserial.
 
 Connection handling (one client, a newcomer replaces the old one) is :mod:`.tcp`'s.
+
+Hostile or broken clients: a SET-BAUDRATE outside the CH343's range
+(:data:`~esp32emu.uart.MIN_CLIENT_BAUD`..:data:`~esp32emu.uart.MAX_CLIENT_BAUD`) is refused —
+``PortManager`` answers with the rate kept — and a Telnet or RFC 2217 sequence that the state
+machine chokes on (a truncated subnegotiation, an unknown parity code, a stray ``IAC SE``)
+ends that client's connection with one line on stderr; the daemon and the board carry on.
 """
 
 from __future__ import annotations
 
+import sys
 from typing import Any
 
 from serial import rfc2217 as _rfc2217
 
 from esp32emu.transports.tcp import TcpTransport
+from esp32emu.uart import MAX_CLIENT_BAUD, MIN_CLIENT_BAUD
 
 __all__ = ["Rfc2217Transport", "VirtualPort"]
 
@@ -61,8 +69,8 @@ class VirtualPort:
 
     @baudrate.setter
     def baudrate(self, value: int) -> None:
-        if value <= 0:
-            raise ValueError(f"baud rate {value!r}")
+        if not MIN_CLIENT_BAUD <= value <= MAX_CLIENT_BAUD:  # PortManager keeps the old rate
+            raise ValueError(f"baud rate {value!r} outside {MIN_CLIENT_BAUD}..{MAX_CLIENT_BAUD}")
         self._baudrate = int(value)
         self._transport.baud_changed(self._baudrate)
 
@@ -135,7 +143,19 @@ class Rfc2217Transport(TcpTransport):
         manager = self.manager
         if manager is None:
             return
-        payload = b"".join(manager.filter(data))
+        chunks: list[bytes] = []
+        try:
+            for chunk in manager.filter(data):
+                chunks.append(chunk)
+        except Exception as exc:  # pyserial's state machine trusts its peer; we cannot
+            print(
+                f"esp32emu: rfc2217: closing the client connection after a bad Telnet/RFC 2217 sequence: {exc!r}",
+                file=sys.stderr,
+                flush=True,
+            )
+            self._drop_client()
+            return
+        payload = b"".join(chunks)
         if payload:
             self.received(payload)
 

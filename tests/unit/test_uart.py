@@ -42,3 +42,26 @@ def test_replay_is_deterministic() -> None:
     rng = random.Random(7)
     data = bytes(rng.randrange(256) for _ in range(500))
     assert resample(data, 115200, 38400) == resample(data, 115200, 38400)
+
+
+@given(st.binary(min_size=1, max_size=300), st.sampled_from([50, 300, 4_000_000, 6_000_000, 4294967295]))
+@settings(max_examples=60, deadline=None)
+def test_a_receiver_decodes_at_most_one_byte_per_falling_edge_whatever_the_rates(data: bytes, baud: int) -> None:
+    # at most 5 falling edges per 8N1 frame: the work per byte is bounded independently of the ratio
+    assert len(resample(data, 115200, baud)) <= 5 * len(data)
+    assert len(resample(data, baud, 115200)) <= 5 * len(data)
+
+
+def test_a_four_gigabaud_receiver_costs_no_more_per_byte_than_a_9600_one() -> None:
+    import time
+
+    line = LINE * 20
+    t0 = time.perf_counter()
+    for _ in range(5):
+        resample(line, 115200, 9600)
+    ref = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    for _ in range(5):
+        resample(line, 115200, 4294967295)
+    extreme = time.perf_counter() - t0
+    assert extreme < 50 * ref + 0.05, (extreme, ref)  # it was ~10^4 times the reference

@@ -1,0 +1,131 @@
+"""Hostile RFC 2217 / Telnet clients: one bad sequence ends that connection, never the daemon.
+
+pyserial's ``PortManager`` trusts its peer: a stray ``IAC SE``, a truncated SET-BAUDRATE, an
+unknown parity or stop-bit code raise inside it. Each such packet must close only the client
+that sent it (with a line on stderr), and the board keeps serving the next client. A client
+asking for an absurd baud is refused (the reply carries the rate kept) instead of making the
+board model a 4-gigabaud receiver.
+"""
+
+from __future__ import annotations
+
+import socket
+import struct
+import time
+from pathlib import Path
+
+import pytest
+import serial
+
+from tests.e2e.daemon import Daemon
+
+pytestmark = [pytest.mark.e2e, pytest.mark.filterwarnings("ignore::DeprecationWarning:serial.rfc2217")]
+
+BAD_PACKETS = {
+    "stray IAC SE": bytes.fromhex("fff0"),
+    "short SET-BAUDRATE": bytes.fromhex("fffa2c010001fff0"),
+    "parity code 9": bytes.fromhex("fffa2c0309fff0"),
+    "stop-bit code 9": bytes.fromhex("fffa2c0409fff0"),
+    "empty SET-DATASIZE": bytes.fromhex("fffa2c02fff0"),
+}
+
+
+def _rfc2217_daemon(tmp_path: Path) -> tuple[Daemon, str, int]:
+    d = Daemon(tmp_path, "--rfc2217", "0")
+    assert d.proc.stdout is not None
+    url = d.proc.stdout.readline().strip()
+    host, port = url.removeprefix("rfc2217://").rsplit(":", 1)
+    return d, host, int(port)
+
+
+def _closed_by_peer(sock: socket.socket, timeout: float = 5.0) -> bool:
+    sock.settimeout(0.2)
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        try:
+            if sock.recv(65536) == b"":
+                return True
+        except TimeoutError:
+            continue
+        except ConnectionResetError:
+            return True
+    return False
+
+
+def _ping_s(d: Daemon) -> float:
+    t0 = time.monotonic()
+    assert d.request("ping")["pong"] is True
+    return time.monotonic() - t0
+
+
+def test_each_bad_telnet_sequence_closes_only_that_connection(tmp_path: Path) -> None:
+    d, host, port = _rfc2217_daemon(tmp_path)
+    try:
+        for name, packet in BAD_PACKETS.items():
+            with socket.create_connection((host, port), timeout=5) as sock:
+                sock.sendall(packet)
+                assert _closed_by_peer(sock), f"{name}: connection not closed"
+            assert d.proc.poll() is None, f"{name}: the daemon died"
+            assert _ping_s(d) < 5.0
+        # a good client still gets the port afterwards
+        with serial.serial_for_url(f"rfc2217://{host}:{port}", baudrate=115200, timeout=0.3) as port_:
+            port_.reset_input_buffer()
+            got = b""
+            deadline = time.monotonic() + 5
+            while b'"st"' not in got and time.monotonic() < deadline:
+                got += port_.read(4096)
+            assert b'"st"' in got
+    finally:
+        assert d.stop() == 0
+
+
+def test_a_bad_sequence_writes_one_stderr_line_and_no_traceback(tmp_path: Path) -> None:
+    d, host, port = _rfc2217_daemon(tmp_path)
+    with socket.create_connection((host, port), timeout=5) as sock:
+        sock.sendall(BAD_PACKETS["parity code 9"])
+        assert _closed_by_peer(sock)
+    d.proc.terminate()
+    _, err = d.proc.communicate(timeout=10)
+    assert d.proc.returncode == 0
+    assert "Traceback" not in err
+    assert sum("rfc2217: closing the client connection" in line for line in err.splitlines()) == 1, err
+
+
+def test_an_absurd_baud_is_refused_and_the_loop_stays_responsive(tmp_path: Path) -> None:
+    d, host, port = _rfc2217_daemon(tmp_path)
+    try:
+        with socket.create_connection((host, port), timeout=5) as sock:
+            sock.sendall(b"\xff\xfa\x2c\x01" + struct.pack("!I", 4294967295).replace(b"\xff", b"\xff\xff") + b"\xff\xf0")
+            sock.settimeout(0.2)
+            got = b""
+            reply = b"\xff\xfa\x2c\x65" + struct.pack("!I", 115200)  # SERVER-SET-BAUDRATE, rate kept
+            deadline = time.monotonic() + 5
+            while reply not in got and time.monotonic() < deadline:
+                try:
+                    got += sock.recv(65536)
+                except TimeoutError:
+                    pass
+            assert reply in got, got[:200]
+            assert d.state()["serial"]["client_baud"] in (None, 115200)
+            assert _ping_s(d) < 2.0
+        t0 = time.monotonic()
+        d.proc.terminate()
+        assert d.proc.wait(timeout=10) == 0
+        assert time.monotonic() - t0 < 5.0
+    finally:
+        d.stop()
+
+
+@pytest.mark.parametrize("baud", [4_000_000])
+def test_a_fast_rfc2217_client_does_not_starve_the_loop(baud: int, tmp_path: Path) -> None:
+    d, host, port = _rfc2217_daemon(tmp_path)
+    try:
+        with serial.serial_for_url(f"rfc2217://{host}:{port}", baudrate=baud, timeout=0.05) as client:
+            assert d.state()["serial"]["client_baud"] == baud
+            worst = 0.0
+            for _ in range(10):
+                client.read(65536)
+                worst = max(worst, _ping_s(d))
+            assert worst < 1.0, worst  # a 4 Mbaud client once made this time out at 10 s
+    finally:
+        assert d.stop() == 0
