@@ -18,11 +18,15 @@ from typing import Any
 from esp32emu import config as cfg
 from esp32emu.errors import ProfileError
 from esp32emu.firmware.dialect import validate_dialect_table
+from esp32emu.tomlfile import TomlFileError, decode_text, parse_text
 
 __all__ = ["Profile", "PROFILE_DIR", "SCHEMA_VERSION", "available_profiles", "load_profile"]
 
 #: Version of the profile format this code reads.
 SCHEMA_VERSION = 1
+
+#: Longest ``extends`` chain a profile may have (a chain longer than this is surely a mistake).
+MAX_EXTENDS = 32
 
 #: Where the shipped profiles live.
 PROFILE_DIR = Path(__file__).resolve().parent / "profiles"
@@ -97,12 +101,14 @@ def _resolve_path(name_or_path: str, relative_to: Path | None) -> Path:
 
 def _read(path: Path) -> dict[str, Any]:
     try:
-        with path.open("rb") as fh:
-            return tomllib.load(fh)
+        return parse_text(decode_text(path.read_bytes()))
     except tomllib.TOMLDecodeError as exc:
-        raise ProfileError(f"{path}: not valid TOML: {exc}", value=str(path)) from exc
+        raise ProfileError(f"{path}: not valid TOML: {exc}", value=str(path)) from None
+    except TomlFileError as exc:
+        where = f"{path}:{exc.line}" if exc.line else str(path)
+        raise ProfileError(f"{where}: {exc}", key=exc.key, value=str(path)) from None
     except OSError as exc:
-        raise ProfileError(f"{path}: cannot read: {exc.strerror}", value=str(path)) from exc
+        raise ProfileError(f"{path}: cannot read: {exc.strerror}", value=str(path)) from None
 
 
 def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
@@ -115,24 +121,39 @@ def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-def _load_raw(path: Path, chain: tuple[Path, ...]) -> dict[str, Any]:
-    if path.resolve() in chain:
-        cycle = " -> ".join(str(p.name) for p in (*chain, path))
-        raise ProfileError(f"profile extends itself: {cycle}", key="extends", value=str(path))
-    raw = _read(path)
-    parent = raw.get("extends")
-    if parent is None:
-        return raw
-    if not isinstance(parent, str):
-        raise ProfileError(
-            f"{path}: key 'extends' = {parent!r}: expected a profile name or path (string)",
-            key="extends",
-            value=parent,
-        )
-    base = _load_raw(_resolve_path(parent, path), (*chain, path.resolve()))
-    base.pop("name", None)
-    base.pop("description", None)
-    return _merge(base, {k: v for k, v in raw.items() if k != "extends"})
+def _load_raw(path: Path) -> dict[str, Any]:
+    """Read ``path`` and the chain it ``extends`` (iteratively, at most MAX_EXTENDS deep), merged."""
+    layers: list[dict[str, Any]] = []
+    chain: list[Path] = []
+    while True:
+        if path.resolve() in chain:
+            cycle = " -> ".join(str(p.name) for p in (*chain, path))
+            raise ProfileError(f"profile extends itself: {cycle}", key="extends", value=str(path))
+        if len(chain) > MAX_EXTENDS:
+            raise ProfileError(
+                f"{chain[0]}: key 'extends': chain of more than {MAX_EXTENDS} profiles (gave up at {path})",
+                key="extends",
+                value=str(path),
+            )
+        raw = _read(path)
+        layers.append(raw)
+        chain.append(path.resolve())
+        parent = raw.get("extends")
+        if parent is None:
+            break
+        if not isinstance(parent, str):
+            raise ProfileError(
+                f"{path}: key 'extends' = {parent!r}: expected a profile name or path (string)",
+                key="extends",
+                value=parent,
+            )
+        path = _resolve_path(parent, path)
+    merged = layers.pop()
+    while layers:
+        merged.pop("name", None)
+        merged.pop("description", None)
+        merged = _merge(merged, {k: v for k, v in layers.pop().items() if k != "extends"})
+    return merged
 
 
 def _type_name(tp: Any) -> str:
@@ -259,5 +280,5 @@ EXTRA_SECTIONS: dict[str, typing.Callable[[Any], Any]] = {
 def load_profile(name_or_path: str = "esp32s3-balance") -> Profile:
     """Load, merge (``extends``) and validate a profile by shipped name or file path."""
     path = _resolve_path(name_or_path, None)
-    raw = _load_raw(path, ())
+    raw = _load_raw(path)
     return profile_from_dict(raw, source=str(path))

@@ -23,7 +23,9 @@ DRIVE = "C"                          # "DRIVE 250,-40" (or "DRIVE,250,-40") mean
 Templates are data, never code: they are checked at profile load with
 ``string.Formatter().parse`` (only plain field names from the line kind's catalogue, no
 attribute or index access, no nested fields; the format spec is tried on a sample value), and
-formatted with ``str.format_map`` on a plain dict. An unknown field or event raises a
+formatted with ``str.format_map`` on a plain dict. Field widths and precisions are bounded
+(:data:`MAX_FIELD_WIDTH`, :data:`MAX_PRECISION`) and so is a template's length, so a typo like
+``{t:>100000000}`` cannot make every line hundreds of megabytes. An unknown field or event raises a
 :class:`~esp32emu.errors.ProfileError` naming it. A reading the firmware has not got (a
 non-finite pitch is ``None`` in telemetry) formats as ``nan``.
 """
@@ -87,6 +89,12 @@ _KEYS = ("eol", "unlisted", "telemetry", "events", "commands")
 _EOLS = ("\n", "\r\n")
 _UNLISTED = ("drop", "json")
 _ARG_SEPARATORS = b" ,:=\t"
+#: Widest field a template may pad to, most digits it may print after the point, longest template.
+MAX_FIELD_WIDTH = 256
+MAX_PRECISION = 32
+MAX_TEMPLATE_CHARS = 1024
+#: The format-spec mini-language: [[fill]align][sign][z][#][0][width][grouping][.precision][type].
+_SPEC_RE = re.compile(r"(?:.?[<>=^])?[-+ ]?z?#?0?(?P<width>\d*)[,_]?(?:\.(?P<precision>\d*))?[a-zA-Z%]?", re.DOTALL)
 
 
 class Dialect(Protocol):
@@ -159,6 +167,10 @@ def _check_template(text: Any, allowed: tuple[str, ...], sample: dict[str, Any],
         raise ProfileError(f"{key} = {text!r}: expected a template string", key=key, value=text)
     if "\n" in text or "\r" in text:
         raise ProfileError(f"{key} = {text!r}: a template is one line (no \\n or \\r)", key=key, value=text)
+    if len(text) > MAX_TEMPLATE_CHARS:
+        raise ProfileError(
+            f"{key}: template of {len(text)} characters, allowed at most {MAX_TEMPLATE_CHARS}", key=key, value=text[:80]
+        )
     try:
         parts = list(string.Formatter().parse(text))
     except ValueError as exc:
@@ -179,6 +191,8 @@ def _check_template(text: Any, allowed: tuple[str, ...], sample: dict[str, Any],
             raise ProfileError(f"{key}: field {{{name}}}: conversion !{conversion} not allowed", key=key, value=name)
         if spec and ("{" in spec or "}" in spec):
             raise ProfileError(f"{key}: field {{{name}}}: nested fields in a format spec", key=key, value=name)
+        if spec:
+            _check_spec_size(key, name, spec)
         names.append(name)
     try:
         text.format_map(_Values(sample))
@@ -187,6 +201,21 @@ def _check_template(text: Any, allowed: tuple[str, ...], sample: dict[str, Any],
             f"{key} = {text!r}: format spec does not fit the field: {exc}", key=key, value=text
         ) from None
     return tuple(names)
+
+
+def _check_spec_size(key: str, name: str, spec: str) -> None:
+    """Refuse a width or precision that would make each line huge (checked before any formatting)."""
+    m = _SPEC_RE.fullmatch(spec)
+    if m is None:  # not a valid spec (the trial format below says why); still never try a huge one
+        if re.search(r"\d{4,}", spec):
+            raise ProfileError(f"{key}: field {{{name}:{spec}}}: number too large in format spec", key=key, value=spec)
+        return
+    for part, limit in (("width", MAX_FIELD_WIDTH), ("precision", MAX_PRECISION)):
+        digits = m.group(part)
+        if digits and (len(digits) > 6 or int(digits) > limit):
+            raise ProfileError(
+                f"{key}: field {{{name}:{spec}}}: {part} {digits}: allowed 0 to {limit}", key=key, value=spec
+            )
 
 
 def _check_commands(table: Any) -> dict[str, str]:

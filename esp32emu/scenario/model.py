@@ -18,6 +18,7 @@ from typing import Any
 from esp32emu.errors import EmuError
 from esp32emu.faults import validate_fault
 from esp32emu.scenario.conditions import Condition, parse_condition
+from esp32emu.tomlfile import TomlFileError, decode_text, parse_text
 
 __all__ = ["ACTIONS", "Client", "Scenario", "ScenarioError", "Step", "load_scenario", "parse_scenario"]
 
@@ -179,16 +180,20 @@ def load_scenario(path: str | Path) -> Scenario:
     """Read and validate a scenario file (raises ScenarioError naming line and key)."""
     p = Path(path)
     try:
-        text = p.read_text(encoding="utf-8")
+        text = decode_text(p.read_bytes())
     except OSError as exc:
         raise ScenarioError(f"cannot read scenario: {exc.strerror or exc}", path=str(path)) from None
+    except TomlFileError as exc:
+        raise ScenarioError(str(exc), path=str(path), line=exc.line) from None
     return parse_scenario(text, path=str(path))
 
 
 def parse_scenario(text: str, *, path: str = "<scenario>") -> Scenario:
     """Validate scenario TOML text; ``path`` is used in messages and for relative ``cwd``."""
     try:
-        doc = tomllib.loads(text)
+        doc = parse_text(text)
+    except TomlFileError as exc:
+        raise ScenarioError(str(exc), path=path, line=exc.line, key=exc.key) from None
     except tomllib.TOMLDecodeError as exc:
         m = re.search(r"at line (\d+)", str(exc))
         raise ScenarioError(f"not valid TOML: {exc}", path=path, line=int(m.group(1)) if m else None) from None
