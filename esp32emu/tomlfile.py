@@ -54,9 +54,7 @@ def parse_text(text: str) -> dict[str, Any]:
         ) from None
     too_deep = _first_too_deep(doc)
     if too_deep is not None:
-        raise TomlFileError(
-            f"key {too_deep}: nested more than {MAX_NESTING} levels of tables and arrays", key=too_deep
-        )
+        raise TomlFileError(f"key {too_deep}: nested more than {MAX_NESTING} levels of tables and arrays", key=too_deep)
     return doc
 
 

@@ -12,7 +12,7 @@ from typing import Any
 
 from esp32emu.emulator import Emulator
 from esp32emu.errors import ControlError, EmuError
-from esp32emu.faults import describe_faults
+from esp32emu.faults import describe_faults, validate_fault
 
 __all__ = ["COMMANDS", "handle_request", "parse_request", "STREAMS"]
 
@@ -31,6 +31,8 @@ def parse_request(line: bytes) -> dict[str, Any]:
         req = json.loads(line)
     except (ValueError, UnicodeDecodeError) as exc:
         raise ControlError(f"not a JSON object: {exc}") from None
+    except RecursionError:
+        raise ControlError("not a JSON object: nested too deeply") from None
     if not isinstance(req, dict) or not isinstance(req.get("cmd"), str):
         raise ControlError('a request is a JSON object with a "cmd" string')
     if req["cmd"] not in COMMANDS:
@@ -45,6 +47,13 @@ def _number(req: dict[str, Any], key: str) -> float:
     return float(value)
 
 
+def _name(req: dict[str, Any]) -> str:
+    value = req.get("name")
+    if not isinstance(value, str):
+        raise ControlError(f"{req['cmd']}: 'name' must be a fault name (string), got {value!r}")
+    return value
+
+
 def _channels(raw: Any) -> dict[int, int]:
     if raw is None:
         return {}
@@ -53,7 +62,7 @@ def _channels(raw: Any) -> dict[int, int]:
     out: dict[int, int] = {}
     for key, value in raw.items():
         name = str(key).lower().removeprefix("ch")
-        if not name.isdigit():
+        if not (name.isascii() and name.isdigit() and len(name) <= 4):
             raise ControlError(f"rc: channel {key!r}: expected a channel number like 5 or ch5")
         if isinstance(value, bool) or not isinstance(value, int):
             raise ControlError(f"rc: ch{name}={value!r}: expected whole microseconds")
@@ -77,10 +86,12 @@ def handle_request(emu: Emulator, req: dict[str, Any]) -> dict[str, Any]:
             params = req.get("params") or {}
             if not isinstance(params, dict):
                 raise ControlError("fault: 'params' must be an object")
-            full = emu.set_fault(str(req.get("name")), **params)
-            return {"ok": True, "fault": req.get("name"), "params": full}
+            name = _name(req)
+            validate_fault(name, params)  # before the call: a parameter called "name" is refused, not a clash
+            full = emu.set_fault(name, **params)
+            return {"ok": True, "fault": name, "params": full}
         if cmd == "clear":
-            was = emu.clear_fault(str(req.get("name")))
+            was = emu.clear_fault(_name(req))
             return {"ok": True, "fault": req.get("name"), "was_active": was}
         if cmd == "rc":
             up = req.get("up")

@@ -12,6 +12,11 @@ keep a misbehaving client from costing the board its period:
   does not read the replies is no longer read from once its queue is full.
 - **Bounded work per wake-up.** At most :data:`REQUESTS_PER_WAKE` requests are handled per
   client per loop iteration; the rest wait for the next iteration, after the board has run.
+  Received bytes are split into lines once, as they arrive, so a deep pipeline costs the same
+  per request as a single one; a client with :data:`PENDING_LIMIT` bytes of requests waiting
+  is not read from until most are answered.
+- **One reply per request.** A line longer than :data:`MAX_REQUEST` bytes gets exactly one
+  ``request too long`` reply; the rest of it is discarded up to its newline, never parsed.
 - **Nothing escapes.** A request that trips an unexpected exception gets an error reply; a
   client that vanishes (mid-request, mid-reply) is dropped and forgotten; running out of file
   descriptors pauses accepting instead of spinning on a readable listening socket.
@@ -34,13 +39,16 @@ from esp32emu.emulator import Emission, Emulator
 from esp32emu.errors import ControlError
 from esp32emu.runtime import Loop
 
-__all__ = ["QUEUE_LIMIT", "REQUESTS_PER_WAKE", "ControlServer"]
+__all__ = ["MAX_REQUEST", "PENDING_LIMIT", "QUEUE_LIMIT", "REQUESTS_PER_WAKE", "ControlServer"]
 
 #: Stream messages kept per client before the oldest are dropped (~20 s of every stream).
 QUEUE_LIMIT = 4096
 #: Requests handled per client per loop iteration.
 REQUESTS_PER_WAKE = 32
-_MAX_REQUEST = 1 << 20
+#: Bytes of received, not yet answered requests per client before it is no longer read from.
+PENDING_LIMIT = 8 << 20
+#: Longest request line; a longer one is answered once with "request too long" and skipped.
+MAX_REQUEST = 1 << 20
 _ACCEPT_PAUSE_S = 0.1
 
 
@@ -50,7 +58,10 @@ class _Client:
     def __init__(self, sock: socket.socket) -> None:
         self.sock = sock
         self.fd = sock.fileno()
-        self.inbuf = bytearray()
+        self.inbuf = bytearray()  # the start of a request whose newline has not arrived yet
+        self.lines: collections.deque[bytes] = collections.deque()  # complete requests, in order
+        self.skipping = False  # inside a too-long request: discard up to its newline
+        self.pending_bytes = 0  # total length of ``lines``
         self.out: collections.deque[bytes] = collections.deque()
         self.partial = b""
         self.streams: set[str] = set()
@@ -59,6 +70,7 @@ class _Client:
         self.reading = True
         self.closing = False  # peer half-closed: flush what is queued, then close
         self.scheduled = False  # leftover requests will be handled next iteration
+        self.handling = False  # _handle_lines is on the stack (a reply's flush must not recurse into it)
 
     @property
     def pending(self) -> bool:
@@ -163,11 +175,39 @@ class ControlServer:
         if not data:
             self._peer_closed(client)
             return
-        client.inbuf += data
-        if len(client.inbuf) > _MAX_REQUEST and b"\n" not in client.inbuf:
-            self._send(client, {"ok": False, "error": "request too long"}, force=True)
-            client.inbuf.clear()
+        self._split(client, data)
         self._handle_lines(client)
+
+    def _split(self, client: _Client, data: bytes) -> None:
+        """Append received bytes: complete lines to ``client.lines``, the unfinished tail to ``inbuf``."""
+        start = 0
+        if client.skipping:
+            nl = data.find(b"\n")
+            if nl < 0:
+                return
+            client.skipping = False
+            start = nl + 1
+        while True:
+            nl = data.find(b"\n", start)
+            if nl < 0:
+                break
+            if client.inbuf:
+                client.inbuf += data[start:nl]
+                line = bytes(client.inbuf)
+                client.inbuf.clear()
+            else:
+                line = data[start:nl]
+            client.lines.append(line)  # a too-long one is answered as such in _handle_lines
+            client.pending_bytes += len(line)
+            start = nl + 1
+        client.inbuf += data[start:]
+        if len(client.inbuf) > MAX_REQUEST:
+            client.inbuf.clear()
+            client.skipping = True
+            client.lines.append(_TOO_LONG)  # answered "request too long", in order
+            client.pending_bytes += len(_TOO_LONG)
+        if client.pending_bytes >= PENDING_LIMIT:
+            self._set_reading(client, False)  # resumed once the backlog is answered
 
     def _peer_closed(self, client: _Client) -> None:
         """EOF: answer what was already asked, then forget the client."""
@@ -176,23 +216,42 @@ class ControlServer:
         self._handle_lines(client)
 
     def _handle_lines(self, client: _Client) -> None:
+        if client.handling:
+            return
+        client.handling = True
+        try:
+            self._handle_some_lines(client)
+        finally:
+            client.handling = False
+
+    def _handle_some_lines(self, client: _Client) -> None:
         handled = 0
-        while b"\n" in client.inbuf and self.clients.get(client.fd) is client:
+        lines = client.lines
+        while lines and self.clients.get(client.fd) is client:
             if handled >= REQUESTS_PER_WAKE:
                 if not client.scheduled:
                     client.scheduled = True
                     self.loop.call_later(0.0, lambda: self._continue(client))
                 return
-            line, _, rest = bytes(client.inbuf).partition(b"\n")
-            client.inbuf = bytearray(rest)
-            if line.strip():
+            line = lines.popleft()
+            client.pending_bytes -= len(line)
+            if line is _TOO_LONG or len(line) > MAX_REQUEST:
+                self.stats["requests"] += 1
+                self._send(client, {"ok": False, "error": f"request too long (limit {MAX_REQUEST} bytes)"}, force=True)
+                handled += 1
+            elif line.strip():
                 self._request(client, line)
                 handled += 1
             if not client.closing and len(client.out) >= QUEUE_LIMIT:
                 self._set_reading(client, False)  # resumed by _flush once the replies drain
                 return
-        if client.closing and not client.pending and self.clients.get(client.fd) is client:
-            self._drop(client.fd)
+        if self.clients.get(client.fd) is not client:
+            return
+        if client.closing:
+            if not client.pending:
+                self._drop(client.fd)
+        elif not client.reading and len(client.out) < QUEUE_LIMIT // 2 and client.pending_bytes < PENDING_LIMIT // 2:
+            self._set_reading(client, True)  # the request backlog that paused reading is answered
 
     def _continue(self, client: _Client) -> None:
         client.scheduled = False
@@ -282,8 +341,7 @@ class ControlServer:
             if not pending and not client.scheduled:
                 self._drop(fd)
         elif not client.reading and len(client.out) < QUEUE_LIMIT // 2:
-            self._set_reading(client, True)
-            self._handle_lines(client)
+            self._handle_lines(client)  # answers the backlog, resumes reading once it is small
 
     def _broadcast(self, stream: str, msg: dict[str, Any]) -> None:
         plain: bytes | None = None
@@ -317,6 +375,10 @@ class ControlServer:
             "serial",
             {"type": "serial", "t": self.emu.board_ms, "dir": direction, "data": data.decode("latin-1")},
         )
+
+
+#: Stands in ``client.lines`` for a request that was too long to keep.
+_TOO_LONG = b"\x00too long\x00"
 
 
 def _encode(msg: dict[str, Any]) -> bytes:

@@ -95,7 +95,9 @@ def test_an_absurd_baud_is_refused_and_the_loop_stays_responsive(tmp_path: Path)
     d, host, port = _rfc2217_daemon(tmp_path)
     try:
         with socket.create_connection((host, port), timeout=5) as sock:
-            sock.sendall(b"\xff\xfa\x2c\x01" + struct.pack("!I", 4294967295).replace(b"\xff", b"\xff\xff") + b"\xff\xf0")
+            sock.sendall(
+                b"\xff\xfa\x2c\x01" + struct.pack("!I", 4294967295).replace(b"\xff", b"\xff\xff") + b"\xff\xf0"
+            )
             sock.settimeout(0.2)
             got = b""
             reply = b"\xff\xfa\x2c\x65" + struct.pack("!I", 115200)  # SERVER-SET-BAUDRATE, rate kept

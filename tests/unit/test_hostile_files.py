@@ -87,7 +87,9 @@ def test_huge_template_widths_and_precisions_are_refused_at_validation(template:
 
 def test_a_huge_width_in_a_profile_file_is_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     p = tmp_path / "wide.toml"
-    p.write_text('extends = "esp32s3-balance"\n[telemetry]\ndialect = "template"\n[dialect]\ntelemetry = "{t:>100000000}"\n')
+    p.write_text(
+        'extends = "esp32s3-balance"\n[telemetry]\ndialect = "template"\n[dialect]\ntelemetry = "{t:>100000000}"\n'
+    )
     rc, err = _run(capsys, "profile", "show", str(p))
     assert rc == 2 and "dialect.telemetry" in err and "width" in err
 
