@@ -13,9 +13,7 @@ from typing import Any
 
 import pytest
 
-from esp32emu.control import server as _server
-
-MAX_REQUEST = getattr(_server, "MAX_REQUEST", 1 << 20)
+from esp32emu.control.server import MAX_REQUEST
 from tests.e2e.daemon import Daemon
 
 pytestmark = pytest.mark.e2e

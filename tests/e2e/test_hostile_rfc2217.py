@@ -9,6 +9,7 @@ board model a 4-gigabaud receiver.
 
 from __future__ import annotations
 
+import contextlib
 import socket
 import struct
 import time
@@ -103,10 +104,8 @@ def test_an_absurd_baud_is_refused_and_the_loop_stays_responsive(tmp_path: Path)
             reply = b"\xff\xfa\x2c\x65" + struct.pack("!I", 115200)  # SERVER-SET-BAUDRATE, rate kept
             deadline = time.monotonic() + 5
             while reply not in got and time.monotonic() < deadline:
-                try:
+                with contextlib.suppress(TimeoutError):
                     got += sock.recv(65536)
-                except TimeoutError:
-                    pass
             assert reply in got, got[:200]
             assert d.state()["serial"]["client_baud"] in (None, 115200)
             assert _ping_s(d) < 2.0
