@@ -37,6 +37,7 @@ from typing import Any
 from esp32emu.control.protocol import STREAMS, handle_request, parse_request
 from esp32emu.emulator import Emission, Emulator
 from esp32emu.errors import ControlError
+from esp32emu.owned_paths import OwnedSocket, claim_socket_path
 from esp32emu.runtime import Loop
 
 __all__ = ["MAX_REQUEST", "PENDING_LIMIT", "QUEUE_LIMIT", "REQUESTS_PER_WAKE", "ControlServer"]
@@ -88,17 +89,22 @@ class ControlServer:
         self.sock: socket.socket | None = None
         self._serial_tap_on = False
         self._accepting = False
+        self._owned: OwnedSocket | None = None
         self.stats = {"accepted": 0, "requests": 0, "dropped_clients": 0, "internal_errors": 0}
 
     # ------------------------------------------------------------------ lifecycle
     def start(self) -> None:
-        _claim_path(self.path)
+        claim_socket_path(self.path)
         sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
         old = os.umask(0o177)
         try:
             sock.bind(self.path)
+        except OSError:
+            sock.close()
+            raise
         finally:
             os.umask(old)
+        self._owned = OwnedSocket(self.path)
         os.chmod(self.path, stat.S_IRUSR | stat.S_IWUSR)
         sock.listen(socket.SOMAXCONN)
         sock.setblocking(False)
@@ -117,8 +123,9 @@ class ControlServer:
             self.loop.remove_reader(self.sock.fileno())
             self.sock.close()
             self.sock = None
-            with contextlib.suppress(FileNotFoundError):
-                os.unlink(self.path)
+            if self._owned is not None:
+                with contextlib.suppress(OSError):
+                    self._owned.remove()  # only the socket we bound, never what replaced it
 
     # ------------------------------------------------------------------ clients
     def _resume_accept(self) -> None:
@@ -383,21 +390,3 @@ _TOO_LONG = b"\x00too long\x00"
 
 def _encode(msg: dict[str, Any]) -> bytes:
     return json.dumps(msg, separators=(",", ":"), default=str).encode() + b"\n"
-
-
-def _claim_path(path: str) -> None:
-    """Remove a stale socket file; refuse if a live daemon answers there."""
-    if not os.path.exists(path):
-        parent = os.path.dirname(path) or "."
-        os.makedirs(parent, exist_ok=True)
-        return
-    probe = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
-    try:
-        probe.settimeout(0.5)
-        probe.connect(path)
-    except OSError:
-        os.unlink(path)
-        return
-    finally:
-        probe.close()
-    raise ControlError(f"control socket {path} is in use by a running esp32emu (pass --control PATH)")

@@ -26,10 +26,12 @@ import contextlib
 import errno
 import os
 import select
+import sys
 import termios
 import tty
 from typing import Any
 
+from esp32emu.owned_paths import OwnedSymlink, PathInUseError
 from esp32emu.transports.base import Transport
 
 __all__ = ["RECONNECT_POLL_S", "PtyTransport", "baud_from_termios"]
@@ -62,15 +64,6 @@ def _set_raw(fd: int, baud: int) -> None:
     termios.tcsetattr(fd, termios.TCSANOW, attrs)
 
 
-def replace_symlink(target: str, link: str) -> None:
-    """Point ``link`` at ``target`` atomically (a client never sees it missing)."""
-    tmp = f"{link}.tmp{os.getpid()}"
-    with contextlib.suppress(FileNotFoundError):
-        os.unlink(tmp)
-    os.symlink(target, tmp)
-    os.replace(tmp, link)
-
-
 class PtyTransport(Transport):
     """Serve the port on a pty pair; optionally maintain a symlink to the slave.
 
@@ -84,6 +77,9 @@ class PtyTransport(Transport):
     def __init__(self, line: Any, loop: Any, **options: Any) -> None:
         super().__init__(line, loop, **options)
         self.link_path: str | None = options.get("link")
+        #: The --link symlink: only ever re-pointed or removed while it still points at our pty.
+        self._link = OwnedSymlink(self.link_path) if self.link_path else None
+        self._started = False
         self.on_path = options.get("on_path")
         self.master: int | None = None
         self.path = ""
@@ -112,8 +108,17 @@ class PtyTransport(Transport):
         self.master = master
         self._poller = select.poll()
         self._poller.register(master, select.POLLIN)
-        if self.link_path:
-            replace_symlink(self.path, self.link_path)
+        if self._link is not None:
+            try:
+                self._link.point_at(self.path)
+            except PathInUseError as exc:
+                if not self._started:
+                    os.close(master)
+                    self.master = None
+                    raise
+                # someone put their own file there while the port was away: serve without the link
+                print(f"esp32emu: {exc}; the port is {self.path}", file=sys.stderr, flush=True)
+        self._started = True
         if self.on_path is not None:
             self.on_path(self.path)
         self._watch_for_client()
@@ -136,12 +141,9 @@ class PtyTransport(Transport):
         with contextlib.suppress(ValueError):
             self.line.reset_handlers.remove(self._board_reset)
         self._close_pair()
-        if self.link_path:
-            try:
-                if os.path.islink(self.link_path):
-                    os.unlink(self.link_path)
-            except OSError:
-                pass
+        if self._link is not None:
+            with contextlib.suppress(OSError):
+                self._link.remove()
 
     # ------------------------------------------------------------------ clients
     def _watch_for_client(self) -> None:
@@ -252,9 +254,9 @@ class PtyTransport(Transport):
     def hangup(self, ms: float) -> None:
         """The cable is pulled: the device node goes away, comes back after ``ms``."""
         self._close_pair()
-        if self.link_path:
+        if self._link is not None:
             with contextlib.suppress(OSError):
-                os.unlink(self.link_path)
+                self._link.remove()
         self._away = True
         gen = self._generation
         self.loop.call_later(ms / 1000.0, lambda: self._come_back(gen))

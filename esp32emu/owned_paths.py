@@ -1,0 +1,190 @@
+"""Paths esp32emu creates for its users (the ``--link`` symlink, the ``--control`` socket).
+
+The rule: esp32emu replaces or removes only what it made. Anything else already at a path a
+user named — a regular file, a directory, someone's symlink, a socket with a live server
+behind it — is a :class:`PathInUseError` (the daemon exits 2) and is left untouched.
+
+- **A symlink** is made by :class:`OwnedSymlink`, which remembers the target it set: it
+  re-points or removes the link only while the link still points there, so a link another
+  daemon took over (or a user replaced) survives this one's exit. A symlink already there at
+  start is taken over only when it is dangling and points into ``/dev/pts`` — the leftover of
+  a daemon that was killed before it could clean up (its pty is gone).
+- **A socket** is claimed by :func:`claim_socket_path`: a socket file nobody accepts on (a
+  crashed daemon's) is removed; :class:`OwnedSocket` removes the file at exit only if it is
+  still the very socket this process bound (same device and inode).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import errno
+import os
+import socket
+import stat
+
+from esp32emu.errors import EmuError
+
+__all__ = ["OwnedSocket", "OwnedSymlink", "PathInUseError", "claim_socket_path", "describe_path"]
+
+#: Where the ptys a leftover esp32emu symlink pointed at live.
+_PTY_DIR = "/dev/pts/"
+
+
+class PathInUseError(EmuError):
+    """Something esp32emu did not make is at a path it was asked to create."""
+
+
+def describe_path(path: str) -> str:
+    """What is at ``path`` right now, in words ('a regular file', 'a symlink to X', ...)."""
+    try:
+        st = os.lstat(path)
+    except FileNotFoundError:
+        return "nothing"
+    except OSError as exc:
+        return f"unreadable ({exc.strerror})"
+    mode = st.st_mode
+    if stat.S_ISLNK(mode):
+        try:
+            return f"a symlink to {os.readlink(path)}"
+        except OSError:
+            return "a symlink"
+    if stat.S_ISREG(mode):
+        return "a regular file"
+    if stat.S_ISDIR(mode):
+        return "a directory"
+    if stat.S_ISSOCK(mode):
+        return "a socket"
+    return "a special file"
+
+
+def _is_stale_pty_link(path: str) -> bool:
+    """A dangling symlink into /dev/pts: what a killed daemon leaves behind."""
+    try:
+        target = os.readlink(path)
+    except OSError:
+        return False
+    return target.startswith(_PTY_DIR) and not os.path.exists(path)
+
+
+class OwnedSymlink:
+    """A symlink at ``path`` this process made and keeps pointing at its current pty.
+
+    Args:
+        path: where the link goes (``--link``).
+        what: the option name for messages.
+    """
+
+    def __init__(self, path: str, *, what: str = "--link") -> None:
+        self.path = path
+        self.what = what
+        self.target: str | None = None  # what our link points at, while we have one
+
+    def _refuse(self) -> PathInUseError:
+        return PathInUseError(
+            f"{self.what} {self.path}: {describe_path(self.path)} is already there and esp32emu did not make it; "
+            "remove it or choose another path"
+        )
+
+    def point_at(self, target: str) -> None:
+        """Create the link, or re-point ours atomically (a client never sees it missing).
+
+        Raises:
+            PathInUseError: something esp32emu does not own is at the path (left untouched).
+        """
+        if self.target is not None and self._still_ours():
+            tmp = f"{self.path}.tmp{os.getpid()}"
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(tmp)
+            os.symlink(target, tmp)
+            try:
+                os.replace(tmp, self.path)
+            except OSError:
+                with contextlib.suppress(OSError):
+                    os.unlink(tmp)
+                raise
+            self.target = target
+            return
+        self.target = None
+        if os.path.lexists(self.path):
+            if not _is_stale_pty_link(self.path):
+                raise self._refuse()
+            os.unlink(self.path)
+        try:
+            os.symlink(target, self.path)  # fails, never overwrites, if something appeared meanwhile
+        except FileExistsError:
+            raise self._refuse() from None
+        except OSError as exc:
+            raise PathInUseError(f"{self.what} {self.path}: cannot create the symlink: {exc.strerror}") from None
+        self.target = target
+
+    def _still_ours(self) -> bool:
+        try:
+            return os.readlink(self.path) == self.target
+        except OSError:
+            return False
+
+    def remove(self) -> bool:
+        """Remove the link if it still points where we set it; returns whether it was removed."""
+        if self.target is None:
+            return False
+        ours = self._still_ours()
+        self.target = None
+        if not ours:
+            return False
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(self.path)
+        return True
+
+
+def _server_answers(path: str) -> bool:
+    probe = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    try:
+        probe.settimeout(0.5)
+        probe.connect(path)
+    except OSError as exc:
+        # EAGAIN (a full backlog), EACCES...: someone is, or may be, behind it
+        return exc.errno not in (errno.ECONNREFUSED, errno.ENOENT)
+    finally:
+        probe.close()
+    return True
+
+
+def claim_socket_path(path: str, *, what: str = "--control") -> None:
+    """Make ``path`` free for a new Unix socket: only a dead server's socket file is removed.
+
+    Raises:
+        PathInUseError: a live server answers there, or the path is not a socket (untouched).
+    """
+    try:
+        st = os.lstat(path)
+    except FileNotFoundError:
+        os.makedirs(os.path.dirname(path) or ".", exist_ok=True)
+        return
+    if not stat.S_ISSOCK(st.st_mode):
+        raise PathInUseError(
+            f"{what} {path}: {describe_path(path)} is already there and is not a socket; "
+            "remove it or choose another path"
+        )
+    if _server_answers(path):
+        raise PathInUseError(f"{what} {path} is in use by a running esp32emu (pass {what} PATH)")
+    os.unlink(path)
+
+
+class OwnedSocket:
+    """The identity of the socket file this process bound, so exit removes only that file."""
+
+    def __init__(self, path: str) -> None:
+        self.path = path
+        st = os.lstat(path)
+        self._ident = (st.st_dev, st.st_ino)
+
+    def remove(self) -> bool:
+        """Unlink the socket file if it is still ours; returns whether it was removed."""
+        try:
+            st = os.lstat(self.path)
+        except OSError:
+            return False
+        if (st.st_dev, st.st_ino) != self._ident or not stat.S_ISSOCK(st.st_mode):
+            return False
+        os.unlink(self.path)
+        return True

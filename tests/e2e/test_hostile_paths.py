@@ -1,0 +1,112 @@
+"""Files that are not esp32emu's: refused at start (exit 2, untouched), never removed at exit.
+
+esp32emu only replaces or removes what it made: the ``--link`` symlink it created (checked at
+exit that it still points at its pty) and a ``--control`` socket with no live server behind it.
+"""
+
+from __future__ import annotations
+
+import os
+import socket
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from tests.e2e.daemon import Daemon
+
+pytestmark = pytest.mark.e2e
+
+
+def _start(*args: str) -> subprocess.CompletedProcess[str]:
+    cmd = [sys.executable, "-m", "esp32emu", "--pty", "--foreground", *args]
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=30)
+
+
+def _snapshot(tmp: Path) -> dict[str, str]:
+    out = {}
+    for p in sorted(tmp.iterdir()):
+        out[p.name] = f"link:{os.readlink(p)}" if p.is_symlink() else ("dir" if p.is_dir() else p.read_text())
+    return out
+
+
+@pytest.mark.parametrize("what", ["control", "link"])
+@pytest.mark.parametrize("kind", ["regular file", "directory", "dangling symlink", "someone's symlink"])
+def test_something_already_at_the_path_is_exit_2_and_left_untouched(what: str, kind: str, tmp_path: Path) -> None:
+    target = tmp_path / "taken"
+    if kind == "regular file":
+        target.write_text("my notes\n")
+    elif kind == "directory":
+        target.mkdir()
+        (target / "inside").write_text("x")
+    elif kind == "dangling symlink":
+        target.symlink_to(tmp_path / "nowhere")
+    else:
+        (tmp_path / "mine").write_text("mine\n")
+        target.symlink_to(tmp_path / "mine")
+    before = _snapshot(tmp_path)
+    args = (
+        ["--control", str(target)]
+        if what == "control"
+        else ["--control", str(tmp_path / "c.sock"), "--link", str(target)]
+    )
+    res = _start(*args)
+    assert res.returncode == 2, res.stderr
+    assert f"--{what} {target}" in res.stderr and "Traceback" not in res.stderr, res.stderr
+    assert res.stdout == ""
+    assert _snapshot(tmp_path) == before  # nothing created, replaced or left behind (no PATH.tmpPID)
+
+
+def test_a_second_daemon_with_the_same_link_is_refused_and_the_first_keeps_it(tmp_path: Path) -> None:
+    first = Daemon(tmp_path)
+    try:
+        res = _start("--control", str(tmp_path / "other.sock"), "--link", first.link)
+        assert res.returncode == 2 and f"--link {first.link}" in res.stderr, res.stderr
+        assert os.readlink(first.link) == first.port
+        assert not (tmp_path / "other.sock").exists()
+        assert first.request("ping")["pong"] is True
+    finally:
+        assert first.stop() == 0
+    assert not os.path.lexists(first.link) and not os.path.exists(first.control)
+
+
+def test_paths_replaced_while_serving_survive_the_exit(tmp_path: Path) -> None:
+    d = Daemon(tmp_path)
+    try:
+        assert d.request("ping")["pong"] is True
+        os.unlink(d.link)
+        os.symlink("/somewhere/else", d.link)  # someone re-pointed the link
+        os.unlink(d.control)
+        Path(d.control).write_text("not a socket any more\n")
+    finally:
+        assert d.stop() == 0
+    assert os.readlink(d.link) == "/somewhere/else"
+    assert Path(d.control).read_text() == "not a socket any more\n"
+
+
+def test_a_stale_socket_and_a_killed_daemons_link_are_taken_over(tmp_path: Path) -> None:
+    control = tmp_path / "c.sock"
+    dead = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    dead.bind(str(control))
+    dead.close()  # a socket file with nobody behind it
+    link = tmp_path / "esp32"
+    link.symlink_to("/dev/pts/98765")  # a killed daemon's link: its pty is gone
+    d = Daemon(tmp_path)
+    try:
+        assert os.readlink(d.link) == d.port
+        assert d.request("ping")["pong"] is True
+    finally:
+        assert d.stop() == 0
+    assert not os.path.lexists(link) and not control.exists()
+
+
+def test_a_live_control_socket_is_refused(tmp_path: Path) -> None:
+    d = Daemon(tmp_path)
+    try:
+        res = _start("--control", d.control, "--link", str(tmp_path / "l2"))
+        assert res.returncode == 2 and "in use by a running esp32emu" in res.stderr, res.stderr
+        assert d.request("ping")["pong"] is True
+        assert not os.path.lexists(tmp_path / "l2")
+    finally:
+        assert d.stop() == 0
