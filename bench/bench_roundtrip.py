@@ -1,14 +1,17 @@
-"""Event round trip over the pty: write ``E``, read the ``estop`` line.
+"""Event round trip over the pty: write ``E``, ``readline`` until the ``estop`` line.
 
-Reference measured in the same run: a bare Python pty echo (a child process that reads the
-master and writes the bytes back), so the ratio tells what esp32emu adds over the pty itself.
-Targets (issue 2): p50 ≤ 2× the echo, p99 ≤ 1 ms.
+Floor measured in the same run, with the same pyserial ``readline`` client: a bare Python pty
+board (:mod:`_floor`) that prints 50 Hz telemetry-length lines and answers ``E`` with a line
+as long as the ``estop`` event. The ratio is what esp32emu adds over a program that only moves
+the same bytes. Targets (issue 12): p50 ≤ 1.5× the floor, p99 ≤ 1 ms.
+
+Usage: ``python bench/bench_roundtrip.py [--n 400]``.
 """
 
 from __future__ import annotations
 
+import argparse
 import os
-import subprocess
 import sys
 import time
 
@@ -16,58 +19,46 @@ import serial
 
 sys.path.insert(0, os.path.dirname(__file__))
 from _daemon import BenchDaemon, percentile
-
-N = 400
-
-ECHO = r"""
-import os, sys, tty, select
-m, s = os.openpty(); tty.setraw(s); print(os.ttyname(s), flush=True); os.close(s)
-p = select.poll()
-while True:
-    try:
-        data = os.read(m, 4096)
-    except OSError:
-        select.select([], [], [], 0.01); continue
-    os.write(m, data)
-"""
+from _floor import FloorBoard
 
 
-def _roundtrips(port: serial.Serial, send: bytes, marker: bytes) -> list[float]:
+def roundtrips(port: serial.Serial, n: int) -> list[float]:
+    """Milliseconds from writing ``E`` to reading the line that answers it."""
     out = []
-    for _ in range(N):
+    for _ in range(n):
         port.reset_input_buffer()
         t0 = time.perf_counter()
-        port.write(send)
-        buf = b""
-        while marker not in buf:
-            buf += port.read(port.in_waiting or 1)
+        port.write(b"E\n")
+        while b'"estop"' not in port.readline():
+            pass
         out.append((time.perf_counter() - t0) * 1000)
-        time.sleep(0.002)
+        time.sleep(0.002 + 0.003 * (len(out) % 7) / 7)  # spread over the telemetry phase
     return out
 
 
 def main() -> None:
-    echo = subprocess.Popen([sys.executable, "-c", ECHO], stdout=subprocess.PIPE, text=True)
-    assert echo.stdout is not None
-    echo_port = echo.stdout.readline().strip()
-    with serial.Serial(echo_port, 115200, timeout=1) as p:
-        time.sleep(0.2)
-        ref = _roundtrips(p, b"E\n", b"E\n")
-    echo.terminate()
-    echo.wait()
-
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--n", type=int, default=400)
+    args = ap.parse_args()
+    floor = FloorBoard()
+    try:
+        with serial.Serial(floor.port, 115200, timeout=1) as p:
+            time.sleep(0.3)
+            ref = roundtrips(p, args.n)
+    finally:
+        floor.stop()
     d = BenchDaemon()
     try:
         with serial.Serial(d.port, 115200, timeout=1) as p:
             time.sleep(1.5)
-            emu = _roundtrips(p, b"E\n", b'"estop"')
+            emu = roundtrips(p, args.n)
     finally:
         d.stop()
-    for name, v in (("pty echo", ref), ("esp32emu E->estop", emu)):
-        print(f"{name:20s} p50 {percentile(v, 0.5):.3f} ms  p99 {percentile(v, 0.99):.3f} ms  max {max(v):.3f} ms")
+    for name, v in (("floor (bare pty board)", ref), ("esp32emu E->estop", emu)):
+        print(f"{name:24s} p50 {percentile(v, 0.5):.3f} ms  p99 {percentile(v, 0.99):.3f} ms  max {max(v):.3f} ms")
     p50 = percentile(emu, 0.5) / percentile(ref, 0.5)
     p99 = percentile(emu, 0.99) / percentile(ref, 0.99)
-    print(f"ratio p50 {p50:.2f}x  p99 {p99:.2f}x")
+    print(f"ratio to floor: p50 {p50:.2f}x  p99 {p99:.2f}x")
 
 
 if __name__ == "__main__":

@@ -72,6 +72,12 @@ class FirmwareConfig:
 
     control_hz: int = _num(1000, 100, 10_000, "IMU, filter and safety loop rate")
     motor_hz: int = _num(50, 1, 1000, "motor frame rate")
+    stall_halt_ms: int = _num(
+        100,
+        10,
+        60_000,
+        "a host this far behind the clock halts the board (clock paused) instead of catching up",
+    )
     version: str = _text("esp32emu-balance 1.0.0", "firmware version reported in the boot event")
 
 

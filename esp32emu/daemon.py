@@ -61,10 +61,19 @@ class Daemon:
         self.out = out or sys.stdout
         self.emu = Emulator(opts.profile, clock=MonotonicClock(), seed=opts.seed)
         self.emu.keep_outputs = False
+        self.emu.stall_listeners.append(self._report_stall)
         self.loop = Loop(self.emu)
         self.transports: list[Transport] = []
         self.control = ControlServer(self.emu, self.loop, opts.control)
         self._closers: list[Callable[[], None]] = []
+
+    def _report_stall(self, ms: float) -> None:
+        print(
+            f"esp32emu: host stalled {ms:.0f} ms; the board halted (clock paused) and resumes at "
+            f"t={self.emu.board_ms} ms (stall {self.emu.stalls}, {self.emu.stalled_ms:.0f} ms in all)",
+            file=sys.stderr,
+            flush=True,
+        )
 
     def start(self) -> list[str]:
         """Open everything; returns what clients open (pty path first)."""

@@ -49,6 +49,13 @@ class Emulator:
         self._inv_motor_max = 1.0 / self.profile.motor.max
         self.us = 0
         self._t0 = self.clock.now()
+        self._halt_us = self.profile.firmware.stall_halt_ms * 1000
+        #: Host stalls the board halted through (see :meth:`sync`), and their total length.
+        self.stalls = 0
+        self.stalled_ms = 0.0
+        self.last_stall_ms = 0.0
+        #: Called with the length in ms of every host stall (the daemon reports it on stderr).
+        self.stall_listeners: list[Callable[[float], None]] = []
         self.robot = Robot(self.profile.robot, self.profile.support)
         self.imu = Imu(self.profile.imu, self._rng_imu)
         self.rc = RcLink(self.profile.rc.frame_hz)
@@ -124,14 +131,33 @@ class Emulator:
         target_us = int((self.clock.now() - self._t0) * 1_000_000)
         return max(0, (target_us - self.us) // self._dt_us)
 
-    def sync(self, max_steps: int = 5000) -> int:
-        """Catch up with the clock; returns the steps run. Bounded, so a stall cannot snowball."""
-        n = min(self.due_steps(), max_steps)
+    def sync(self) -> int:
+        """Catch up with the clock; returns the steps run.
+
+        A host that fell more than ``firmware.stall_halt_ms`` behind (a suspended process, a
+        swapped-out machine) does not get the lost time replayed in a burst: the board halts
+        like a CPU under a debugger. Its clock pauses where it was, nothing runs for the gap,
+        and input that arrived meanwhile is decoded at the resume instant in arrival order.
+        """
+        lag_us = int((self.clock.now() - self._t0) * 1_000_000) - self.us
+        if lag_us > self._halt_us:
+            self._halt(lag_us)
+            return 0
+        n = lag_us // self._dt_us if lag_us > 0 else 0
+        step = self.step
         for _ in range(n):
-            self.step()
-        if n == max_steps:  # fell behind (suspended process): skip ahead rather than race
-            self._t0 = self.clock.now() - self.us / 1_000_000
+            step()
         return n
+
+    def _halt(self, lag_us: int) -> None:
+        """The host stalled for ``lag_us``: pause board time over the gap and count it."""
+        self._t0 += lag_us / 1_000_000
+        ms = lag_us / 1000.0
+        self.stalls += 1
+        self.stalled_ms += ms
+        self.last_stall_ms = ms
+        for listener in list(self.stall_listeners):
+            listener(ms)
 
     def seconds_to_next_step(self) -> float:
         """Wall seconds until the next control period is due."""
@@ -345,5 +371,10 @@ class Emulator:
                 "held": r.held,
             },
             serial=self.serial.stats(),
+            stalls={
+                "count": self.stalls,
+                "total_ms": round(self.stalled_ms, 1),
+                "last_ms": round(self.last_stall_ms, 1),
+            },
         )
         return snap

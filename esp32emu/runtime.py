@@ -47,6 +47,8 @@ class Loop:
         os.set_blocking(self._wake_w, False)
         self.selector.register(self._wake_r, selectors.EVENT_READ, None)
         self.on_tick: list[Callback] = []
+        # Wake at least this often, so a healthy loop never looks like a stalled host.
+        self.max_sleep_s = min(0.05, emu.profile.firmware.stall_halt_ms / 4000.0)
 
     # ------------------------------------------------------------------ fds
     def _update(self, fd: int) -> None:
@@ -105,7 +107,7 @@ class Loop:
         self.running = not self.stop_requested
         emu = self.emu
         while self.running:
-            timeout = emu.seconds_to_next_output()
+            timeout = min(emu.seconds_to_next_output(), self.max_sleep_s)
             if self._timers:
                 timeout = min(timeout, max(0.0, self._timers[0][0] - emu.clock.now()))
             events = self._wait(timeout)
