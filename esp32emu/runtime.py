@@ -12,11 +12,10 @@ from __future__ import annotations
 import contextlib
 import heapq
 import itertools
-import math
 import os
+import select
 import selectors
 import signal
-import time
 from collections.abc import Callable
 from typing import Any
 
@@ -46,6 +45,9 @@ class Loop:
         os.set_blocking(self._wake_r, False)
         os.set_blocking(self._wake_w, False)
         self.selector.register(self._wake_r, selectors.EVENT_READ, None)
+        fileno = getattr(self.selector, "fileno", None)
+        self._epoll_fd: int | None = fileno() if callable(fileno) else None
+        self._epoll_list = [] if self._epoll_fd is None else [self._epoll_fd]
         self.on_tick: list[Callback] = []
         # Wake at least this often, so a healthy loop never looks like a stalled host.
         self.max_sleep_s = min(0.05, emu.profile.firmware.stall_halt_ms / 4000.0)
@@ -130,20 +132,19 @@ class Loop:
                 cb()
 
     def _wait(self, timeout: float) -> list[tuple[selectors.SelectorKey, int]]:
-        """Wait for fds or ``timeout`` seconds, to better than a millisecond.
+        """Wait for fds or ``timeout`` seconds, to the microsecond.
 
         epoll counts whole milliseconds and rounds up, which would put every motor frame and
-        telemetry line up to 1 ms late. So it waits the whole milliseconds and, if nothing
-        arrived, sleeps the sub-millisecond rest.
+        telemetry line up to 1 ms late; sleeping the sub-millisecond rest instead leaves input
+        that arrives meanwhile waiting. An epoll fd is itself pollable, so the wait is a
+        ``select`` on it (microsecond timeout) and the ready events are then collected with a
+        zero-timeout epoll.
         """
-        whole = math.floor(timeout * 1000.0) / 1000.0
-        deadline = time.monotonic() + timeout
-        events = self.selector.select(whole)
-        if not events:
-            rest = deadline - time.monotonic()
-            if rest > 0.0:
-                time.sleep(rest)
-        return events
+        if self._epoll_fd is None:
+            return self.selector.select(timeout)
+        if timeout > 0.0 and not select.select(self._epoll_list, (), (), timeout)[0]:
+            return []
+        return self.selector.select(0)
 
     def close(self) -> None:
         self.selector.close()

@@ -82,6 +82,9 @@ class Imu:
         self._k = 0
         self._walk = [0.0, 0.0, 0.0]
         self._last: ImuSample | None = None
+        # Body-frame readings of a robot at rest, reused while the same rest lasts.
+        self._rest_token: object | None = None
+        self._rest_body = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
         self.bias_dps: tuple[float, float, float] = (0.0, 0.0, 0.0)
         self.reboot()
 
@@ -122,8 +125,14 @@ class Imu:
             walk[0] += sw * g(0.0, 1.0)
             walk[1] += sw * g(0.0, 1.0)
             walk[2] += sw * g(0.0, 1.0)
-        ax, ay, az = robot.accel_body
-        wx, wy, wz = robot.gyro_body
+        token = robot.rest_token
+        if token is not None and token is self._rest_token:
+            ax, ay, az, wx, wy, wz = self._rest_body
+        else:
+            ax, ay, az = robot.accel_body
+            wx, wy, wz = robot.gyro_body
+            self._rest_token = token
+            self._rest_body = (ax, ay, az, wx, wy, wz)
         bx, by, bz = self.bias_dps
         e = self.extra_gyro_bias_dps
         s = ImuSample(

@@ -40,6 +40,7 @@ gyro sees the motion), its wheels spin free in the air.
 from __future__ import annotations
 
 import math
+import struct
 
 from esp32emu.config import RobotConfig, SupportConfig
 
@@ -53,6 +54,8 @@ _RAD = math.pi / 180.0
 #: Speed over which Coulomb-like friction ramps from zero to full (regularises the sign()).
 _V_SLIP = 0.02
 _INV_SLIP = 1.0 / _V_SLIP
+#: Everything a step reads of the robot's state, packed for a bit-exact comparison.
+_STATE = struct.Struct("13d?")
 
 
 class Robot:
@@ -99,6 +102,8 @@ class Robot:
         self._coast = p.esc_zero_coasts
         self._rk4 = p.integrator == "rk4"
         self._fast_motors = True
+        self._rest_state: bytes | None = None
+        self._rest_key: tuple[float, float, bool, frozenset[str] | None] | None = None
 
         # State (SI): travel, forward speed, pitch, pitch rate, heading, yaw rate.
         self._s = 0.0
@@ -265,12 +270,64 @@ class Robot:
 
     # ---------------------------------------------------------------- physics
     def step(self, dt: float, duty_left: float, duty_right: float) -> None:
-        """Advance ``dt`` seconds with the given motor duties in [-1, 1] (held constant)."""
+        """Advance ``dt`` seconds with the given motor duties in [-1, 1] (held constant).
+
+        With both duties zero the step is skipped while the robot is provably at rest: a
+        step is a pure function of the state and its inputs, so once one left the state
+        bit-for-bit unchanged (held still on the stand, lying still on the floor), every
+        further step with the same state and inputs would too. Any change (a push, a hold, a
+        fault, a test poking the state) shows in the compared state and ends the rest.
+        """
         if dt <= 0.0:
             return
         self._fast_motors = not self.motor_dead
         dl = -1.0 if duty_left < -1.0 else (1.0 if duty_left > 1.0 else duty_left)
         dr = -1.0 if duty_right < -1.0 else (1.0 if duty_right > 1.0 else duty_right)
+        if dl == 0.0 and dr == 0.0:
+            dead = self.motor_dead
+            key = (dt, self.battery_sag_v, self.held, frozenset(dead) if dead else None)
+            state = self._state_bytes()
+            if state == self._rest_state and key == self._rest_key:
+                return
+            self._integrate(dt, dl, dr)
+            if self._state_bytes() == state:
+                self._rest_state, self._rest_key = state, key
+            else:
+                self._rest_state = None
+            return
+        self._rest_state = None
+        self._integrate(dt, dl, dr)
+
+    @property
+    def at_rest(self) -> bool:
+        """Whether the last step found the robot at a fixed point (and skipped integrating)."""
+        return self._rest_state is not None
+
+    @property
+    def rest_token(self) -> object | None:
+        """The same object for as long as one rest lasts (None while moving): lets sensors
+        reuse what they derived from the state instead of deriving it again."""
+        return self._rest_state
+
+    def _state_bytes(self) -> bytes:
+        return _STATE.pack(
+            self._s,
+            self._v,
+            self._th,
+            self._thd,
+            self._psi,
+            self._psid,
+            self._xw,
+            self._yw,
+            self._wl,
+            self._wr,
+            self._sdd,
+            self._thdd,
+            self._hold_target,
+            self._contact,
+        )
+
+    def _integrate(self, dt: float, dl: float, dr: float) -> None:
         n = dt * self._sub_hz
         if n <= 1.000001:
             self._substep(dt, dl, dr)

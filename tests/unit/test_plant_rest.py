@@ -1,0 +1,106 @@
+"""The plant skips integrating while provably at rest, and that changes nothing.
+
+A step with zero duties whose result equals its starting state bit for bit is a fixed point;
+later steps with the same state and inputs are skipped. These tests compare a robot that
+skips with one that always integrates, through held, pushed, lying and faulted phases.
+"""
+
+from __future__ import annotations
+
+from esp32emu.config import RobotConfig, SupportConfig
+from esp32emu.plant.robot import Robot
+
+HELD = SupportConfig(start_held=True)
+
+
+def always_integrating(robot: Robot) -> Robot:
+    """The same robot with the rest skip disabled."""
+
+    def step(dt: float, dl: float, dr: float) -> None:
+        robot._fast_motors = not robot.motor_dead
+        robot._integrate(dt, max(-1.0, min(1.0, dl)), max(-1.0, min(1.0, dr)))
+
+    robot.step = step  # type: ignore[method-assign]
+    return robot
+
+
+def pair() -> tuple[Robot, Robot]:
+    params = RobotConfig()
+    a, b = Robot(params, HELD), always_integrating(Robot(params, HELD))
+    return a, b
+
+
+def same(a: Robot, b: Robot) -> bool:
+    return a._state_bytes() == b._state_bytes() and a.battery_v == b.battery_v and a.current_a == b.current_a
+
+
+def run(robots: tuple[Robot, Robot], steps: int, dl: float = 0.0, dr: float = 0.0) -> None:
+    for _ in range(steps):
+        for r in robots:
+            r.step(0.001, dl, dr)
+        assert same(*robots)
+
+
+def test_held_on_the_stand_is_at_rest_and_identical() -> None:
+    robots = pair()
+    run(robots, 5)
+    assert robots[0].held and robots[0].at_rest
+
+
+def test_every_phase_matches_an_always_integrating_robot() -> None:
+    robots = pair()
+    a = robots[0]
+    run(robots, 50)
+    run(robots, 30, 0.2, 0.2)  # wheels spin in the air: not at rest
+    assert not a.at_rest
+    run(robots, 200)
+    for r in robots:
+        r.release()
+    run(robots, 300, 0.05, 0.05)
+    for r in robots:
+        r.push(2.0)
+    run(robots, 3000)  # falls and lies on the floor
+    for r in robots:
+        r.battery_sag_v = 1.0
+    run(robots, 50)
+    for r in robots:
+        r.hold(5.0)
+    run(robots, 500)
+
+
+def test_a_change_to_the_state_ends_the_rest() -> None:
+    robot = Robot(RobotConfig(), HELD)
+    for _ in range(3):
+        robot.step(0.001, 0.0, 0.0)
+    assert robot.at_rest
+    robot._wl = 5.0  # poked from outside (as a test might): must be integrated
+    robot.step(0.001, 0.0, 0.0)
+    assert robot._wl != 5.0
+    robot2 = Robot(RobotConfig(), HELD)
+    for _ in range(3):
+        robot2.step(0.001, 0.0, 0.0)
+    robot2.battery_sag_v = 2.0  # an input changed
+    robot2.step(0.001, 0.0, 0.0)
+    assert robot2.battery_v == RobotConfig().battery_v - 2.0
+
+
+def test_a_motor_fault_is_an_input_of_the_rest() -> None:
+    robot = Robot(RobotConfig(), HELD)
+    calls = []
+    integrate = robot._integrate
+
+    def counting(dt: float, dl: float, dr: float) -> None:
+        calls.append(dt)
+        integrate(dt, dl, dr)
+
+    robot._integrate = counting  # type: ignore[method-assign]
+    for _ in range(5):
+        robot.step(0.001, 0.0, 0.0)
+    assert len(calls) == 1  # the first step proved the rest, the next four were skipped
+    robot.motor_dead = {"left"}
+    robot.step(0.001, 0.0, 0.0)
+    assert len(calls) == 2  # new inputs: integrated again
+    robot.step(0.001, 0.0, 0.0)
+    assert len(calls) == 2
+    robot.step(0.002, 0.0, 0.0)  # another dt is another input
+    assert len(calls) == 3
