@@ -27,6 +27,7 @@ from typing import Any, TextIO
 from esp32emu.clock import MonotonicClock
 from esp32emu.control.server import ControlServer
 from esp32emu.emulator import Emulator
+from esp32emu.plant.imu import preload_noise
 from esp32emu.profile import Profile
 from esp32emu.runtime import Loop
 from esp32emu.transports.base import Transport, make_transport
@@ -167,6 +168,7 @@ class Daemon:
                 file=sys.stderr,
                 flush=True,
             )
+            preload_noise()  # after the port line, before the board's clock starts
             self.serve()
         finally:
             self.close()

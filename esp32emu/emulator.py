@@ -149,6 +149,14 @@ class Emulator:
             step()
         return n
 
+    def resume_clock(self) -> None:
+        """Start counting board time from now (the real-time loop starts or restarts).
+
+        Whatever passed since the emulator was made or last served (start-up work, a loop that
+        was not running) is not board time and not a stall: the board was simply not running.
+        """
+        self._t0 = self.clock.now() - self.us / 1_000_000
+
     def _halt(self, lag_us: int) -> None:
         """The host stalled for ``lag_us``: pause board time over the gap and count it."""
         self._t0 += lag_us / 1_000_000

@@ -108,6 +108,7 @@ class Loop:
         """Serve until :meth:`stop` (returns at once if a stop came before)."""
         self.running = not self.stop_requested
         emu = self.emu
+        emu.resume_clock()
         while self.running:
             timeout = min(emu.seconds_to_next_output(), self.max_sleep_s)
             if self._timers:

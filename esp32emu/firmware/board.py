@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from esp32emu.firmware.attitude import make_attitude_filter
 from esp32emu.firmware.balance import BalanceController
@@ -22,7 +22,9 @@ from esp32emu.firmware.mode import blend_drive, select_mode, stick_to_drive
 from esp32emu.firmware.protocol import Command, CommandKind, DecodeError
 from esp32emu.firmware.safety import ArmState, Conditions, Safety
 from esp32emu.plant.imu import ImuSample
-from esp32emu.profile import Profile
+
+if TYPE_CHECKING:
+    from esp32emu.profile import Profile
 
 __all__ = ["Board", "Emission", "RC_CHANNELS"]
 

@@ -22,7 +22,7 @@ from esp32emu.config import ImuConfig
 if TYPE_CHECKING:
     from esp32emu.plant.robot import Robot
 
-__all__ = ["Imu", "ImuSample"]
+__all__ = ["Imu", "ImuSample", "preload_noise"]
 
 _BLOCK = 4096
 _NAN = float("nan")
@@ -51,6 +51,16 @@ class ImuSample:
     def is_finite(self) -> bool:
         """False if any axis is NaN or infinite (a faulted sensor)."""
         return all(math.isfinite(v) for v in (self.ax, self.ay, self.az, self.gx, self.gy, self.gz))
+
+
+def preload_noise() -> None:
+    """Import numpy's generator now (~0.1-0.3 s), so the first IMU sample does not.
+
+    The real-time daemon calls this once its port is announced and before its clock starts:
+    an import inside the first control tick would look like a stalled host. No random number
+    is drawn, so a seeded run is unchanged.
+    """
+    import numpy.random  # noqa: F401
 
 
 NAN_SAMPLE = ImuSample(_NAN, _NAN, _NAN, _NAN, _NAN, _NAN)

@@ -9,6 +9,7 @@ stderr line, and ``state.stalls`` counts the stall.
 from __future__ import annotations
 
 import os
+import re
 import signal
 import time
 
@@ -53,3 +54,15 @@ def test_sigstop_halts_the_board_and_d_aborts_the_hold(ready_board: Daemon) -> N
     board.proc.send_signal(signal.SIGTERM)
     _, err = board.proc.communicate(timeout=10)
     assert "host stalled" in err and "board halted" in err, err
+
+
+def test_a_healthy_daemon_reports_no_stall(board: Daemon) -> None:
+    """Start-up work (numpy's import for the IMU noise) is not a stall of the running board."""
+    with board.open() as port:
+        wait_line(port, tel(cal=1))
+    board.proc.send_signal(signal.SIGTERM)
+    _, err = board.proc.communicate(timeout=10)
+    # A busy machine may really stall the daemon later on; start-up must never (it used to
+    # halt at t=23 ms, inside the first control ticks, for the whole numpy import).
+    resumed_at = [int(t) for t in re.findall(r"resumes at t=(\d+) ms", err)]
+    assert not [t for t in resumed_at if t < 100], err

@@ -25,3 +25,32 @@ def test_firmware_imports_nothing_that_does_io_or_reads_the_clock() -> None:
                 names = [node.module]
             offenders += [f"{path.name}: {n}" for n in names if n.split(".")[0] in FORBIDDEN]
     assert offenders == []
+
+
+def test_importing_the_firmware_loads_no_emulator_or_io_module() -> None:
+    """The real import closure, in a fresh interpreter: firmware, config and boundary types only."""
+    import json
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, json; import esp32emu.firmware.board; "
+        "print(json.dumps(sorted(m for m in sys.modules if m.startswith('esp32emu'))))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    loaded = set(json.loads(out))
+    allowed_outside_firmware = {
+        "esp32emu",
+        "esp32emu.config",
+        "esp32emu.errors",
+        "esp32emu.plant",
+        "esp32emu.plant.imu",
+    }
+    extra = {m for m in loaded if not m.startswith("esp32emu.firmware")} - allowed_outside_firmware
+    assert extra == set(), f"importing esp32emu.firmware.board also loaded {sorted(extra)}"
+    code_io = (
+        "import sys; import esp32emu.firmware.board; "
+        "print(sorted({'selectors', 'socket', 'termios'} & set(sys.modules)))"
+    )
+    out = subprocess.run([sys.executable, "-c", code_io], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[]"
