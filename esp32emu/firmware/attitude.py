@@ -41,6 +41,8 @@ __all__ = [
 
 _DEG = 180.0 / math.pi
 _NAN = float("nan")
+_atan2 = math.atan2
+_hypot = math.hypot
 
 
 def accel_pitch_roll(s: ImuSample) -> tuple[float, float]:
@@ -99,16 +101,20 @@ class ComplementaryFilter:
         self._fresh = False
 
     def update(self, s: ImuSample, dt: float) -> None:
-        if not _finite(s):
+        ax, ay, az, gy = s.ax, s.ay, s.az, s.gy
+        v = ax + ay + az + s.gx + gy + s.gz
+        if v - v != 0.0:  # NaN or inf on some axis
             self.pitch_deg = self.roll_deg = self.pitch_rate_dps = _NAN
             self._fresh = True
             return
-        ap, ar = accel_pitch_roll(s)
+        # accel_pitch_roll(s), inlined: this runs at the control rate
+        ap = _atan2(-ax, _hypot(ay, az)) * _DEG
+        ar = _atan2(ay, az) * _DEG
         if self._fresh:
             self.reset(ap, ar)
         a = self.alpha
-        self.pitch_rate_dps = s.gy
-        self.pitch_deg = a * (self.pitch_deg + s.gy * dt) + (1.0 - a) * ap
+        self.pitch_rate_dps = gy
+        self.pitch_deg = a * (self.pitch_deg + gy * dt) + (1.0 - a) * ap
         self.roll_deg = a * (self.roll_deg + s.gx * dt) + (1.0 - a) * ar
 
 

@@ -33,10 +33,6 @@ from esp32emu.config import BalanceConfig
 __all__ = ["BalanceController"]
 
 
-def _clamp(x: float, lim: float) -> float:
-    return -lim if x < -lim else (lim if x > lim else x)
-
-
 class BalanceController:
     """The balance PID cascade.
 
@@ -83,6 +79,19 @@ class BalanceController:
 
         Non-finite inputs (a faulted IMU) give ``(0, 0)`` and leave the state untouched.
         """
+        return self.step(pitch_deg, pitch_rate_dps, speed_mps, yaw_rate_dps, drive_speed, drive_steer, dt)
+
+    def step(
+        self,
+        pitch_deg: float,
+        pitch_rate_dps: float,
+        speed_mps: float,
+        yaw_rate_dps: float,
+        drive_speed: int,
+        drive_steer: int,
+        dt: float,
+    ) -> tuple[int, int]:
+        """:meth:`update` with positional arguments: the board's 1 kHz call, kept lean."""
         chk = pitch_deg + pitch_rate_dps + speed_mps + yaw_rate_dps
         if chk - chk != 0.0:  # NaN or inf somewhere
             return (0, 0)
@@ -92,41 +101,55 @@ class BalanceController:
         v_cmd = g.speed_max_mps * (-1.0 if x < -1.0 else (1.0 if x > 1.0 else x))
         x = drive_steer / full
         r_ref = g.yaw_rate_max_dps * (-1.0 if x < -1.0 else (1.0 if x > 1.0 else x))
+        v_ref = self._v_ref
         if g.accel_max_mps2 > 0.0:
-            v_ref = self._v_ref + _clamp(v_cmd - self._v_ref, g.accel_max_mps2 * dt)
+            lim = g.accel_max_mps2 * dt
+            x = v_cmd - v_ref
+            v_ref = v_ref + (-lim if x < -lim else (lim if x > lim else x))
         else:
             v_ref = v_cmd
         self._v_ref = v_ref
         self.target_speed_mps = v_ref
         self.target_yaw_rate_dps = r_ref
 
+        v_f = self._v_f
         if g.speed_filter_hz > 0.0:
             w = 2.0 * math.pi * g.speed_filter_hz * dt
-            self._v_f += (speed_mps - self._v_f) * (w / (1.0 + w))
+            v_f += (speed_mps - v_f) * (w / (1.0 + w))
         else:
-            self._v_f = speed_mps
-        err_v = v_ref - self._v_f
+            v_f = speed_mps
+        self._v_f = v_f
+        err_v = v_ref - v_f
 
         tilt = g.max_tilt_deg
         ki_v = g.speed_ki
         if ki_v > 0.0:
             band = g.speed_i_band_mps
             if band <= 0.0 or -band < err_v < band:
-                self._i_speed = _clamp(self._i_speed + err_v * dt, tilt / ki_v)
-        target = _clamp(g.speed_kp * err_v + ki_v * self._i_speed, tilt)
+                lim = tilt / ki_v
+                x = self._i_speed + err_v * dt
+                self._i_speed = -lim if x < -lim else (lim if x > lim else x)
+        x = g.speed_kp * err_v + ki_v * self._i_speed
+        target = -tilt if x < -tilt else (tilt if x > tilt else x)
         self.target_pitch_deg = target
 
         err = pitch_deg - target
         u = g.kp * err + g.kd * pitch_rate_dps
         if g.schedule_mps > 0.0:
-            u *= 1.0 + abs(self._v_f) / g.schedule_mps
+            u *= 1.0 + abs(v_f) / g.schedule_mps
         u += g.speed_ff * v_ref
         if g.ki > 0.0:
-            self._i_pitch = _clamp(self._i_pitch + err * dt, g.integral_limit / g.ki)
+            lim = g.integral_limit / g.ki
+            x = self._i_pitch + err * dt
+            self._i_pitch = -lim if x < -lim else (lim if x > lim else x)
             u += g.ki * self._i_pitch
 
-        d = _clamp(g.steer_ff * r_ref + g.steer_kp * (r_ref - yaw_rate_dps), g.steer_max)
+        lim = g.steer_max
+        x = g.steer_ff * r_ref + g.steer_kp * (r_ref - yaw_rate_dps)
+        d = -lim if x < -lim else (lim if x > lim else x)
         m = float(self.motor_max)
-        left = _clamp(u - d, m)
-        right = _clamp(u + d, m)
+        x = u - d
+        left = -m if x < -m else (m if x > m else x)
+        x = u + d
+        right = -m if x < -m else (m if x > m else x)
         return (round(left), round(right))

@@ -76,6 +76,7 @@ class Board:
         self._telem_every = profile.firmware.control_hz // profile.telemetry.hz if profile.telemetry.hz else 0
         self._tick_count = 0
         self._acc_l = self._acc_r = self._acc_n = 0
+        self._tilt_fault_deg = profile.safety.tilt_fault_deg
         self._stuck_ticks = profile.safety.imu_stuck_ms * profile.firmware.control_hz // 1000
         # sensors as the firmware sees them
         self.pitch_deg = 0.0
@@ -191,22 +192,28 @@ class Board:
             self._watch_jetson(now_ms)
         if self.imu_fault and self.safety.active:
             self.safety.disarm("imu_fault")
-        before = self.safety.state
-        if before is not ArmState.DISARMED:  # the gates only matter while arming or armed
-            self.safety.tick(now_ms, self._conditions())
-            if before is not ArmState.ARMED and self.safety.state is ArmState.ARMED:
+        safety = self.safety
+        before = safety.state
+        if before is ArmState.ARMED:
+            # Armed, the tick only watches the tilt: skip building its Conditions unless it trips.
+            if not abs(self.pitch_deg) <= self._tilt_fault_deg:
+                safety.tick(now_ms, self._conditions())
+        elif before is not ArmState.DISARMED:  # the gates only matter while arming or armed
+            safety.tick(now_ms, self._conditions())
+            if safety.state is ArmState.ARMED:
                 self.controller.reset()
         self._update_mode()
         enabled = self._motors_enabled()
         if enabled:
-            self.motor_cmd = self.controller.update(
-                pitch_deg=self.pitch_deg,
-                pitch_rate_dps=self.attitude.pitch_rate_dps,
-                speed_mps=self.speed_mps,
-                yaw_rate_dps=self.yaw_rate_dps,
-                drive_speed=self.drive[0],
-                drive_steer=self.drive[1],
-                dt=self._dt,
+            drive = self.drive
+            self.motor_cmd = self.controller.step(
+                self.pitch_deg,
+                self.attitude.pitch_rate_dps,
+                self.speed_mps,
+                self.yaw_rate_dps,
+                drive[0],
+                drive[1],
+                self._dt,
             )
         else:
             self.motor_cmd = (0, 0)

@@ -41,6 +41,7 @@ from __future__ import annotations
 
 import math
 import struct
+from collections.abc import Callable
 
 from esp32emu.config import RobotConfig, SupportConfig
 
@@ -102,6 +103,7 @@ class Robot:
         self._coast = p.esc_zero_coasts
         self._rk4 = p.integrator == "rk4"
         self._fast_motors = True
+        self._accel = self._make_accel()
         self._rest_state: bytes | None = None
         self._rest_key: tuple[float, float, bool, frozenset[str] | None] | None = None
 
@@ -375,74 +377,80 @@ class Robot:
         k, cb = self._kt, self._cb
         return (k * il - cb * wl, k * ir - cb * wr)
 
-    def _accel(
-        self, v: float, th: float, thd: float, psid: float, dl: float, dr: float
-    ) -> tuple[float, float, float, float]:
-        """Equations of motion: ``(theta', s'', theta'', psi'')`` at one state.
+    def _make_accel(self) -> Callable[[float, float, float, float, float, float], tuple[float, float, float, float]]:
+        """Equations of motion ``f(v, theta, theta', psi', dl, dr) -> (theta', s'', theta'', psi'')``.
 
         ``theta'`` is returned because the floor can hold it at zero (lying at the limit).
+
+        Built once per robot as a closure over its constants: evaluated twice per control
+        step (four times with RK4), it is the plant's hot path, and locals cost a fraction of
+        ``self`` attribute look-ups. Only what faults change (``battery_sag_v``, dead motors)
+        is read from the robot on each call.
         """
-        r, b = self._r, self._b
-        bp = b * psid
-        vl = v - bp
-        vr = v + bp
-        if self._fast_motors:
-            # _motors() inlined for the common case (no dead motor, no current limit hit).
-            wl = vl / r - thd
-            wr = vr / r - thd
-            el = self._ke * wl if dl != 0.0 or not self._coast else 0.0
-            er = self._ke * wr if dr != 0.0 or not self._coast else 0.0
-            voc = self._voc - self.battery_sag_v
-            rb_r = self._rb_r
-            vbus = (voc + rb_r * (dl * el + dr * er)) / (1.0 + rb_r * (dl * dl + dr * dr))
-            res = self._res
-            il = (dl * vbus - el) / res
-            ir = (dr * vbus - er) / res
-            imax = self._imax
-            if -imax <= il <= imax and -imax <= ir <= imax:
-                self.battery_v = vbus
-                self.current_a = (il, ir)
-                k, cb = self._kt, self._cb
-                tl = k * il - cb * wl
-                tr = k * ir - cb * wr
+        robot = self
+        r, b, ke, kt, cb = self._r, self._b, self._ke, self._kt, self._cb
+        coast, voc0, rb_r, res, imax = self._coast, self._voc, self._rb_r, self._res, self._imax
+        crr, cyaw, jd, jz0, jw = self._crr, self._cyaw, self._jd, self._jz0, self._jw
+        ml, a11, a22, mgl, lim, drag = self._ml, self._a11, self._a22, self._mgl, self._limit, self._drag
+        motors = self._motors
+        cos, sin = math.cos, math.sin
+
+        def accel(
+            v: float, th: float, thd: float, psid: float, dl: float, dr: float
+        ) -> tuple[float, float, float, float]:
+            bp = b * psid
+            vl = v - bp
+            vr = v + bp
+            if robot._fast_motors:
+                # _motors() inlined for the common case (no dead motor, no current limit hit).
+                wl = vl / r - thd
+                wr = vr / r - thd
+                el = ke * wl if dl != 0.0 or not coast else 0.0
+                er = ke * wr if dr != 0.0 or not coast else 0.0
+                voc = voc0 - robot.battery_sag_v
+                vbus = (voc + rb_r * (dl * el + dr * er)) / (1.0 + rb_r * (dl * dl + dr * dr))
+                il = (dl * vbus - el) / res
+                ir = (dr * vbus - er) / res
+                if -imax <= il <= imax and -imax <= ir <= imax:
+                    robot.battery_v = vbus
+                    robot.current_a = (il, ir)
+                    tl = kt * il - cb * wl
+                    tr = kt * ir - cb * wr
+                else:
+                    tl, tr = motors(dl, dr, wl, wr)
             else:
-                tl, tr = self._motors(dl, dr, wl, wr)
-        else:
-            tl, tr = self._motors(dl, dr, vl / r - thd, vr / r - thd)
-        c, sn = math.cos(th), math.sin(th)
-        # Rolling resistance, sign() regularised over _V_SLIP.
-        crr = self._crr
-        x = vl * _INV_SLIP
-        frl = -crr * (-1.0 if x < -1.0 else (1.0 if x > 1.0 else x))
-        x = vr * _INV_SLIP
-        frr = -crr * (-1.0 if x < -1.0 else (1.0 if x > 1.0 else x))
-        tsum = tl + tr
-        q_s = tsum / r + frl + frr
-        q_psi = b * ((tr - tl) / r + frr - frl) - self._cyaw * psid
-        jd = self._jd
-        jz = self._jz0 + jd * sn * sn + self._jw
-        djz = 2.0 * jd * sn * c
-        mlc = self._ml * c
-        a11, a22 = self._a11, self._a22
-        mls = self._ml * sn
-        rhs1 = q_s + mls * (thd * thd + psid * psid)
-        rhs2 = self._mgl * sn - tsum + 0.5 * djz * psid * psid
-        # Centrifugal push on a CoM ahead of the axle while turning (above) and its
-        # gyroscopic partner in yaw (below): a power-neutral pair from the rolling constraint.
-        q_psi -= mls * v * psid
-        det = a11 * a22 - mlc * mlc
-        sdd = (a22 * rhs1 - mlc * rhs2) / det
-        thdd = (a11 * rhs2 - mlc * rhs1) / det
-        lim = self._limit
-        if (th >= lim and thdd >= 0.0) or (th <= -lim and thdd <= 0.0):
-            # Lying on the ground: the floor holds the pitch, the frame drags.
-            thd = thdd = 0.0
-            drag = self._drag
-            x = v * _INV_SLIP
-            sdd = (q_s - drag * (-1.0 if x < -1.0 else (1.0 if x > 1.0 else x))) / a11
-            x = bp * _INV_SLIP
-            q_psi -= drag * b * (-1.0 if x < -1.0 else (1.0 if x > 1.0 else x))
-        return thd, sdd, thdd, (q_psi - djz * thd * psid) / jz
+                tl, tr = motors(dl, dr, vl / r - thd, vr / r - thd)
+            c, sn = cos(th), sin(th)
+            # Rolling resistance, sign() regularised over _V_SLIP.
+            x = vl * _INV_SLIP
+            frl = -crr * (-1.0 if x < -1.0 else (1.0 if x > 1.0 else x))
+            x = vr * _INV_SLIP
+            frr = -crr * (-1.0 if x < -1.0 else (1.0 if x > 1.0 else x))
+            tsum = tl + tr
+            q_s = tsum / r + frl + frr
+            q_psi = b * ((tr - tl) / r + frr - frl) - cyaw * psid
+            jz = jz0 + jd * sn * sn + jw
+            djz = 2.0 * jd * sn * c
+            mlc = ml * c
+            mls = ml * sn
+            rhs1 = q_s + mls * (thd * thd + psid * psid)
+            rhs2 = mgl * sn - tsum + 0.5 * djz * psid * psid
+            # Centrifugal push on a CoM ahead of the axle while turning (above) and its
+            # gyroscopic partner in yaw (below): a power-neutral pair from the rolling constraint.
+            q_psi -= mls * v * psid
+            det = a11 * a22 - mlc * mlc
+            sdd = (a22 * rhs1 - mlc * rhs2) / det
+            thdd = (a11 * rhs2 - mlc * rhs1) / det
+            if (th >= lim and thdd >= 0.0) or (th <= -lim and thdd <= 0.0):
+                # Lying on the ground: the floor holds the pitch, the frame drags.
+                thd = thdd = 0.0
+                x = v * _INV_SLIP
+                sdd = (q_s - drag * (-1.0 if x < -1.0 else (1.0 if x > 1.0 else x))) / a11
+                x = bp * _INV_SLIP
+                q_psi -= drag * b * (-1.0 if x < -1.0 else (1.0 if x > 1.0 else x))
+            return thd, sdd, thdd, (q_psi - djz * thd * psid) / jz
+
+        return accel
 
     def _substep(self, h: float, dl: float, dr: float) -> None:
         if self.held:
