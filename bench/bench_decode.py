@@ -9,6 +9,10 @@ Two measurements of the same thing:
   lines as fast as the pty takes them; timed until the daemon reports every byte delivered to
   the firmware (``state.serial.rx_delivered``), with no ``err`` event on the wire.
 
+Floor measured in the same run: a bare Python loop that splits the same bytes into lines and
+parses each ``C`` line's two integers (no decoder state, no board); the ratio is how many
+times slower than that the board decodes.
+
 Usage: ``python bench/bench_decode.py [--lines 500000] [--daemon-lines 300000]``.
 """
 
@@ -58,6 +62,22 @@ def bench_in_process(n: int) -> float:
     assert decoded == n and errors == 0, (decoded, errors)
     last = lines[-1].decode()[1:].split(",")
     assert emu.board.jetson_drive == (int(last[0]), int(last[1]))
+    return n / dt
+
+
+def bench_floor(n: int) -> float:
+    """Lines per second of a bare split-and-parse loop over the same bytes."""
+    data = b"".join(make_lines(n))
+    t0 = time.perf_counter()
+    count = 0
+    for line in data.split(b"\n"):
+        if line[:1] == b"C":
+            a, b = line[1:].split(b",")
+            int(a)
+            int(b)
+            count += 1
+    dt = time.perf_counter() - t0
+    assert count == n
     return n / dt
 
 
@@ -117,13 +137,18 @@ def main() -> None:
     p.add_argument("--lines", type=int, default=500_000)
     p.add_argument("--daemon-lines", type=int, default=300_000)
     args = p.parse_args()
+    floor = bench_floor(args.lines)
     rate = bench_in_process(args.lines)
-    print(f"in-process: {rate:,.0f} command lines/s decoded, {args.lines:,} of {args.lines:,} (none lost)")
+    print(f"floor (bare split + int parse): {floor:,.0f} lines/s")
+    print(
+        f"in-process: {rate:,.0f} command lines/s decoded, {args.lines:,} of {args.lines:,} (none lost); "
+        f"{floor / rate:.1f}x slower than the floor"
+    )
     if args.daemon_lines:
         drate, cpu = bench_daemon(args.daemon_lines)
         print(
             f"daemon over a pty: {drate:,.0f} command lines/s, {args.daemon_lines:,} delivered, "
-            f"no err; daemon CPU {cpu * 100:.0f} % of one core"
+            f"no err; daemon CPU {cpu * 100:.0f} % of one core; {floor / drate:.1f}x slower than the floor"
         )
 
 

@@ -7,6 +7,9 @@
   ``--seconds``: delivered bytes per second of board time, every byte delivered, and the
   daemon's CPU while flooding and while idle (a paced line must not cost a busy loop).
 
+Floors in the same run: the wire itself (baud/10 bytes/s, printed as a ratio), and for the
+idle CPU a bare pty board (``_floor.py``) printing 50 Hz telemetry-length lines to a reader.
+
 Usage: ``python bench/bench_pacing.py [--seconds 10]``.
 """
 
@@ -114,6 +117,34 @@ def bench_daemon(seconds: float) -> dict[str, float]:
         proc.wait(timeout=10)
 
 
+def floor_idle_cpu() -> float:
+    """CPU share of a bare pty board with a reader, over 3 s."""
+    sys.path.insert(0, os.path.dirname(__file__))
+    from _floor import FloorBoard
+
+    board = FloorBoard()
+    try:
+        port = serial.Serial(board.port, BAUD, timeout=0.1)
+        stop = threading.Event()
+
+        def reader() -> None:
+            while not stop.is_set():
+                port.read(65536)
+
+        rd = threading.Thread(target=reader)
+        rd.start()
+        time.sleep(1.0)
+        cpu0, t0 = _cpu(board.proc.pid), time.monotonic()
+        time.sleep(3.0)
+        share = (_cpu(board.proc.pid) - cpu0) / (time.monotonic() - t0)
+        stop.set()
+        rd.join()
+        port.close()
+        return share
+    finally:
+        board.stop()
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--seconds", type=float, default=10.0)
@@ -123,10 +154,13 @@ def main() -> None:
     print(f"virtual: {rate:,.0f} B/s delivered (target {target:,.0f}, {100 * (rate / target - 1):+.2f} %), "
           f"in order and complete: {ordered}")  # fmt: skip
     r = bench_daemon(args.seconds)
+    floor = floor_idle_cpu()
     err = 100 * (r["rate"] / target - 1)
     print(f"daemon: {r['rate']:,.0f} B/s delivered (target {target:,.0f}, {err:+.2f} %), "
           f"all {int(r['written']):,} bytes delivered; CPU idle {100 * r['idle_cpu']:.1f} %, "
           f"flooding {100 * r['flood_cpu']:.1f} % of one core")  # fmt: skip
+    print(f"ratios: delivered / wire {r['rate'] / target:.4f}; idle CPU / bare pty board "
+          f"({100 * floor:.2f} %) {r['idle_cpu'] / max(floor, 1e-9):.1f}x")  # fmt: skip
 
 
 if __name__ == "__main__":

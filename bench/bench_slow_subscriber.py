@@ -18,6 +18,8 @@ machine they carry scheduling latency that is not the daemon's.
 
 Usage: ``python bench/bench_slow_subscriber.py [--seconds 10] [--stalled 3] [--flood] [--rt]``
 (``--rt``: SCHED_FIFO where permitted, so other load on the machine does not decide the numbers).
+Floor measured in the same run: the same pty reader on a bare pty board (``_floor.py``) printing
+50 Hz telemetry-length lines; ``pty_ratio_to_floor`` divides the pty-side percentiles by it.
 The test ``tests/e2e/test_control_slow_subscriber.py`` imports :func:`measure`.
 """
 
@@ -290,6 +292,28 @@ def measure(
     return res
 
 
+def floor_pty_errors(seconds: float) -> list[float]:
+    """Pty-side period errors of a bare pty board, read by the same reader."""
+    sys.path.insert(0, os.path.dirname(__file__))
+    from _floor import FloorBoard
+
+    board = FloorBoard()
+    stop = threading.Event()
+    times: list[float] = []
+    reader = threading.Thread(target=_pty_reader, args=(board.port, stop, times), daemon=True)
+    try:
+        reader.start()
+        time.sleep(1.0)
+        n = len(times)
+        time.sleep(seconds)
+        window = times[n:]
+    finally:
+        stop.set()
+        reader.join(3)
+        board.stop()
+    return _errors(window)
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--seconds", type=float, default=10.0)
@@ -308,7 +332,14 @@ def main(argv: list[str] | None = None) -> int:
             time.sleep(0.01)
         with boosted(proc.pid) if args.rt else contextlib.nullcontext("none") as how:
             res = measure(control, port, proc.pid, seconds=args.seconds, stalled=args.stalled, flood=args.flood)
-        print(json.dumps({"priority": how, **res.summary()}, indent=2))
+        floor = floor_pty_errors(args.seconds)
+        summary = res.summary()
+        fl = {"p50": percentile(floor, 0.5), "p99": percentile(floor, 0.99), "max": max(floor, default=0.0)}
+        summary["floor_pty_period_err_ms"] = {k: round(v, 3) for k, v in fl.items()}
+        summary["pty_ratio_to_floor"] = {
+            k: round(summary["pty_telemetry_period_err_ms"][k] / fl[k], 2) if fl[k] else None for k in fl
+        }
+        print(json.dumps({"priority": how, **summary}, indent=2))
     finally:
         proc.send_signal(signal.SIGTERM)
         proc.wait(10)

@@ -25,6 +25,12 @@ __all__ = ["Loop"]
 
 Callback = Callable[[], None]
 
+#: Longest sleep between catch-ups. Waking more often would shorten the catch-up in front of
+#: a command (the steps due before it is decoded at its own board time), but each wake-up
+#: runs its steps with cold caches: at 5 ms the daemon's CPU rose by half (measured), so the
+#: loop wakes for outputs (50 Hz) and at least this often.
+KEEP_UP_S = 0.025
+
 
 class Loop:
     """Selector loop with timers, signal handling and emulator pacing.
@@ -50,7 +56,7 @@ class Loop:
         self._epoll_list = [] if self._epoll_fd is None else [self._epoll_fd]
         self.on_tick: list[Callback] = []
         # Wake at least this often, so a healthy loop never looks like a stalled host.
-        self.max_sleep_s = min(0.05, emu.profile.firmware.stall_halt_ms / 4000.0)
+        self.max_sleep_s = min(KEEP_UP_S, emu.profile.firmware.stall_halt_ms / 4000.0)
 
     # ------------------------------------------------------------------ fds
     def _update(self, fd: int) -> None:

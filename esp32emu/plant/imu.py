@@ -107,9 +107,9 @@ class Imu:
         self._last = None
 
     def _refill(self) -> None:
-        import numpy as np  # lazily: keeps `import esp32emu` fast
+        from numpy.random import default_rng  # lazily: keeps `import esp32emu` fast
 
-        gen = np.random.default_rng(self._rng.getrandbits(64))
+        gen = default_rng(self._rng.getrandbits(64))
         self._noise = gen.standard_normal(_BLOCK * 6).tolist()
         self._k = 0
 
