@@ -33,6 +33,7 @@ from typing import Any, TextIO
 from esp32emu.clock import MonotonicClock
 from esp32emu.control.server import ControlServer
 from esp32emu.emulator import Emulator
+from esp32emu.plant.imu import preload_noise
 from esp32emu.profile import Profile
 from esp32emu.runtime import Loop
 from esp32emu.transports.base import Transport, make_transport
@@ -70,10 +71,19 @@ class Daemon:
         self.emu.keep_outputs = False
         # A wrong client baud shows up only as garbage on the wire: say it where a person looks.
         self.emu.serial.notice_handlers.append(lambda msg: print(msg, file=sys.stderr, flush=True))
+        self.emu.stall_listeners.append(self._report_stall)
         self.loop = Loop(self.emu)
         self.transports: list[Transport] = []
         self.control = ControlServer(self.emu, self.loop, opts.control)
         self._closers: list[Callable[[], None]] = []
+
+    def _report_stall(self, ms: float) -> None:
+        print(
+            f"esp32emu: host stalled {ms:.0f} ms; the board halted (clock paused) and resumes at "
+            f"t={self.emu.board_ms} ms (stall {self.emu.stalls}, {self.emu.stalled_ms:.0f} ms in all)",
+            file=sys.stderr,
+            flush=True,
+        )
 
     def start(self) -> list[str]:
         """Open everything; returns what clients open (pty path first)."""
@@ -188,6 +198,7 @@ class Daemon:
                 file=sys.stderr,
                 flush=True,
             )
+            preload_noise()  # after the port line, before the board's clock starts
             self.serve()
         finally:
             self.close()

@@ -12,11 +12,10 @@ from __future__ import annotations
 import contextlib
 import heapq
 import itertools
-import math
 import os
+import select
 import selectors
 import signal
-import time
 from collections.abc import Callable
 from typing import Any
 
@@ -25,6 +24,12 @@ from esp32emu.emulator import Emulator
 __all__ = ["Loop"]
 
 Callback = Callable[[], None]
+
+#: Longest sleep between catch-ups. Waking more often would shorten the catch-up in front of
+#: a command (the steps due before it is decoded at its own board time), but each wake-up
+#: runs its steps with cold caches: at 5 ms the daemon's CPU rose by half (measured), so the
+#: loop wakes for outputs (50 Hz) and at least this often.
+KEEP_UP_S = 0.025
 
 
 class Loop:
@@ -46,7 +51,12 @@ class Loop:
         os.set_blocking(self._wake_r, False)
         os.set_blocking(self._wake_w, False)
         self.selector.register(self._wake_r, selectors.EVENT_READ, None)
+        fileno = getattr(self.selector, "fileno", None)
+        self._epoll_fd: int | None = fileno() if callable(fileno) else None
+        self._epoll_list = [] if self._epoll_fd is None else [self._epoll_fd]
         self.on_tick: list[Callback] = []
+        # Wake at least this often, so a healthy loop never looks like a stalled host.
+        self.max_sleep_s = min(KEEP_UP_S, emu.profile.firmware.stall_halt_ms / 4000.0)
 
     # ------------------------------------------------------------------ fds
     def _update(self, fd: int) -> None:
@@ -104,8 +114,9 @@ class Loop:
         """Serve until :meth:`stop` (returns at once if a stop came before)."""
         self.running = not self.stop_requested
         emu = self.emu
+        emu.resume_clock()
         while self.running:
-            timeout = emu.seconds_to_next_output()
+            timeout = min(emu.seconds_to_next_output(), self.max_sleep_s)
             if self._timers:
                 timeout = min(timeout, max(0.0, self._timers[0][0] - emu.clock.now()))
             events = self._wait(timeout)
@@ -128,20 +139,19 @@ class Loop:
                 cb()
 
     def _wait(self, timeout: float) -> list[tuple[selectors.SelectorKey, int]]:
-        """Wait for fds or ``timeout`` seconds, to better than a millisecond.
+        """Wait for fds or ``timeout`` seconds, to the microsecond.
 
         epoll counts whole milliseconds and rounds up, which would put every motor frame and
-        telemetry line up to 1 ms late. So it waits the whole milliseconds and, if nothing
-        arrived, sleeps the sub-millisecond rest.
+        telemetry line up to 1 ms late; sleeping the sub-millisecond rest instead leaves input
+        that arrives meanwhile waiting. An epoll fd is itself pollable, so the wait is a
+        ``select`` on it (microsecond timeout) and the ready events are then collected with a
+        zero-timeout epoll.
         """
-        whole = math.floor(timeout * 1000.0) / 1000.0
-        deadline = time.monotonic() + timeout
-        events = self.selector.select(whole)
-        if not events:
-            rest = deadline - time.monotonic()
-            if rest > 0.0:
-                time.sleep(rest)
-        return events
+        if self._epoll_fd is None:
+            return self.selector.select(timeout)
+        if timeout > 0.0 and not select.select(self._epoll_list, (), (), timeout)[0]:
+            return []
+        return self.selector.select(0)
 
     def close(self) -> None:
         self.selector.close()

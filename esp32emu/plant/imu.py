@@ -22,7 +22,7 @@ from esp32emu.config import ImuConfig
 if TYPE_CHECKING:
     from esp32emu.plant.robot import Robot
 
-__all__ = ["Imu", "ImuSample"]
+__all__ = ["Imu", "ImuSample", "preload_noise"]
 
 _BLOCK = 4096
 _NAN = float("nan")
@@ -51,6 +51,16 @@ class ImuSample:
     def is_finite(self) -> bool:
         """False if any axis is NaN or infinite (a faulted sensor)."""
         return all(math.isfinite(v) for v in (self.ax, self.ay, self.az, self.gx, self.gy, self.gz))
+
+
+def preload_noise() -> None:
+    """Import numpy's generator now (~0.1-0.3 s), so the first IMU sample does not.
+
+    The real-time daemon calls this once its port is announced and before its clock starts:
+    an import inside the first control tick would look like a stalled host. No random number
+    is drawn, so a seeded run is unchanged.
+    """
+    import numpy.random  # noqa: F401
 
 
 NAN_SAMPLE = ImuSample(_NAN, _NAN, _NAN, _NAN, _NAN, _NAN)
@@ -82,6 +92,9 @@ class Imu:
         self._k = 0
         self._walk = [0.0, 0.0, 0.0]
         self._last: ImuSample | None = None
+        # Body-frame readings of a robot at rest, reused while the same rest lasts.
+        self._rest_token: object | None = None
+        self._rest_body = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
         self.bias_dps: tuple[float, float, float] = (0.0, 0.0, 0.0)
         self.reboot()
 
@@ -94,9 +107,9 @@ class Imu:
         self._last = None
 
     def _refill(self) -> None:
-        import numpy as np  # lazily: keeps `import esp32emu` fast
+        from numpy.random import default_rng  # lazily: keeps `import esp32emu` fast
 
-        gen = np.random.default_rng(self._rng.getrandbits(64))
+        gen = default_rng(self._rng.getrandbits(64))
         self._noise = gen.standard_normal(_BLOCK * 6).tolist()
         self._k = 0
 
@@ -122,8 +135,14 @@ class Imu:
             walk[0] += sw * g(0.0, 1.0)
             walk[1] += sw * g(0.0, 1.0)
             walk[2] += sw * g(0.0, 1.0)
-        ax, ay, az = robot.accel_body
-        wx, wy, wz = robot.gyro_body
+        token = robot.rest_token
+        if token is not None and token is self._rest_token:
+            ax, ay, az, wx, wy, wz = self._rest_body
+        else:
+            ax, ay, az = robot.accel_body
+            wx, wy, wz = robot.gyro_body
+            self._rest_token = token
+            self._rest_body = (ax, ay, az, wx, wy, wz)
         bx, by, bz = self.bias_dps
         e = self.extra_gyro_bias_dps
         s = ImuSample(

@@ -40,6 +40,8 @@ gyro sees the motion), its wheels spin free in the air.
 from __future__ import annotations
 
 import math
+import struct
+from collections.abc import Callable
 
 from esp32emu.config import RobotConfig, SupportConfig
 
@@ -53,6 +55,8 @@ _RAD = math.pi / 180.0
 #: Speed over which Coulomb-like friction ramps from zero to full (regularises the sign()).
 _V_SLIP = 0.02
 _INV_SLIP = 1.0 / _V_SLIP
+#: Everything a step reads of the robot's state, packed for a bit-exact comparison.
+_STATE = struct.Struct("13d?")
 
 
 class Robot:
@@ -99,6 +103,9 @@ class Robot:
         self._coast = p.esc_zero_coasts
         self._rk4 = p.integrator == "rk4"
         self._fast_motors = True
+        self._accel = self._make_accel()
+        self._rest_state: bytes | None = None
+        self._rest_key: tuple[float, float, bool, frozenset[str] | None] | None = None
 
         # State (SI): travel, forward speed, pitch, pitch rate, heading, yaw rate.
         self._s = 0.0
@@ -265,12 +272,64 @@ class Robot:
 
     # ---------------------------------------------------------------- physics
     def step(self, dt: float, duty_left: float, duty_right: float) -> None:
-        """Advance ``dt`` seconds with the given motor duties in [-1, 1] (held constant)."""
+        """Advance ``dt`` seconds with the given motor duties in [-1, 1] (held constant).
+
+        With both duties zero the step is skipped while the robot is provably at rest: a
+        step is a pure function of the state and its inputs, so once one left the state
+        bit-for-bit unchanged (held still on the stand, lying still on the floor), every
+        further step with the same state and inputs would too. Any change (a push, a hold, a
+        fault, a test poking the state) shows in the compared state and ends the rest.
+        """
         if dt <= 0.0:
             return
         self._fast_motors = not self.motor_dead
         dl = -1.0 if duty_left < -1.0 else (1.0 if duty_left > 1.0 else duty_left)
         dr = -1.0 if duty_right < -1.0 else (1.0 if duty_right > 1.0 else duty_right)
+        if dl == 0.0 and dr == 0.0:
+            dead = self.motor_dead
+            key = (dt, self.battery_sag_v, self.held, frozenset(dead) if dead else None)
+            state = self._state_bytes()
+            if state == self._rest_state and key == self._rest_key:
+                return
+            self._integrate(dt, dl, dr)
+            if self._state_bytes() == state:
+                self._rest_state, self._rest_key = state, key
+            else:
+                self._rest_state = None
+            return
+        self._rest_state = None
+        self._integrate(dt, dl, dr)
+
+    @property
+    def at_rest(self) -> bool:
+        """Whether the last step found the robot at a fixed point (and skipped integrating)."""
+        return self._rest_state is not None
+
+    @property
+    def rest_token(self) -> object | None:
+        """The same object for as long as one rest lasts (None while moving): lets sensors
+        reuse what they derived from the state instead of deriving it again."""
+        return self._rest_state
+
+    def _state_bytes(self) -> bytes:
+        return _STATE.pack(
+            self._s,
+            self._v,
+            self._th,
+            self._thd,
+            self._psi,
+            self._psid,
+            self._xw,
+            self._yw,
+            self._wl,
+            self._wr,
+            self._sdd,
+            self._thdd,
+            self._hold_target,
+            self._contact,
+        )
+
+    def _integrate(self, dt: float, dl: float, dr: float) -> None:
         n = dt * self._sub_hz
         if n <= 1.000001:
             self._substep(dt, dl, dr)
@@ -318,74 +377,80 @@ class Robot:
         k, cb = self._kt, self._cb
         return (k * il - cb * wl, k * ir - cb * wr)
 
-    def _accel(
-        self, v: float, th: float, thd: float, psid: float, dl: float, dr: float
-    ) -> tuple[float, float, float, float]:
-        """Equations of motion: ``(theta', s'', theta'', psi'')`` at one state.
+    def _make_accel(self) -> Callable[[float, float, float, float, float, float], tuple[float, float, float, float]]:
+        """Equations of motion ``f(v, theta, theta', psi', dl, dr) -> (theta', s'', theta'', psi'')``.
 
         ``theta'`` is returned because the floor can hold it at zero (lying at the limit).
+
+        Built once per robot as a closure over its constants: evaluated twice per control
+        step (four times with RK4), it is the plant's hot path, and locals cost a fraction of
+        ``self`` attribute look-ups. Only what faults change (``battery_sag_v``, dead motors)
+        is read from the robot on each call.
         """
-        r, b = self._r, self._b
-        bp = b * psid
-        vl = v - bp
-        vr = v + bp
-        if self._fast_motors:
-            # _motors() inlined for the common case (no dead motor, no current limit hit).
-            wl = vl / r - thd
-            wr = vr / r - thd
-            el = self._ke * wl if dl != 0.0 or not self._coast else 0.0
-            er = self._ke * wr if dr != 0.0 or not self._coast else 0.0
-            voc = self._voc - self.battery_sag_v
-            rb_r = self._rb_r
-            vbus = (voc + rb_r * (dl * el + dr * er)) / (1.0 + rb_r * (dl * dl + dr * dr))
-            res = self._res
-            il = (dl * vbus - el) / res
-            ir = (dr * vbus - er) / res
-            imax = self._imax
-            if -imax <= il <= imax and -imax <= ir <= imax:
-                self.battery_v = vbus
-                self.current_a = (il, ir)
-                k, cb = self._kt, self._cb
-                tl = k * il - cb * wl
-                tr = k * ir - cb * wr
+        robot = self
+        r, b, ke, kt, cb = self._r, self._b, self._ke, self._kt, self._cb
+        coast, voc0, rb_r, res, imax = self._coast, self._voc, self._rb_r, self._res, self._imax
+        crr, cyaw, jd, jz0, jw = self._crr, self._cyaw, self._jd, self._jz0, self._jw
+        ml, a11, a22, mgl, lim, drag = self._ml, self._a11, self._a22, self._mgl, self._limit, self._drag
+        motors = self._motors
+        cos, sin = math.cos, math.sin
+
+        def accel(
+            v: float, th: float, thd: float, psid: float, dl: float, dr: float
+        ) -> tuple[float, float, float, float]:
+            bp = b * psid
+            vl = v - bp
+            vr = v + bp
+            if robot._fast_motors:
+                # _motors() inlined for the common case (no dead motor, no current limit hit).
+                wl = vl / r - thd
+                wr = vr / r - thd
+                el = ke * wl if dl != 0.0 or not coast else 0.0
+                er = ke * wr if dr != 0.0 or not coast else 0.0
+                voc = voc0 - robot.battery_sag_v
+                vbus = (voc + rb_r * (dl * el + dr * er)) / (1.0 + rb_r * (dl * dl + dr * dr))
+                il = (dl * vbus - el) / res
+                ir = (dr * vbus - er) / res
+                if -imax <= il <= imax and -imax <= ir <= imax:
+                    robot.battery_v = vbus
+                    robot.current_a = (il, ir)
+                    tl = kt * il - cb * wl
+                    tr = kt * ir - cb * wr
+                else:
+                    tl, tr = motors(dl, dr, wl, wr)
             else:
-                tl, tr = self._motors(dl, dr, wl, wr)
-        else:
-            tl, tr = self._motors(dl, dr, vl / r - thd, vr / r - thd)
-        c, sn = math.cos(th), math.sin(th)
-        # Rolling resistance, sign() regularised over _V_SLIP.
-        crr = self._crr
-        x = vl * _INV_SLIP
-        frl = -crr * (-1.0 if x < -1.0 else (1.0 if x > 1.0 else x))
-        x = vr * _INV_SLIP
-        frr = -crr * (-1.0 if x < -1.0 else (1.0 if x > 1.0 else x))
-        tsum = tl + tr
-        q_s = tsum / r + frl + frr
-        q_psi = b * ((tr - tl) / r + frr - frl) - self._cyaw * psid
-        jd = self._jd
-        jz = self._jz0 + jd * sn * sn + self._jw
-        djz = 2.0 * jd * sn * c
-        mlc = self._ml * c
-        a11, a22 = self._a11, self._a22
-        mls = self._ml * sn
-        rhs1 = q_s + mls * (thd * thd + psid * psid)
-        rhs2 = self._mgl * sn - tsum + 0.5 * djz * psid * psid
-        # Centrifugal push on a CoM ahead of the axle while turning (above) and its
-        # gyroscopic partner in yaw (below): a power-neutral pair from the rolling constraint.
-        q_psi -= mls * v * psid
-        det = a11 * a22 - mlc * mlc
-        sdd = (a22 * rhs1 - mlc * rhs2) / det
-        thdd = (a11 * rhs2 - mlc * rhs1) / det
-        lim = self._limit
-        if (th >= lim and thdd >= 0.0) or (th <= -lim and thdd <= 0.0):
-            # Lying on the ground: the floor holds the pitch, the frame drags.
-            thd = thdd = 0.0
-            drag = self._drag
-            x = v * _INV_SLIP
-            sdd = (q_s - drag * (-1.0 if x < -1.0 else (1.0 if x > 1.0 else x))) / a11
-            x = bp * _INV_SLIP
-            q_psi -= drag * b * (-1.0 if x < -1.0 else (1.0 if x > 1.0 else x))
-        return thd, sdd, thdd, (q_psi - djz * thd * psid) / jz
+                tl, tr = motors(dl, dr, vl / r - thd, vr / r - thd)
+            c, sn = cos(th), sin(th)
+            # Rolling resistance, sign() regularised over _V_SLIP.
+            x = vl * _INV_SLIP
+            frl = -crr * (-1.0 if x < -1.0 else (1.0 if x > 1.0 else x))
+            x = vr * _INV_SLIP
+            frr = -crr * (-1.0 if x < -1.0 else (1.0 if x > 1.0 else x))
+            tsum = tl + tr
+            q_s = tsum / r + frl + frr
+            q_psi = b * ((tr - tl) / r + frr - frl) - cyaw * psid
+            jz = jz0 + jd * sn * sn + jw
+            djz = 2.0 * jd * sn * c
+            mlc = ml * c
+            mls = ml * sn
+            rhs1 = q_s + mls * (thd * thd + psid * psid)
+            rhs2 = mgl * sn - tsum + 0.5 * djz * psid * psid
+            # Centrifugal push on a CoM ahead of the axle while turning (above) and its
+            # gyroscopic partner in yaw (below): a power-neutral pair from the rolling constraint.
+            q_psi -= mls * v * psid
+            det = a11 * a22 - mlc * mlc
+            sdd = (a22 * rhs1 - mlc * rhs2) / det
+            thdd = (a11 * rhs2 - mlc * rhs1) / det
+            if (th >= lim and thdd >= 0.0) or (th <= -lim and thdd <= 0.0):
+                # Lying on the ground: the floor holds the pitch, the frame drags.
+                thd = thdd = 0.0
+                x = v * _INV_SLIP
+                sdd = (q_s - drag * (-1.0 if x < -1.0 else (1.0 if x > 1.0 else x))) / a11
+                x = bp * _INV_SLIP
+                q_psi -= drag * b * (-1.0 if x < -1.0 else (1.0 if x > 1.0 else x))
+            return thd, sdd, thdd, (q_psi - djz * thd * psid) / jz
+
+        return accel
 
     def _substep(self, h: float, dl: float, dr: float) -> None:
         if self.held:
