@@ -9,12 +9,13 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING
 
 from esp32emu.control.client import ControlClient, default_control_path
-from esp32emu.errors import ControlError, EmuError, ProfileError
+from esp32emu.errors import ControlError, EmuError, ProfileError, did_you_mean
 
 if TYPE_CHECKING:
     from esp32emu.profile import Profile
@@ -62,6 +63,14 @@ def _daemon_parser() -> argparse.ArgumentParser:
         help=f"control socket path (default: {default_control_path()})",
     )
     p.add_argument("--seed", type=int, default=0, metavar="N", help="seed for every random source (default: 0)")
+    p.add_argument(
+        "--telemetry-hz",
+        type=int,
+        default=None,
+        metavar="N",
+        help="telemetry lines per second, overriding the profile's telemetry.hz (0: events only; "
+        "a divisor of firmware.control_hz, e.g. 1, 2, 5, 10)",
+    )
     p.add_argument("--tcp", metavar="HOST:PORT", help="also serve the port over TCP (pyserial socket://)")
     p.add_argument("--rfc2217", metavar="[HOST:]PORT", help="also serve over RFC 2217 (pyserial rfc2217://)")
     p.add_argument("--record", metavar="FILE", help="record every stream to FILE (.jsonl, or .mcap)")
@@ -94,12 +103,24 @@ def _profile_or_none(name: str) -> Profile | None:
         return None
 
 
+def _with_telemetry_hz(parser: argparse.ArgumentParser, profile: Profile, hz: int) -> Profile:
+    """The profile with another telemetry rate (a bad rate is a usage error: exit 2)."""
+    import dataclasses
+
+    control_hz = profile.firmware.control_hz
+    if not 0 <= hz <= control_hz or (hz and control_hz % hz):
+        parser.error(f"--telemetry-hz {hz}: allowed 0 (events only) or a divisor of firmware.control_hz = {control_hz}")
+    return profile.replace(telemetry=dataclasses.replace(profile.telemetry, hz=hz))
+
+
 def _run_daemon(argv: Sequence[str]) -> int:
     parser = _daemon_parser()
     args = parser.parse_args(argv)
     profile = _profile_or_none(args.profile)
     if profile is None:
         return 2
+    if args.telemetry_hz is not None:
+        profile = _with_telemetry_hz(parser, profile, args.telemetry_hz)
     from esp32emu.daemon import Daemon, DaemonOptions
 
     use_pty = args.pty or not (args.tcp or args.rfc2217)
@@ -145,6 +166,7 @@ actions:
   rc ch5=2000 ch6=1000 ...      set RC channels in microseconds (988..2012)
   push NS                       horizontal impulse at the body's centre of mass, N*s
   hold DEG                      pick the robot up and hold it at DEG pitch
+  stand                         set the robot upright on its stand (held at 0 deg, wheels stopped)
   release                       let go of the robot
   reset [software|poweron|usb]  reset the board
   send LINE                     send LINE to the board as the Jetson would
@@ -156,6 +178,12 @@ actions:
     p.add_argument("action", help="what to do (see below)")
     p.add_argument("args", nargs="*", help="arguments of the action")
     return p
+
+
+#: The words ``esp32emu ctl`` understands.
+CTL_ACTIONS = (
+    "state", "faults", "fault", "clear", "rc", "push", "hold", "stand", "release", "reset", "send", "shutdown", "watch",
+)  # fmt: skip
 
 
 def _kv(items: Sequence[str], what: str) -> dict[str, str]:
@@ -182,7 +210,7 @@ def _ctl_request(action: str, args: list[str]) -> tuple[str, dict[str, object]]:
         if len(args) != n:
             raise ControlError(f"usage: esp32emu ctl {usage}")
 
-    if action in ("state", "faults", "release", "ping", "profile", "shutdown"):
+    if action in ("state", "faults", "stand", "release", "ping", "profile", "shutdown"):
         need(0, action)
         return action, {}
     if action == "fault":
@@ -222,9 +250,8 @@ def _ctl_request(action: str, args: list[str]) -> tuple[str, dict[str, object]]:
         if not args:
             raise ControlError("usage: esp32emu ctl send LINE")
         return "send", {"line": " ".join(args)}
-    raise ControlError(
-        f"unknown action {action!r} (actions: state faults fault clear rc push hold release reset send shutdown watch)"
-    )
+    hint = did_you_mean(action, CTL_ACTIONS)
+    raise ControlError(f"unknown action {action!r}{hint} (actions: {' '.join(CTL_ACTIONS)})")
 
 
 def _run_ctl(argv: Sequence[str]) -> int:
@@ -241,6 +268,8 @@ def _run_ctl(argv: Sequence[str]) -> int:
     reply.pop("ok", None)
     if cmd == "state":
         print(json.dumps(reply["state"], indent=2))
+    elif cmd in ("faults", "profile"):
+        print(json.dumps(reply, indent=2))
     elif reply:
         print(json.dumps(reply))
     return 0
@@ -315,5 +344,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``esp32emu`` command."""
     args = list(sys.argv[1:] if argv is None else argv)
     if args and args[0] in _DISPATCH:
-        return _DISPATCH[args[0]](args[1:])
+        return _quiet_on_broken_pipe(_DISPATCH[args[0]], args[1:])
     return _run_daemon(args)
+
+
+def _quiet_on_broken_pipe(run: Callable[[Sequence[str]], int], args: Sequence[str]) -> int:
+    """``esp32emu profile show X | head``: a reader that stops early is not an error."""
+    try:
+        code = run(args)
+        sys.stdout.flush()
+        return code
+    except BrokenPipeError:
+        # Point stdout at /dev/null so the interpreter's final flush does not complain again.
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+        return 0

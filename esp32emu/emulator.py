@@ -14,7 +14,7 @@ from collections.abc import Callable
 from typing import Any
 
 from esp32emu.clock import Clock, VirtualClock
-from esp32emu.errors import ControlError
+from esp32emu.errors import ControlError, did_you_mean
 from esp32emu.faults import FAULTS, validate_fault
 from esp32emu.firmware.board import Board, Emission
 from esp32emu.plant.imu import Imu
@@ -253,7 +253,7 @@ class Emulator:
     def clear_fault(self, name: str) -> bool:
         """Deactivate a fault; returns whether it was active."""
         if name not in FAULTS:
-            raise ControlError(f"unknown fault {name!r} (known: {', '.join(FAULTS)})")
+            raise ControlError(f"unknown fault {name!r}{did_you_mean(name, FAULTS)} (known: {', '.join(FAULTS)})")
         params = self.faults.pop(name, None)
         if params is not None:
             self._apply_fault(name, params, active=False)
@@ -308,6 +308,14 @@ class Emulator:
             raise ControlError(f"hold {angle_deg}: allowed -90 to 90 degrees")
         self.robot.hold(angle_deg)
         self.control_emission({"action": "hold", "deg": angle_deg})
+
+    def stand(self) -> None:
+        """Pick the robot up and set it upright on its stand (held still at 0 deg, wheels stopped).
+
+        What a person does after an e-stop or a kill let it fall: it can then be armed again.
+        """
+        self.robot.stand()
+        self.control_emission({"action": "stand"})
 
     def release(self) -> None:
         """Let go of the robot."""

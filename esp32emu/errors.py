@@ -6,7 +6,16 @@ Malformed serial input never raises: it becomes an ``err`` event on the wire ins
 
 from __future__ import annotations
 
-__all__ = ["EmuError", "ProfileError", "TransportError", "ControlError", "FaultError"]
+import difflib
+from collections.abc import Iterable
+
+__all__ = ["EmuError", "ProfileError", "TransportError", "ControlError", "FaultError", "did_you_mean"]
+
+
+def did_you_mean(name: str, known: Iterable[str]) -> str:
+    """``" (did you mean 'x'?)"`` for the closest known name, or ``""`` when none is close."""
+    close = difflib.get_close_matches(name, list(known), n=1, cutoff=0.6)
+    return f" (did you mean {close[0]!r}?)" if close else ""
 
 
 class EmuError(Exception):

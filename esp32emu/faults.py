@@ -11,7 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
-from esp32emu.errors import FaultError
+from esp32emu.errors import FaultError, did_you_mean
 
 __all__ = ["FAULTS", "FaultSpec", "Param", "describe_faults", "validate_fault"]
 
@@ -121,7 +121,7 @@ FAULTS: dict[str, FaultSpec] = {
         FaultSpec(
             "motor_dead",
             "a wheel motor produces no torque",
-            (Param("side", str, "left", choices=("left", "right", "both")),),
+            (Param("side", str, "left", choices=("left", "right", "both"), doc="which wheel"),),
         ),
     )
 }
@@ -131,13 +131,14 @@ def validate_fault(name: str, params: dict[str, Any]) -> dict[str, Any]:
     """Check a fault name and its parameters; returns the full parameter dict with defaults."""
     spec = FAULTS.get(name)
     if spec is None:
-        raise FaultError(f"unknown fault {name!r} (known: {', '.join(FAULTS)})")
+        raise FaultError(f"unknown fault {name!r}{did_you_mean(name, FAULTS)} (known: {', '.join(FAULTS)})")
     out: dict[str, Any] = {}
     for key, raw in params.items():
         param = spec.param(key)
         if param is None:
             allowed = ", ".join(p.name for p in spec.params) or "none"
-            raise FaultError(f"fault {name} has no parameter {key!r} (parameters: {allowed})")
+            hint = did_you_mean(key, [p.name for p in spec.params])
+            raise FaultError(f"fault {name} has no parameter {key!r}{hint} (parameters: {allowed})")
         out[key] = param.parse(name, raw)
     for param in spec.params:
         out.setdefault(param.name, param.default)

@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from esp32emu import config as cfg
-from esp32emu.errors import ProfileError
+from esp32emu.errors import ProfileError, did_you_mean
 from esp32emu.firmware.dialect import validate_dialect_table
 
 __all__ = ["Profile", "PROFILE_DIR", "SCHEMA_VERSION", "available_profiles", "load_profile"]
@@ -89,7 +89,8 @@ def _resolve_path(name_or_path: str, relative_to: Path | None) -> Path:
             return candidate
     known = ", ".join(shipped) or "none"
     raise ProfileError(
-        f"profile {name_or_path!r} not found (shipped profiles: {known}; or give a path to a .toml file)",
+        f"profile {name_or_path!r} not found{did_you_mean(name_or_path, shipped)} "
+        f"(shipped profiles: {known}; or give a path to a .toml file)",
         key="profile",
         value=name_or_path,
     )
@@ -176,7 +177,10 @@ def build_section(section: str, table: Any, *, cls: type | None = None) -> Any:
         dotted = f"{section}.{key}"
         if key not in fields:
             allowed = ", ".join(fields)
-            raise ProfileError(f"unknown key {dotted} (allowed in [{section}]: {allowed})", key=dotted, value=value)
+            hint = did_you_mean(key, fields)
+            raise ProfileError(
+                f"unknown key {dotted}{hint} (allowed in [{section}]: {allowed})", key=dotted, value=value
+            )
         kwargs[key] = _coerce(dotted, value, hints[key], fields[key].metadata)
     return cls(**kwargs)
 
@@ -200,8 +204,11 @@ def profile_from_dict(raw: dict[str, Any], *, source: str = "<dict>") -> Profile
         elif key in EXTRA_SECTIONS:
             extra[key] = EXTRA_SECTIONS[key](value)
         else:
-            allowed = ", ".join([*sorted(_TOP_KEYS), *cfg.SECTIONS, *EXTRA_SECTIONS])
-            raise ProfileError(f"unknown key {key!r} (allowed at top level: {allowed})", key=key, value=value)
+            known = [*sorted(_TOP_KEYS), *cfg.SECTIONS, *EXTRA_SECTIONS]
+            hint = did_you_mean(key, known)
+            raise ProfileError(
+                f"unknown key {key!r}{hint} (allowed at top level: {', '.join(known)})", key=key, value=value
+            )
     for key, cls in cfg.SECTIONS.items():
         sections.setdefault(key, cls())
     name = raw.get("name", Path(source).stem)

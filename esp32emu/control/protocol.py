@@ -20,7 +20,7 @@ __all__ = ["COMMANDS", "handle_request", "parse_request", "STREAMS"]
 STREAMS = ("telemetry", "event", "motor", "serial", "control")
 
 COMMANDS = (
-    "ping", "state", "profile", "faults", "fault", "clear", "rc", "hold", "release", "push",
+    "ping", "state", "profile", "faults", "fault", "clear", "rc", "hold", "stand", "release", "push",
     "reset", "send", "subscribe", "shutdown",
 )  # fmt: skip
 
@@ -90,6 +90,9 @@ def handle_request(emu: Emulator, req: dict[str, Any]) -> dict[str, Any]:
             return {"ok": True, "up": emu.rc.up, "channels": emu.rc.channels}
         if cmd == "hold":
             emu.hold(_number(req, "deg"))
+            return {"ok": True}
+        if cmd == "stand":
+            emu.stand()
             return {"ok": True}
         if cmd == "release":
             emu.release()

@@ -241,6 +241,15 @@ class Robot:
         self._sdd = self._thdd = 0.0
         self._contact = False
 
+    def stand(self) -> None:
+        """Picked up and set upright on the stand, as a person would: held at 0 deg, wheels stopped.
+
+        The hand turns the body upright at ``support.hold_rate_dps``, like :meth:`hold`; the
+        stand's brake stops the wheels, so nothing spins while it stands there.
+        """
+        self.hold(0.0)
+        self._wl = self._wr = 0.0
+
     def release(self) -> None:
         """Let go: the wheels touch the ground and skid to rest, the body is free."""
         if self.held:

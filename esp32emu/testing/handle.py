@@ -366,6 +366,10 @@ class BoardHandle:
         """Pick the robot up and hold it at ``deg`` pitch."""
         self.request("hold", deg=deg)
 
+    def stand(self) -> None:
+        """Set the robot upright on its stand (held at 0 deg, wheels stopped), e.g. after it fell."""
+        self.request("stand")
+
     def release(self) -> None:
         """Let go of the robot."""
         self.request("release")

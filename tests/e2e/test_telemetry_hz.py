@@ -1,0 +1,58 @@
+"""``--telemetry-hz N``: a slower telemetry stream (or none) for people reading a terminal."""
+
+from __future__ import annotations
+
+import itertools
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from tests.e2e.daemon import Daemon, lines
+
+pytestmark = pytest.mark.e2e
+
+
+def _read(d: Daemon, seconds: float) -> list[object]:
+    with d.open() as port:
+        return list(lines(port, seconds, keepalive=b"H\n"))
+
+
+def test_zero_sends_events_only(tmp_path: Path) -> None:
+    d = Daemon(tmp_path, "--telemetry-hz", "0")
+    try:
+        d.wait_state(lambda s: s["cal"] == 1)
+        got = _read(d, 1.5)
+        assert {"ev": "jetson", "link": "active"} in got  # events still flow
+        assert not [x for x in got if isinstance(x, dict) and "st" in x]
+        assert d.request("profile")["profile"]["telemetry"]["hz"] == 0
+    finally:
+        assert d.stop() == 0
+
+
+def test_two_hz_sends_two_lines_a_second(tmp_path: Path) -> None:
+    d = Daemon(tmp_path, "--telemetry-hz", "2")
+    try:
+        d.wait_state(lambda s: s["cal"] == 1)
+        t0 = time.monotonic()
+        got = [x for x in _read(d, 3.0) if isinstance(x, dict) and "st" in x]
+        elapsed = time.monotonic() - t0
+        assert 2 * elapsed - 3 <= len(got) <= 2 * elapsed + 2, (len(got), elapsed)
+        ts = [x["t"] for x in got]  # type: ignore[index]
+        assert all(b - a == 500 for a, b in itertools.pairwise(ts)), ts
+    finally:
+        assert d.stop() == 0
+
+
+@pytest.mark.parametrize("value", ["7", "-1", "2000", "fast"])
+def test_a_bad_rate_is_a_usage_error(value: str, tmp_path: Path) -> None:
+    r = subprocess.run(
+        [sys.executable, "-m", "esp32emu", "--pty", "--control", str(tmp_path / "c.sock"), "--telemetry-hz", value],
+        capture_output=True, text=True, timeout=30,
+    )  # fmt: skip
+    assert r.returncode == 2
+    assert "usage:" in r.stderr and "--telemetry-hz" in r.stderr
+    assert "Traceback" not in r.stderr
+    assert not (tmp_path / "c.sock").exists()

@@ -1,0 +1,127 @@
+"""The reference in docs/ matches the code's catalogues, so it cannot drift.
+
+Adding a telemetry field, event, ``why`` value, fault, profile key or control request without
+documenting it (``esp32emu/reference.py``, the catalogue's own doc strings) fails here, and so
+does a generated table in ``docs/`` that is out of date (fix: ``python -m esp32emu.docgen``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import re
+from pathlib import Path
+
+import pytest
+
+from esp32emu import Emulator, config, docgen, faults, reference
+from esp32emu.firmware import dialect
+
+ROOT = Path(__file__).resolve().parents[2]
+DOCS = sorted((ROOT / "docs").glob("*.md"))
+
+
+def test_every_name_in_the_code_is_documented() -> None:
+    assert docgen.problems() == []
+
+
+@pytest.mark.parametrize("path", DOCS, ids=lambda p: p.name)
+def test_generated_tables_are_up_to_date(path: Path) -> None:
+    text = path.read_text()
+    assert docgen.update_text(text) == text, f"{path.name} is stale: run python -m esp32emu.docgen"
+
+
+def test_the_board_sends_exactly_the_catalogued_telemetry_fields() -> None:
+    emu = Emulator(seed=1)
+    assert tuple(emu.board.telemetry()) == dialect.TELEMETRY_FIELDS
+
+
+def test_every_generated_block_is_in_some_document() -> None:
+    used = {m for p in DOCS for m in re.findall(r"<!-- BEGIN generated: (\w+) -->", p.read_text())}
+    assert used == set(docgen.BLOCKS)
+
+
+# --------------------------------------------------------------- the check really checks
+def _stale_docs() -> list[str]:
+    return [p.name for p in DOCS if docgen.update_text(p.read_text()) != p.read_text()]
+
+
+def test_a_new_telemetry_field_without_docs_fails(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(docgen, "TELEMETRY_FIELDS", (*dialect.TELEMETRY_FIELDS, "temp"))
+    assert "telemetry field 'temp' is not documented (esp32emu/reference.py)" in docgen.problems()
+    assert "protocol.md" in _stale_docs()
+
+
+def test_a_new_fault_without_docs_fails(monkeypatch: pytest.MonkeyPatch) -> None:
+    extra = faults.FaultSpec("wheel_slip", "", (faults.Param("mu", float, 0.1, 0.0, 1.0),))
+    monkeypatch.setattr(docgen, "FAULTS", {**faults.FAULTS, "wheel_slip": extra})
+    assert "fault 'wheel_slip' has no doc" in docgen.problems()
+    assert "fault wheel_slip parameter 'mu' has no doc" in docgen.problems()
+    assert "faults.md" in _stale_docs()
+
+
+def test_a_documented_new_fault_still_needs_the_tables_regenerated(monkeypatch: pytest.MonkeyPatch) -> None:
+    extra = faults.FaultSpec("wheel_slip", "tyres slip", (faults.Param("mu", float, 0.1, 0.0, 1.0, doc="grip"),))
+    monkeypatch.setattr(docgen, "FAULTS", {**faults.FAULTS, "wheel_slip": extra})
+    assert docgen.problems() == []
+    assert _stale_docs() == ["faults.md"]
+
+
+def test_a_new_profile_key_fails(monkeypatch: pytest.MonkeyPatch) -> None:
+    @dataclasses.dataclass(frozen=True)
+    class Wider(config.MotorConfig):  # type: ignore[misc]
+        deadband: int = dataclasses.field(default=0)
+
+    monkeypatch.setattr(docgen, "SECTIONS", {**config.SECTIONS, "motor": Wider})
+    assert "profile key motor.deadband has no doc" in docgen.problems()
+    assert "profiles.md" in _stale_docs()
+
+
+def test_a_new_why_value_in_the_firmware_fails(monkeypatch: pytest.MonkeyPatch) -> None:
+    found = docgen.code_why_values()
+    found["disarmed"] = found["disarmed"] | {"overheat"}
+    monkeypatch.setattr(docgen, "code_why_values", lambda: found)
+    assert "disarmed why 'overheat' is not documented (esp32emu/reference.py)" in docgen.problems()
+
+
+def test_the_why_scan_sees_the_firmware() -> None:
+    found = docgen.code_why_values()
+    assert {"cmd", "estop", "tilt", "imu_fault", "rc_failsafe", "rc_switch", "jetson_timeout", "reset"} <= found[
+        "disarmed"
+    ]
+    assert {"rc_required", "already_armed", "uncalibrated", "tilt"} <= found["arm_refused"]
+
+
+def test_a_new_control_request_fails(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(docgen, "COMMANDS", (*docgen.COMMANDS, "teleport"))
+    assert "control request 'teleport' is not documented (esp32emu/reference.py)" in docgen.problems()
+
+
+def test_docgen_check_exits_1_on_stale_docs(tmp_path: Path) -> None:
+    (tmp_path / "x.md").write_text("<!-- BEGIN generated: faults -->\nold\n<!-- END generated: faults -->\n")
+    assert docgen.main(["--check", "--docs", str(tmp_path)]) == 1
+    assert "old" in (tmp_path / "x.md").read_text()  # --check changes nothing
+    assert docgen.main(["--docs", str(tmp_path)]) == 0
+    assert "`imu_nan`" in (tmp_path / "x.md").read_text()
+    assert docgen.main(["--check", "--docs", str(tmp_path)]) == 0
+
+
+# --------------------------------------------------------------- what users can read
+def test_user_docs_cite_only_what_ships() -> None:
+    for path in [ROOT / "README.md", *DOCS]:
+        text = path.read_text()
+        for banned in ("SPEC.md", "AUTONOMOUS_ARMING", "SPEC §", "/work/"):
+            assert banned not in text, f"{path.name} cites {banned!r}"
+
+
+def test_readme_links_to_every_reference_document() -> None:
+    readme = (ROOT / "README.md").read_text()
+    for path in DOCS:
+        if path.name != "README.md":
+            assert f"docs/{path.name}" in readme, path.name
+    for target in re.findall(r"\]\((docs/[^)#]+)", readme):
+        assert (ROOT / target).exists(), target
+
+
+def test_reference_has_meaning_and_unit_for_every_field() -> None:
+    for key, (meaning, unit) in reference.TELEMETRY_DOCS.items():
+        assert meaning and unit, key

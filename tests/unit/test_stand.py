@@ -1,0 +1,57 @@
+"""``stand``: after an e-stop the robot lies on the floor; set upright on its stand it can arm again."""
+
+from __future__ import annotations
+
+from esp32emu import Emulator, VirtualClock
+from esp32emu.control.protocol import handle_request, parse_request
+
+
+def _fallen_after_estop() -> Emulator:
+    emu = Emulator(clock=VirtualClock(), seed=4)
+    emu.run_for(1.5)
+    emu.feed(b"H\nA\n")
+    emu.run_for(1.0)
+    assert emu.board.telemetry()["st"] == "ARMED"
+    emu.feed(b"E\n")
+    emu.run_for(2.0)  # motors cut: the robot falls and lies on the floor
+    assert abs(emu.robot.pitch_deg) > 60
+    emu.feed(b"Z\n")
+    emu.run_for(0.1)
+    return emu
+
+
+def test_a_fallen_robot_refuses_to_arm_until_stood_up() -> None:
+    emu = _fallen_after_estop()
+    emu.feed(b"A\n")
+    emu.run_for(0.1)
+    assert emu.events()[-1] == {"ev": "arm_refused", "src": "jetson", "why": "tilt"}
+    reply = handle_request(emu, parse_request(b'{"cmd":"stand"}'))
+    assert reply == {"ok": True}
+    emu.run_for(2.0)  # the hand turns it upright at 120 deg/s, the estimate follows through the gyro
+    assert emu.robot.held and abs(emu.robot.pitch_deg) < 1e-9
+    assert abs(emu.board.telemetry()["p"]) < 3.0
+    assert emu.robot.wheel_speeds() == (0.0, 0.0)
+    emu.feed(b"A\n")
+    emu.run_for(1.0)
+    assert [e["ev"] for e in emu.events()[-2:]] == ["arming", "armed"]
+    emu.run_for(3.0)  # released by arming: it balances
+    assert emu.board.telemetry()["st"] == "ARMED" and abs(emu.robot.pitch_deg) < 5
+
+
+def test_stand_is_announced_on_the_control_stream() -> None:
+    emu = _fallen_after_estop()
+    emu.stand()
+    assert emu.outputs[-1].kind == "control" and emu.outputs[-1].data == {"action": "stand"}
+
+
+def test_ctl_stand_takes_no_arguments() -> None:
+    from esp32emu.cli import _ctl_request
+    from esp32emu.errors import ControlError
+
+    assert _ctl_request("stand", []) == ("stand", {})
+    try:
+        _ctl_request("stand", ["0"])
+    except ControlError as exc:
+        assert "usage: esp32emu ctl stand" in str(exc)
+    else:
+        raise AssertionError("stand 0 was accepted")
