@@ -87,6 +87,8 @@ class Daemon:
 
             recorder = open_recorder(self.opts.record, self.emu)
             self._closers.append(recorder.close)
+        # The port a dashboard shows: the pty through its link when there is one.
+        self.emu.ports = [self.opts.link, *endpoints] if self.opts.link and self.opts.pty else list(endpoints)
         return endpoints
 
     def serve(self) -> None:

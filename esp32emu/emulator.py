@@ -53,6 +53,8 @@ class Emulator:
         self.imu = Imu(self.profile.imu, self._rng_imu)
         self.rc = RcLink(self.profile.rc.frame_hz)
         self.faults: dict[str, dict[str, Any]] = {}
+        #: What clients open (set by the daemon: link, pty, network endpoints), for dashboards.
+        self.ports: list[str] = []
         self._listeners: list[Listener] = []
         self.serial = SerialLink(self)
         self.board_on_us: int | None = None  # board held in reset until then (brownout)
@@ -246,8 +248,10 @@ class Emulator:
         spec = FAULTS[name]
         if not spec.momentary:
             self.faults[name] = full
-        self._apply_fault(name, full, active=True)
+        # Announced before it acts, so a stream shows the cause before its effects (a brownout's
+        # boot, a remote e-stop's estop event) and with the board time it happened at.
         self.control_emission({"action": "fault", "fault": name, "set": True, "params": full})
+        self._apply_fault(name, full, active=True)
         return full
 
     def clear_fault(self, name: str) -> bool:
@@ -255,9 +259,9 @@ class Emulator:
         if name not in FAULTS:
             raise ControlError(f"unknown fault {name!r}{did_you_mean(name, FAULTS)} (known: {', '.join(FAULTS)})")
         params = self.faults.pop(name, None)
+        self.control_emission({"action": "fault", "fault": name, "set": False})
         if params is not None:
             self._apply_fault(name, params, active=False)
-        self.control_emission({"action": "fault", "fault": name, "set": False})
         return params is not None
 
     def _apply_fault(self, name: str, p: dict[str, Any], *, active: bool) -> None:
@@ -336,6 +340,7 @@ class Emulator:
         r = self.robot
         snap.update(
             profile=self.profile.name,
+            ports=list(self.ports),
             board_on=self.board_on_us is None,
             uptime_ms=self.now_ms,
             boots=self.boots,

@@ -10,7 +10,10 @@ is shown as disconnected and reconnected to when it comes back.
 ``q`` ends the TUI only. In the combined mode the daemon's loop keeps the main thread (its
 signal handlers and clean shutdown stay exactly as in ``esp32emu --pty``) and the TUI runs in a
 thread, talking to the board through the same control socket as an external TUI would; when
-the TUI ends it stops the loop, because that daemon belongs to it.
+the TUI ends it stops the loop, because that daemon belongs to it, so there ``q`` asks first.
+
+Tab opens a one-line serial console: what is typed there goes to the board as a Jetson line
+(the control socket's ``send``), and the answers appear in the event log.
 """
 
 from __future__ import annotations
@@ -73,6 +76,7 @@ class TuiApp:
         handle_signals: bool = True,
         input_fd: int | None = None,
         refresh_hz: float = REFRESH_HZ,
+        confirm_quit: bool = False,
     ) -> None:
         self.control_path = control_path
         self.model = Model(endpoint=endpoint, control_path=control_path)
@@ -81,7 +85,11 @@ class TuiApp:
         self.input_fd = input_fd
         self.refresh_hz = refresh_hz
         self.stopping = threading.Event()
-        self._keys: queue.Queue[str] = queue.Queue()
+        #: ``q`` asks first when quitting also stops the board (``--pty --tui``).
+        self.confirm_quit = confirm_quit
+        self._quit_asked = False
+        self._console: str | None = None  # the line being typed while the console has the keys
+        self._keys: queue.Queue[str | Request] = queue.Queue()
         self._stream_client: ControlClient | None = None
         self._frames: deque[float] = deque(maxlen=64)
         self.frames_drawn = 0
@@ -125,14 +133,17 @@ class TuiApp:
         next_poll = 0.0
         while not self.stopping.is_set():
             try:
-                key: str | None = self._keys.get(timeout=max(0.0, next_poll - time.monotonic()))
+                key: str | Request | None = self._keys.get(timeout=max(0.0, next_poll - time.monotonic()))
             except queue.Empty:
                 key = None
             req: Request | None = None
             try:
                 if client is None:
                     client = ControlClient(self.control_path, timeout=2.0)
-                if key is not None:
+                if isinstance(key, tuple):  # a line from the serial console
+                    req = key
+                    self._perform(client, req)
+                elif key is not None:
                     snap = self.model.snapshot()
                     action = request_for(key, snap.state, snap.faults)
                     if isinstance(action, tuple):
@@ -170,10 +181,48 @@ class TuiApp:
     # ------------------------------------------------------------------ keys
     def press(self, key: str) -> bool:
         """Handle one key; returns False when it asks to quit."""
+        if self._console is not None and key != QUIT:
+            self._console_key(key)
+            return True
+        if self._quit_asked:
+            self._quit_asked = False
+            if key in ("q", "y", QUIT):
+                return False
+            self.model.set_status("quit cancelled: the board keeps running")
+            return True
+        if key == "tab":
+            self._console = ""
+            self.model.set_console(True, "")
+            self.model.set_status("serial console: type a line (A D E Z H C200,0 ...), Enter sends, Esc/Tab leaves")
+            return True
         if request_for(key, {}, {}) == QUIT:
-            return False
+            if not self.confirm_quit:
+                return False
+            self._quit_asked = True
+            self.model.set_status("quit stops the board too: press q or y to stop it, any other key to stay")
+            return True
         self._keys.put(key)
         return True
+
+    def _console_key(self, key: str) -> None:
+        """Line editing in the serial console; Enter sends the line as the Jetson would."""
+        text = self._console or ""
+        if key in ("esc", "tab"):
+            self._console = None
+            self.model.set_console(False)
+            self.model.set_status("serial console closed: keys inject faults again")
+            return
+        if key == "enter":
+            if text.strip():
+                self._keys.put(("send", {"line": text}))
+                self.model.console_sent(text)
+            text = ""
+        elif key == "backspace":
+            text = text[:-1]
+        elif len(key) == 1:
+            text = (text + key)[:80]
+        self._console = text
+        self.model.set_console(True, text)
 
     # ------------------------------------------------------------------ drawing
     def _frame(self) -> RenderableType:
@@ -281,6 +330,7 @@ def run_with_daemon(daemon: Daemon) -> int:
         on_exit=daemon.loop.stop,
         handle_signals=False,
         refresh_hz=COMBINED_REFRESH_HZ,
+        confirm_quit=True,
     )
     old_stderr, old_switch = sys.stderr, sys.getswitchinterval()
     sys.stderr = _LogWriter(app.model)

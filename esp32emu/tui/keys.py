@@ -15,7 +15,9 @@ from typing import Any
 from esp32emu.faults import FAULTS
 from esp32emu.rc_link import RC_MAX_US, RC_MIN_US
 
-__all__ = ["BINDINGS", "QUIT", "STICK_STEP_US", "Binding", "Request", "decode_keys", "request_for"]
+__all__ = [
+    "BINDINGS", "MOTOR_DEAD_CYCLE", "QUIT", "STICK_STEP_US", "Binding", "Request", "decode_keys", "request_for",
+]  # fmt: skip
 
 #: A control request: ``(cmd, fields)`` as sent by :class:`~esp32emu.control.client.ControlClient`.
 Request = tuple[str, dict[str, Any]]
@@ -25,6 +27,8 @@ STICK_STEP_US = 100
 PUSH_NS = 2.0
 
 _ARROWS = {b"A": "up", b"B": "down", b"C": "right", b"D": "left"}
+#: Control bytes that are keys: Tab opens the console, Enter sends a line, DEL/BS edit it.
+_CONTROL_KEYS = {b"\t": "tab", b"\r": "enter", b"\n": "enter", b"\x7f": "backspace", b"\x08": "backspace"}
 
 
 @dataclass(frozen=True, slots=True)
@@ -57,11 +61,10 @@ BINDINGS: tuple[Binding, ...] = (
     _f("C", "serial_corrupt", "tx", direction="tx", rate=0.05),
     _f("t", "serial_latency", "serial_latency rx", direction="rx"),
     _f("T", "serial_latency", "tx", direction="tx"),
-    _f("h", "hangup"),
+    _f("w", "hangup", "hangup (wire pull)"),
     _f("b", "brownout"),
     _f("v", "battery_sag"),
-    _f("m", "motor_dead", "motor_dead left", side="left"),
-    _f("M", "motor_dead", "right", side="right"),
+    _f("m", "motor_dead", "motor_dead"),  # cycles off -> left -> right -> both -> off
     Binding("r", "rc_link", "rc"),
     Binding("5", "ch5", "rc"),
     Binding("6", "ch6", "rc"),
@@ -69,11 +72,16 @@ BINDINGS: tuple[Binding, ...] = (
     Binding(" ", "centre", "rc"),
     Binding("p", "push+", "robot"),
     Binding("P", "push-", "robot"),
-    Binding("H", "hold", "robot"),
+    Binding("S", "stand", "robot"),
+    Binding("H", "hold robot", "robot"),
     Binding("R", "release", "robot"),
     Binding("!", "reset", "robot"),
+    Binding("tab", "console", "ui"),
     Binding("q", "quit", "ui"),
 )
+
+#: ``m`` steps the dead motor through these sides (None: no motor dead).
+MOTOR_DEAD_CYCLE: tuple[str | None, ...] = (None, "left", "right", "both")
 
 _BY_KEY = {b.key: b for b in BINDINGS}
 assert set(FAULTS) <= {b.fault for b in BINDINGS}, "every fault needs a key"
@@ -96,8 +104,12 @@ def decode_keys(data: bytes) -> list[str]:
                 if j == i + 1 and final in _ARROWS:
                     keys.append(_ARROWS[final])
                 i = j + 1
+            else:
+                keys.append("esc")  # a lone ESC: leaves the serial console
             continue
-        if b == b"\x03":
+        if b in _CONTROL_KEYS:
+            keys.append(_CONTROL_KEYS[b])
+        elif b == b"\x03":
             keys.append(QUIT)  # ^C, in case the terminal delivers it as a byte
         elif 32 <= data[i] < 127:
             keys.append(b.decode())
@@ -109,8 +121,23 @@ def _clamp(us: int) -> int:
     return max(RC_MIN_US, min(RC_MAX_US, us))
 
 
+def _motor_dead_request(faults: Mapping[str, Mapping[str, Any]]) -> Request:
+    active = faults.get("motor_dead")
+    side = active.get("side") if active is not None else None
+    nxt = (
+        MOTOR_DEAD_CYCLE[(MOTOR_DEAD_CYCLE.index(side) + 1) % len(MOTOR_DEAD_CYCLE)]
+        if side in MOTOR_DEAD_CYCLE
+        else None
+    )
+    if nxt is None:
+        return ("clear", {"name": "motor_dead"})
+    return ("fault", {"name": "motor_dead", "params": {"side": nxt}})
+
+
 def _fault_request(b: Binding, faults: Mapping[str, Mapping[str, Any]]) -> Request:
     assert b.fault is not None
+    if b.fault == "motor_dead":
+        return _motor_dead_request(faults)
     spec = FAULTS[b.fault]
     active = faults.get(b.fault)
     params = dict(b.params)
@@ -145,6 +172,7 @@ def _rc_request(key: str, state: Mapping[str, Any]) -> Request | None:
 _ROBOT: dict[str, Callable[[], Request]] = {
     "p": lambda: ("push", {"ns": PUSH_NS}),
     "P": lambda: ("push", {"ns": -PUSH_NS}),
+    "S": lambda: ("stand", {}),
     "H": lambda: ("hold", {"deg": 0.0}),
     "R": lambda: ("release", {}),
     "!": lambda: ("reset", {"kind": "software"}),

@@ -60,6 +60,10 @@ class Snapshot:
     endpoint: str
     control_path: str
     fps: float = 0.0
+    #: The serial console: whether it has the keyboard, the line being typed, lines sent.
+    console_active: bool = False
+    console_text: str = ""
+    console_sent: tuple[str, ...] = ()
 
     def age_ms(self, key: str) -> float | None:
         """A ``*_age_ms`` value of the state, advanced by the time since the poll."""
@@ -148,6 +152,10 @@ class Model:
         self._faults: Mapping[str, Mapping[str, Any]] = _EMPTY
         self._dropped = 0
         self._status = ""
+        self._boots: int | None = None
+        self._console_active = False
+        self._console_text = ""
+        self._console_sent: collections.deque[str] = collections.deque(maxlen=8)
 
     # ------------------------------------------------------------------ writers
     def set_connected(self, connected: bool, error: str | None = None) -> None:
@@ -166,6 +174,8 @@ class Model:
             self._state = frozen
             self._state_at = self._clock()
             self._faults = faults
+            if self._boots is None and isinstance(state.get("boots"), int):
+                self._boots = state["boots"]
 
     def on_message(self, msg: Mapping[str, Any]) -> None:
         """One message of the control stream."""
@@ -182,7 +192,14 @@ class Model:
                 self._motor = (int(msg.get("l", 0)), int(msg.get("r", 0)))
                 self._motor_times.frames.append(self._clock())
             elif kind == "event":
-                text, style = describe_event(msg.get("data") or {})
+                data = msg.get("data") or {}
+                if data.get("ev") == "boot" and self._boots is not None:
+                    # Board time restarts at 0 with every boot: say so where it happens.
+                    self._boots += 1
+                    self._log.append(
+                        LogLine(None, f"──── boot {self._boots}: board time restarts at 0 ────", "bold cyan")
+                    )
+                text, style = describe_event(data)
                 self._log.append(LogLine(msg.get("t"), text, style))
             elif kind == "control":
                 data = msg.get("data") or {}
@@ -222,6 +239,16 @@ class Model:
         with self._lock:
             self._status = text
 
+    def set_console(self, active: bool, text: str = "") -> None:
+        """The serial console's line editor (drawn at the foot of the screen)."""
+        with self._lock:
+            self._console_active = active
+            self._console_text = text
+
+    def console_sent(self, line: str) -> None:
+        with self._lock:
+            self._console_sent.append(line)
+
     # ------------------------------------------------------------------ reader
     def snapshot(self, *, fps: float = 0.0) -> Snapshot:
         with self._lock:
@@ -243,4 +270,7 @@ class Model:
                 endpoint=self.endpoint,
                 control_path=self.control_path,
                 fps=fps,
+                console_active=self._console_active,
+                console_text=self._console_text,
+                console_sent=tuple(self._console_sent),
             )

@@ -26,14 +26,16 @@ __all__ = ["TRACE_DECIMATE", "fill_bar", "legend_lines", "render", "signed_bar",
 
 #: Telemetry samples per trace column (50 Hz / 5 = 10 columns a second).
 TRACE_DECIMATE = 5
-_TOP_ROWS = 8
+_TOP_ROWS = 9
+#: Estimate and truth further apart than this (degrees) are shown as a disagreement.
+DISAGREE_DEG = 5.0
 _STATE_STYLE = {
     "CAL": "bold yellow",
     "DISARMED": "bold white",
     "ARMING": "bold yellow",
     "ARMED": "bold green",
 }
-_KEY_NAMES = {" ": "␣", "arrows": "←↑↓→"}
+_KEY_NAMES = {" ": "␣", "arrows": "←↑↓→", "tab": "Tab"}
 
 
 # ---------------------------------------------------------------------- small pieces
@@ -85,8 +87,10 @@ def _header(s: Snapshot) -> Text:
     t = Text(no_wrap=True, overflow="ellipsis")
     t.append(" esp32emu ", "bold white on blue")
     t.append(f" {s.state.get('profile', '?')} ", "bold")
-    if s.endpoint:
-        t.append(f" {s.endpoint} ", "cyan")
+    ports = s.state.get("ports") or []
+    port = s.endpoint or (str(ports[0]) if ports else "")
+    if port:
+        t.append(f" {port} ", "bold cyan")
     if s.connected:
         t.append(f" {st} ", _STATE_STYLE.get(str(st), "bold") + " reverse")
         if s.faults:
@@ -136,35 +140,63 @@ def _board(s: Snapshot) -> Panel:
     )
     hold = s.state.get("hold") or 0.0
     cal = s.state.get("cal_progress")
-    if st == "CAL" and isinstance(cal, (int, float)):
+    if s.state.get("imu_fault"):
+        # The calibrator may say 100 %, but the firmware cannot use the IMU: say what it sees.
+        line3 = Text("IMU FAULT: NaN or stuck samples", "bold white on red")
+    elif "imu_uncal" in s.faults:
+        line3 = Text("gyro calibration lost (imu_uncal)", "bold yellow")
+    elif st == "CAL" and isinstance(cal, (int, float)):
         line3 = Text.assemble(("cal  ", "grey50"), fill_bar(cal, 18, "yellow"), f" {cal * 100:3.0f}%")
     else:
-        line3 = Text.assemble(("hold ", "grey50"), fill_bar(float(hold), 18, "yellow"), f" {float(hold) * 100:3.0f}%")
+        line3 = Text.assemble(
+            ("arm hold ", "grey50"), fill_bar(float(hold), 14, "yellow"), f" {float(hold) * 100:3.0f}%"
+        )
     line4 = Text.assemble(
         ("heartbeat ", "grey50"),
         _age(s.age_ms("heartbeat_age_ms"), 500),
         ("  rc age ", "grey50"),
         _age(s.age_ms("rc_age_ms"), 500),
     )
-    line5 = Text.assemble(
-        ("pitch ", "grey50"),
-        (_fmt(s.value("p"), "+6.2f", "°"), "bold"),
-        (" roll ", "grey50"),
-        (_fmt(s.value("r"), "+6.2f", "°"), "bold"),
+    robot = s.state.get("robot") or {}
+    line5 = _estimate_vs_truth("pitch", s.value("p"), robot.get("pitch"), "+6.2f", "+6.1f", "°", DISAGREE_DEG)
+    line6 = _estimate_vs_truth("v    ", s.value("v"), robot.get("v"), "+6.2f", "+6.2f", "", 0.5)
+    line6.append(" m/s", "grey50")
+    line7 = Text.assemble(
+        ("roll ", "grey50"),
+        _fmt(s.value("r"), "+.1f", "°"),
         (" gz ", "grey50"),
         _fmt(s.value("gz"), "+.1f"),
+        ("  robot ", "grey50"),
+        _robot_support(robot),
     )
-    jd = s.state.get("jetson_drive") or [0, 0]
-    line6 = Text.assemble(
-        ("drive ", "grey50"),
-        (f"{_fmt(s.value('spd'), '+d')},{_fmt(s.value('str'), '+d')}", "bold"),
-        (f" jet {jd[0]:+d},{jd[1]:+d}" if len(jd) == 2 else "", "grey70"),
-        (" v ", "grey50"),
-        _fmt(s.value("v"), "+.2f"),
-    )
-    for line in (line1, line2, line3, line4, line5, line6):
+    for line in (line1, line2, line3, line4, line5, line6, line7):
         g.add_row(line)
     return Panel(g, title="board", title_align="left", border_style="blue", padding=(0, 1))
+
+
+def _estimate_vs_truth(
+    name: str, est: Any, true: Any, est_spec: str, true_spec: str, unit: str, tolerance: float
+) -> Text:
+    """The firmware's estimate beside the physical truth; red when they disagree."""
+    known = isinstance(est, (int, float)) and not isinstance(est, bool)
+    apart = isinstance(true, (int, float)) and (not known or abs(float(est) - float(true)) > tolerance)
+    return Text.assemble(
+        (f"{name} ", "grey50"),
+        ("est ", "grey50"),
+        (_fmt(est, est_spec, unit) if known else "  null", "bold"),
+        (" true ", "grey50"),
+        (_fmt(true, true_spec, unit), "bold white on red" if apart else "bold"),
+    )
+
+
+def _robot_support(robot: Mapping[str, Any]) -> Text:
+    """Where the robot physically is: held (stand or hand), fallen over, or free."""
+    pitch = robot.get("pitch")
+    if robot.get("held"):
+        return Text("held", "bold yellow")
+    if isinstance(pitch, (int, float)) and abs(pitch) > 60:
+        return Text("ON THE FLOOR", "bold red")
+    return Text("free", "green") if robot else Text("?", "grey50")
 
 
 def _motors_rc(s: Snapshot, width: int) -> Panel:
@@ -175,6 +207,14 @@ def _motors_rc(s: Snapshot, width: int) -> Panel:
         Text.assemble(("L ", "bold"), signed_bar(ml, 1000, bar_w), f"{ml:+6d}"),
         Text.assemble(("R ", "bold"), signed_bar(mr, 1000, bar_w), f"{mr:+6d}"),
     ]
+    jd = s.state.get("jetson_drive") or [0, 0]
+    rows.append(
+        Text.assemble(
+            ("drive ", "grey50"),
+            (f"spd {_fmt(s.value('spd'), '+d')} str {_fmt(s.value('str'), '+d')}", "bold"),
+            (f"  last C {jd[0]:+d},{jd[1]:+d}" if len(jd) == 2 else "", "grey70"),
+        )
+    )
     tx: Sequence[int] = s.state.get("rc_tx_channels") or [1500] * 16
     cell = max(6, (inner - 2) // 2 - 9)
     for i in range(0, 8, 2):
@@ -261,6 +301,22 @@ def _log(s: Snapshot, width: int, height: int) -> Group:
     return Group(*lines)
 
 
+def _console(s: Snapshot) -> Text:
+    """The serial console line: what is being typed to the board, or how to start."""
+    t = Text(no_wrap=True, overflow="ellipsis")
+    if s.console_active:
+        t.append(" jetson> ", "bold black on green")
+        t.append(" " + s.console_text, "bold")
+        t.append("█", "green")
+        t.append("   Enter sends · Esc leaves", "grey50")
+        return t
+    t.append(" jetson> ", "grey50 reverse")
+    t.append(" Tab: type a line to the board (A D E Z H C200,0)", "grey50")
+    if s.console_sent:
+        t.append("  sent: " + " · ".join(s.console_sent[-4:]), "grey70")
+    return t
+
+
 def _active(b: Binding, faults: Mapping[str, Mapping[str, Any]]) -> bool:
     if b.fault is None or b.fault not in faults:
         return False
@@ -287,6 +343,9 @@ def legend_lines(s: Snapshot, width: int) -> list[Text]:
         is_fault = members[0].fault is not None
         hot = any(_active(b, s.faults) for b in members)
         style = "bold white on red" if hot else ("" if is_fault else "grey70")
+        side = (s.faults.get(label) or {}).get("side") if is_fault else None
+        if side is not None:
+            label = f"{label}={side}"  # m cycles the dead side: show which one
         tokens.append(Text.assemble((key, "bold cyan"), " ", (label, style)))
     lines: list[Text] = []
     current = Text()
@@ -308,9 +367,9 @@ def render(s: Snapshot, width: int, height: int) -> RenderableType:
     legend = legend_lines(s, width)
     # (an empty Text is falsy, and Layout would draw its placeholder instead)
     status = Text(s.status or " ", "grey70", no_wrap=True, overflow="ellipsis")
-    fixed = 1 + _TOP_ROWS + len(legend) + 1
+    fixed = 1 + _TOP_ROWS + len(legend) + 1 + 1
     spare = max(4, height - fixed)
-    trace_h = max(2, min(15, spare // 2))
+    trace_h = max(3, min(15, spare // 2)) if spare > 10 else 3  # small terminals: events first
     log_h = max(2, spare - trace_h)
     layout = Layout()
     top = Layout(size=_TOP_ROWS)
@@ -321,6 +380,7 @@ def render(s: Snapshot, width: int, height: int) -> RenderableType:
         top,
         Layout(_trace(s, width, trace_h), size=trace_h),
         Layout(_log(s, width, log_h), size=log_h),
+        Layout(_console(s), size=1),
         Layout(Group(*legend), size=len(legend)),
         Layout(status, size=1),
     )

@@ -144,12 +144,19 @@ def test_every_fault_key_sets_and_clears(board: tuple[DaemonProc, Jetson], tui: 
     d, _ = board
     toggles = {"l": "rc_loss", "u": "imu_uncal", "k": "imu_stuck", "z": "imu_noise", "g": "gyro_bias",
                "c": "serial_corrupt", "C": "serial_corrupt", "t": "serial_latency", "T": "serial_latency",
-               "D": "serial_drop", "m": "motor_dead", "M": "motor_dead"}  # fmt: skip
+               "D": "serial_drop"}  # fmt: skip
     for key, name in toggles.items():
         tui.send(key)
         _wait(lambda name=name: name in _faults(d))
         tui.send(key)
         _wait(lambda name=name: name not in _faults(d))
+    # m cycles the dead motor: left, right, both, none; the legend says which
+    for side in ("left", "right", "both"):
+        tui.send("m")
+        _wait(lambda side=side: _faults(d).get("motor_dead", {}).get("side") == side)
+        tui.wait_for(f"motor_dead={side}", 5)
+    tui.send("m")
+    _wait(lambda: "motor_dead" not in _faults(d))
     # RC transmitter keys: ch5 toggles the arm switch, ch6 cycles the mode, arrows move sticks.
     tui.send("5")
     _wait(lambda: d.state()["rc_tx_channels"][4] > 1500)
@@ -163,6 +170,9 @@ def test_every_fault_key_sets_and_clears(board: tuple[DaemonProc, Jetson], tui: 
     _wait(lambda: d.state()["rc_tx_channels"][:2] == [1500, 1500])
     tui.send("H")
     tui.wait_for(r"hold deg=0", 5)
+    tui.send("S")
+    tui.wait_for(r"› stand", 5)
+    _wait(lambda: d.state()["robot"]["held"])
     tui.send("R")
     tui.wait_for(r"release", 5)
     _wait(lambda: not d.state()["robot"]["held"])
@@ -170,7 +180,7 @@ def test_every_fault_key_sets_and_clears(board: tuple[DaemonProc, Jetson], tui: 
 
 def test_hangup_key_pulls_the_cable(board: tuple[DaemonProc, Jetson], tui: Tmux) -> None:
     d, j = board
-    tui.send("h")
+    tui.send("w")  # wire pull (not h, beside H)
     _wait(lambda: j.error is not None, 5)
     _wait(lambda: os.path.exists(d.link), 10)
     tui.wait_for(r"fault SET hangup", 5)
@@ -239,7 +249,13 @@ def test_combined_pty_tui_mode_q_stops_its_daemon(tmp_path: Path) -> None:
             t.wait_for(r"estop src=remote", 5)
         finally:
             j.close()
+        t.send("q")  # asks first: quitting stops this board
+        t.wait_for(r"quit stops the board too", 5)
+        assert os.path.exists(control)
+        t.send("n")
+        t.wait_for(r"quit cancelled", 5)
         t.send("q")
+        t.send("y")
         assert t.wait_exit(10) == 0
         assert not os.path.lexists(link), "the combined mode left its link"
         assert not os.path.exists(control), "the combined mode left its control socket"

@@ -53,7 +53,9 @@ def test_every_fault_has_a_key_and_keys_are_unique() -> None:
 def test_decode_keys() -> None:
     assert decode_keys(b"nq") == ["n", "q"]
     assert decode_keys(b"\x1b[A\x1b[B\x1b[C\x1b[D") == ["up", "down", "right", "left"]
-    assert decode_keys(b"\x1b[1;5Cx\x1b") == ["x"]  # unbound sequences and a lone ESC vanish
+    assert decode_keys(b"\x1b[1;5Cx") == ["x"]  # unbound sequences vanish
+    assert decode_keys(b"x\x1b") == ["x", "esc"]  # a lone ESC leaves the serial console
+    assert decode_keys(b"\tA1\x7f\r") == ["tab", "A", "1", "backspace", "enter"]
     assert decode_keys(b"\x03") == [QUIT]
 
 
@@ -146,7 +148,7 @@ def test_legend_highlights_active_faults() -> None:
     )  # fmt: skip
     lines = legend_lines(m.snapshot(), 80)
     labels = {line.plain[sp.start : sp.end] for line in lines for sp in line.spans if "on red" in str(sp.style)}
-    assert labels == {"motor_dead"}
+    assert labels == {"motor_dead=left"}  # which motor is dead is shown
 
 
 def test_bars_and_trace() -> None:

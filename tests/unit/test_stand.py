@@ -55,3 +55,14 @@ def test_ctl_stand_takes_no_arguments() -> None:
         assert "usage: esp32emu ctl stand" in str(exc)
     else:
         raise AssertionError("stand 0 was accepted")
+
+
+def test_a_fault_is_announced_before_its_effects() -> None:
+    emu = Emulator(clock=VirtualClock(), seed=2)
+    emu.run_for(1.5)
+    emu.set_fault("brownout", ms=0)
+    kinds = [(o.kind, o.data.get("action") or o.data.get("ev")) for o in emu.outputs if o.kind in ("control", "event")]
+    assert kinds[-2:] == [("control", "fault"), ("event", "boot")]
+    emu.set_fault("remote_estop")
+    assert [(o.kind, o.t) for o in emu.outputs[-2:]] == [("control", emu.board_ms), ("event", emu.board_ms)]
+    assert emu.outputs[-1].data == {"ev": "estop", "src": "remote"}

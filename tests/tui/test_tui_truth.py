@@ -1,0 +1,139 @@
+"""The dashboard tells the truth: estimate beside physics, IMU faults named, boots marked,
+safer keys (stand, motor_dead cycle, wire pull), a serial console and a quit that asks."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from rich.console import Console
+
+from esp32emu.tui.app import TuiApp
+from esp32emu.tui.keys import BINDINGS, QUIT, request_for
+from esp32emu.tui.model import Model
+from esp32emu.tui.panels import render
+
+
+def _state(**over: Any) -> dict[str, Any]:
+    state: dict[str, Any] = {
+        "profile": "esp32s3-balance",
+        "ports": ["/tmp/esp32", "/dev/pts/7"],
+        "uptime_ms": 9000,
+        "boots": 1,
+        "st": "CAL",
+        "cal": 1,
+        "cal_progress": 1.0,
+        "imu_fault": False,
+        "p": 0.07,
+        "v": 0.0,
+        "robot": {"pitch": -75.0, "v": 0.0, "held": False},
+        "faults": {},
+        "rc_tx_channels": [1500] * 16,
+    }
+    state.update(over)
+    return state
+
+
+def _screen(m: Model, width: int = 80, height: int = 24) -> str:
+    console = Console(width=width, height=height, color_system=None, force_terminal=False)
+    with console.capture() as cap:
+        console.print(render(m.snapshot(fps=15), width, height), height=height)
+    return cap.get()
+
+
+def test_imu_nan_shows_the_estimate_beside_the_fallen_robot() -> None:
+    m = Model()
+    m.set_connected(True)
+    m.on_state(_state(imu_fault=True, faults={"imu_nan": {}}))
+    screen = _screen(m)
+    assert "IMU FAULT" in screen and "100%" not in screen  # not "CAL 100%"
+    assert "pitch est  +0.07° true  -75.0°" in screen
+    assert "ON THE FLOOR" in screen
+    assert "/tmp/esp32" in screen.splitlines()[0]  # the header names the port
+
+
+def test_truth_that_disagrees_is_highlighted() -> None:
+    m = Model()
+    m.set_connected(True)
+    m.on_state(_state(st="DISARMED", imu_fault=False, p=None))
+    console = Console(width=80, height=24, color_system="truecolor", force_terminal=True)
+    with console.capture() as cap:
+        console.print(render(m.snapshot(), 80, 24), height=24)
+    assert "null" in _screen(m)
+    assert "\x1b[1;37;41m -75.0°" in cap.get()  # bold white on red: the estimate is wrong
+
+
+def test_arm_hold_is_not_the_robot_hold() -> None:
+    m = Model()
+    m.set_connected(True)
+    m.on_state(_state(st="ARMING", hold=0.5, robot={"pitch": 0.0, "v": 0.0, "held": True}))
+    screen = _screen(m)
+    assert "arm hold" in screen and "50%" in screen
+    assert "robot held" in screen
+    labels = {b.key: b.label for b in BINDINGS}
+    assert labels["H"] == "hold robot" and labels["S"] == "stand"
+
+
+def test_boots_are_marked_in_the_event_log() -> None:
+    m = Model()
+    m.set_connected(True)
+    m.on_state(_state())
+    m.on_message({"type": "control", "t": 8000, "data": {"action": "fault", "fault": "brownout", "set": True}})
+    m.on_message({"type": "event", "t": 0, "data": {"ev": "boot", "fw": "x", "profile": "p"}})
+    texts = [line.text for line in m.snapshot().log]
+    assert texts[-3].startswith("fault SET brownout")
+    assert texts[-2] == "──── boot 2: board time restarts at 0 ────"
+    assert texts[-1].startswith("boot fw=x")
+
+
+def test_keys_that_were_confusing() -> None:
+    keys = {b.key: b for b in BINDINGS}
+    assert keys["w"].fault == "hangup" and "h" not in keys  # no cable pull next to H
+    assert "M" not in keys
+    # m cycles the dead motor: left, right, both, then clears
+    assert request_for("m", {}, {}) == ("fault", {"name": "motor_dead", "params": {"side": "left"}})
+    seq = {"left": "right", "right": "both"}
+    for side, nxt in seq.items():
+        assert request_for("m", {}, {"motor_dead": {"side": side}}) == (
+            "fault",
+            {"name": "motor_dead", "params": {"side": nxt}},
+        )
+    assert request_for("m", {}, {"motor_dead": {"side": "both"}}) == ("clear", {"name": "motor_dead"})
+    assert request_for("S", {}, {}) == ("stand", {})
+
+
+def _app(confirm: bool) -> TuiApp:
+    return TuiApp("/nonexistent.sock", confirm_quit=confirm, handle_signals=False)
+
+
+def test_q_asks_before_it_stops_the_board() -> None:
+    app = _app(confirm=True)
+    assert app.press("q") is True  # asks
+    assert "stops the board" in app.model.snapshot().status
+    assert app.press("x") is True  # anything else: stay
+    assert "cancelled" in app.model.snapshot().status
+    assert app._keys.empty()  # the cancelling key did not inject a fault
+    assert app.press("q") is True
+    assert app.press("y") is False  # confirmed
+    plain = _app(confirm=False)
+    assert plain.press("q") is False  # esp32emu tui: the board keeps running, no question
+    assert plain.press(QUIT) is False
+
+
+def test_serial_console_sends_lines_as_the_jetson() -> None:
+    app = _app(confirm=True)
+    app.press("tab")
+    assert app.model.snapshot().console_active
+    for key in ("q", "A", "x", "backspace", "enter"):  # q is just a letter in the console
+        assert app.press(key) is True
+    assert app._keys.get_nowait() == ("send", {"line": "qA"})
+    for key in ("C", "2", "0", "0", ",", "0", "enter"):
+        app.press(key)
+    assert app._keys.get_nowait() == ("send", {"line": "C200,0"})
+    snap = app.model.snapshot()
+    assert snap.console_sent == ("qA", "C200,0") and snap.console_text == ""
+    screen = _screen(app.model)
+    assert "jetson>" in screen
+    app.press("esc")
+    assert not app.model.snapshot().console_active
+    app.press("n")  # keys are fault keys again
+    assert app._keys.get_nowait() == "n"
