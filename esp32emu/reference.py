@@ -35,8 +35,11 @@ TELEMETRY_DOCS: dict[str, tuple[str, str]] = {
     "st": ("arming state (see the state machine)", "CAL, DISARMED, ARMING, ARMED"),
     "es": ("e-stop latch: set by `E`, a remote e-stop; cleared by `Z`", "0 / 1"),
     "kill": ("RC kill: still ARMED but motors cut by CH5 going OFF", "0 / 1"),
-    "p": ("pitch as the firmware estimates it, + leaning forward (null while the IMU gives NaN)", "degrees"),
-    "r": ("roll as the firmware estimates it (null while the IMU gives NaN)", "degrees"),
+    "p": (
+        "pitch as the firmware estimates it, + leaning forward (frozen at its last value while the IMU gives NaN)",
+        "degrees",
+    ),
+    "r": ("roll as the firmware estimates it (frozen while the IMU gives NaN)", "degrees"),
     "gz": ("yaw rate from the bias-corrected gyro, + turning left", "deg/s"),
     "v": ("measured speed: mean of the two wheels' odometry, + forward", "m/s"),
     "ml": ("left motor command sent to the ESC; +/-1000 is full duty (`motor.max`)", "-1000 to 1000"),

@@ -195,7 +195,7 @@ def _robot_support(robot: Mapping[str, Any]) -> Text:
     if robot.get("held"):
         return Text("held", "bold yellow")
     if isinstance(pitch, (int, float)) and abs(pitch) > 60:
-        return Text("ON THE FLOOR", "bold red")
+        return Text("FALLEN", "bold white on red")
     return Text("free", "green") if robot else Text("?", "grey50")
 
 

@@ -47,7 +47,7 @@ def test_imu_nan_shows_the_estimate_beside_the_fallen_robot() -> None:
     screen = _screen(m)
     assert "IMU FAULT" in screen and "100%" not in screen  # not "CAL 100%"
     assert "pitch est  +0.07° true  -75.0°" in screen
-    assert "ON THE FLOOR" in screen
+    assert "robot FALLEN" in screen
     assert "/tmp/esp32" in screen.splitlines()[0]  # the header names the port
 
 
