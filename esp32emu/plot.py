@@ -1,10 +1,11 @@
 """``esp32emu plot FILE -o out.png``: a recording on one time axis, for a CI artifact or a bug report.
 
-Four stacked panels sharing the emulator-time axis (seconds since the emulator started, so
-board resets do not fold the axis back): filtered pitch and roll, motor frames left/right,
-the blended drive setpoint (speed, steer), and the arming state as coloured bands with
-e-stop/kill marks. Fault set/clear and other control actions are vertical markers across
-every panel, labelled on the top one.
+Five stacked panels sharing the emulator-time axis (seconds since the emulator started, so
+board resets do not fold the axis back): the firmware's pitch and roll estimate beside the
+true pitch, motor frames left/right, the blended drive setpoint (speed, steer), measured
+speed ``v`` beside the true speed, and the arming state as coloured bands with e-stop/kill
+marks. Fault set/clear and other control actions are vertical markers across every panel,
+labelled on the top one.
 
 matplotlib (the ``plot`` extra) is imported only when a plot is drawn, with the Agg backend
 so it works on a headless CI runner.
@@ -34,6 +35,7 @@ class Series:
 
     tel_t: list[float] = field(default_factory=list)
     pitch: list[float] = field(default_factory=list)
+    speed: list[float] = field(default_factory=list)  # measured wheel speed v, m/s
     roll: list[float] = field(default_factory=list)
     spd: list[float] = field(default_factory=list)
     steer: list[float] = field(default_factory=list)
@@ -43,6 +45,9 @@ class Series:
     motor_t: list[float] = field(default_factory=list)
     left: list[int] = field(default_factory=list)
     right: list[int] = field(default_factory=list)
+    truth_t: list[float] = field(default_factory=list)
+    true_pitch: list[float] = field(default_factory=list)
+    true_speed: list[float] = field(default_factory=list)
     markers: list[tuple[float, str, bool]] = field(default_factory=list)  # (s, label, is_fault_set)
     events: list[tuple[float, str]] = field(default_factory=list)
     profile: str = ""
@@ -55,7 +60,10 @@ def _nan(x: Any) -> float:
 def _control_label(data: dict[str, Any]) -> tuple[str, bool]:
     action = data.get("action", "?")
     if action == "fault":
-        return (f"{data.get('fault')}" if data.get("set") else f"clear {data.get('fault')}"), bool(data.get("set"))
+        params = " ".join(f"{k}={v}" for k, v in (data.get("params") or {}).items())
+        if data.get("set"):
+            return f"fault {data.get('fault')} {params}".rstrip(), True
+        return f"clear {data.get('fault')}", False
     if action == "rc":
         return ("rc " + ("up" if data.get("up") else "down") if not data.get("channels") else "rc ch"), False
     if action in ("push", "hold"):
@@ -73,11 +81,16 @@ def collect(records: Iterable[Record]) -> Series:
             s.tel_t.append(ts)
             s.pitch.append(_nan(d.get("p")))
             s.roll.append(_nan(d.get("r")))
+            s.speed.append(_nan(d.get("v")))
             s.spd.append(_nan(d.get("spd")))
             s.steer.append(_nan(d.get("str")))
             s.state.append(str(d.get("st", "?")))
             s.estop.append(int(d.get("es") or 0))
             s.kill.append(int(d.get("kill") or 0))
+        elif rec.stream == "truth" and isinstance(rec.data, dict):
+            s.truth_t.append(ts)
+            s.true_pitch.append(_nan(rec.data.get("pitch")))
+            s.true_speed.append(_nan(rec.data.get("v")))
         elif rec.stream == "motor":
             s.motor_t.append(ts)
             s.left.append(int(rec.data["l"]))
@@ -122,27 +135,33 @@ def plot_recording(
         raise RecordError("esp32emu plot needs matplotlib: pip install 'esp32emu[plot]'") from None
     s = collect(read_recording(path))
     fig, axes = plt.subplots(
-        4,
+        5,
         1,
         sharex=True,
         figsize=(width / dpi, height / dpi),
         dpi=dpi,
-        gridspec_kw={"height_ratios": [3, 3, 2, 1]},
+        gridspec_kw={"height_ratios": [3, 3, 2, 2, 1]},
     )
-    ax_p, ax_m, ax_d, ax_s = axes
-    ax_p.plot(s.tel_t, s.pitch, label="pitch p", color="tab:blue", lw=1)
-    ax_p.plot(s.tel_t, s.roll, label="roll r", color="tab:gray", lw=0.8, alpha=0.7)
-    ax_p.set_ylabel("deg")
-    ax_m.step(s.motor_t, s.left, where="post", label="left", color="tab:red", lw=1)
-    ax_m.step(s.motor_t, s.right, where="post", label="right", color="tab:green", lw=1, alpha=0.8)
-    ax_m.set_ylabel("motor frame")
-    ax_d.step(s.tel_t, s.spd, where="post", label="speed spd", color="tab:purple", lw=1)
-    ax_d.step(s.tel_t, s.steer, where="post", label="steer str", color="tab:orange", lw=1)
-    ax_d.set_ylabel("setpoint")
+    ax_p, ax_m, ax_d, ax_v, ax_s = axes
+    ax_p.plot(s.tel_t, s.pitch, label="pitch estimate p (firmware)", color="tab:blue", lw=1)
+    if s.truth_t:
+        ax_p.plot(s.truth_t, s.true_pitch, label="true pitch (physics)", color="black", lw=0.9, ls=":")
+    ax_p.plot(s.tel_t, s.roll, label="roll estimate r", color="tab:gray", lw=0.8, alpha=0.7)
+    ax_p.set_ylabel("angle (deg)")
+    ax_m.step(s.motor_t, s.left, where="post", label="left ml", color="tab:red", lw=1)
+    ax_m.step(s.motor_t, s.right, where="post", label="right mr", color="tab:green", lw=1, alpha=0.8)
+    ax_m.set_ylabel("motor command\n(±1000 = full duty)")
+    ax_d.step(s.tel_t, s.spd, where="post", label="speed setpoint spd", color="tab:purple", lw=1)
+    ax_d.step(s.tel_t, s.steer, where="post", label="steer setpoint str", color="tab:orange", lw=1)
+    ax_d.set_ylabel("drive setpoint\n(±1000)")
+    ax_v.plot(s.tel_t, s.speed, label="measured speed v (wheel odometry)", color="tab:cyan", lw=1)
+    if s.truth_t:
+        ax_v.plot(s.truth_t, s.true_speed, label="true speed (physics)", color="black", lw=0.9, ls=":")
+    ax_v.set_ylabel("speed (m/s)")
     for start, end, st in _state_spans(s.tel_t, s.state):
         ax_s.axvspan(start, end, color=_STATE_COLOURS.get(st, "#eeeeee"), lw=0)
         if end - start > 0:
-            ax_s.text((start + end) / 2, 0.5, st, ha="center", va="center", fontsize=7, clip_on=True)
+            ax_s.text((start + end) / 2, 0.5, st, ha="center", va="center", fontsize=8, clip_on=True)
     for series, y, colour, name in ((s.estop, 0.15, "black", "e-stop"), (s.kill, 0.85, "tab:red", "kill")):
         xs = [t for t, v in zip(s.tel_t, series, strict=True) if v]
         if xs:
@@ -153,7 +172,7 @@ def plot_recording(
                 name,
                 (ts, 1.0),
                 xycoords=("data", "axes fraction"),
-                fontsize=6,
+                fontsize=7,
                 rotation=30,
                 va="bottom",
                 ha="left",
@@ -164,20 +183,23 @@ def plot_recording(
     ax_s.set_ylim(0, 1)
     ax_s.set_ylabel("state")
     ax_s.set_xlabel("emulator time (s)")
-    for ts, label, is_set in s.markers:
+    for i, (ts, label, is_set) in enumerate(s.markers):
+        colour = "tab:red" if is_set else "tab:olive"
         for ax in axes:
-            ax.axvline(ts, color="tab:red" if is_set else "tab:olive", ls="--", lw=0.8, alpha=0.8)
+            ax.axvline(ts, color=colour, ls="--", lw=0.9, alpha=0.8)
+        # Horizontal labels on a white box, staggered so neighbours do not overprint.
         ax_p.annotate(
             label,
-            (ts, 1.0),
+            (ts, 0.97 - 0.11 * (i % 4)),
             xycoords=("data", "axes fraction"),
-            rotation=90,
-            fontsize=7,
+            fontsize=9,
+            fontweight="bold" if is_set else "normal",
             va="top",
-            ha="right",
-            color="tab:red" if is_set else "tab:olive",
+            ha="left",
+            color=colour,
+            bbox={"boxstyle": "round,pad=0.15", "fc": "white", "ec": colour, "alpha": 0.85},
         )
-    for ax in axes[:3]:
+    for ax in axes[:4]:
         ax.grid(True, alpha=0.3)
         ax.legend(loc="upper left", fontsize=7)
     if any(s.estop) or any(s.kill):

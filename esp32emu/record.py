@@ -14,7 +14,10 @@ ms since the last boot (the ``t`` of telemetry).
 the first line being ``{"stream": "meta", ...}`` (format version, profile, seed, the snapshot
 at the start). ``.mcap`` (the ``mcap`` extra) has one JSON-schema channel per stream under
 ``/esp32emu/...`` so Foxglove can open it and plot e.g. ``/esp32emu/telemetry.p``; its
-``log_time`` is the emulator time in ns. :func:`read_recording` reads both back into the
+``log_time`` is wall-clock time (the run's date and time; emulator time 0 is the meta message),
+events and control actions are also on ``/esp32emu/log`` as Foxglove's ``foxglove.Log`` with the
+board time in the message, and ``truth`` (also in JSONL) is the physical robot at 50 Hz: true
+pitch, speed and whether it is held. :func:`read_recording` reads both back into the
 same :class:`Record` values, which is what ``esp32emu plot`` consumes.
 """
 
@@ -33,7 +36,7 @@ from esp32emu.errors import EmuError
 __all__ = ["FORMAT_VERSION", "Record", "RecordError", "Recorder", "open_recorder", "read_recording"]
 
 FORMAT_VERSION = 1
-STREAMS = ("meta", "telemetry", "event", "text", "motor", "control", "serial")
+STREAMS = ("meta", "telemetry", "event", "text", "motor", "control", "serial", "truth")
 
 
 class RecordError(EmuError):
@@ -96,6 +99,29 @@ def _obj(props: dict[str, Any], title: str) -> dict[str, Any]:
 
 
 _INT, _NUM, _STR = {"type": "integer"}, {"type": "number"}, {"type": "string"}
+#: Foxglove's well-known log message, so its Log panel lists events and control actions.
+FOXGLOVE_LOG_SCHEMA: dict[str, Any] = {
+    "$schema": "https://json-schema.org/draft/2020-12/schema",
+    "title": "foxglove.Log",
+    "description": "A log message",
+    "type": "object",
+    "properties": {
+        "timestamp": {
+            "type": "object",
+            "title": "time",
+            "properties": {"sec": {"type": "integer", "minimum": 0}, "nsec": {"type": "integer", "minimum": 0}},
+        },
+        "level": {"title": "foxglove.LogLevel", "type": "integer", "description": "1 DEBUG ... 5 FATAL"},
+        "message": {"type": "string"},
+        "name": {"type": "string"},
+        "file": {"type": "string"},
+        "line": {"type": "integer", "minimum": 0},
+    },
+}
+_LOG_INFO, _LOG_WARNING, _LOG_ERROR = 2, 3, 4
+#: Events that stop the robot are errors in the log; refusals and aborts warnings.
+_EVENT_LEVEL = {"disarmed": _LOG_ERROR, "estop": _LOG_ERROR, "arm_refused": _LOG_WARNING,
+                "arm_aborted": _LOG_WARNING, "err": _LOG_WARNING}  # fmt: skip
 _TELEMETRY_PROPS = {
     "t": _INT,
     "st": _STR,
@@ -128,6 +154,11 @@ MCAP_CHANNELS: dict[str, tuple[str, dict[str, Any]]] = {
     "/esp32emu/control": ("esp32emu.Control", _obj({"t": _INT, "action": _STR, "fault": _STR}, "control")),
     "/esp32emu/serial/in": ("esp32emu.Serial", _obj({"t": _INT, "dir": _STR, "data": _STR}, "serial")),
     "/esp32emu/serial/out": ("esp32emu.Serial", _obj({"t": _INT, "dir": _STR, "data": _STR}, "serial")),
+    "/esp32emu/truth": (
+        "esp32emu.Truth",
+        _obj({"t": _INT, "pitch": _NUM, "v": _NUM, "held": {"type": "boolean"}}, "physical robot"),
+    ),
+    "/esp32emu/log": ("foxglove.Log", FOXGLOVE_LOG_SCHEMA),
 }
 _TOPIC = {
     "meta": "/esp32emu/meta",
@@ -136,6 +167,7 @@ _TOPIC = {
     "text": "/esp32emu/text",
     "motor": "/esp32emu/motor",
     "control": "/esp32emu/control",
+    "truth": "/esp32emu/truth",
 }
 
 
@@ -150,7 +182,27 @@ def _flat(rec: Record) -> dict[str, Any]:
     return {"t": rec.t, "data": rec.data}
 
 
+def _log_line(rec: Record) -> tuple[int, str] | None:
+    """An event or control record as a (level, message) for the foxglove.Log channel."""
+    data = rec.data if isinstance(rec.data, dict) else {}
+    stamp = f"[board t={rec.t / 1000:.3f} s]"
+    if rec.stream == "event":
+        name = str(data.get("ev"))
+        rest = " ".join(f"{k}={v}" for k, v in data.items() if k != "ev")
+        return _EVENT_LEVEL.get(name, _LOG_INFO), f"{stamp} {name} {rest}".rstrip()
+    if rec.stream == "control":
+        rest = " ".join(f"{k}={v}" for k, v in data.items() if k != "action")
+        level = _LOG_WARNING if data.get("action") == "fault" and data.get("set") else _LOG_INFO
+        return level, f"{stamp} control {data.get('action')} {rest}".rstrip()
+    return None
+
+
 class _McapSink:
+    """MCAP with wall-clock log times (Foxglove shows the date and time of the run); every message
+    body keeps ``ts`` (emulator ms) and ``t`` (board ms), so the file reads back like JSONL."""
+
+    wall_start_ns = 0
+
     def __init__(self, path: str) -> None:
         try:
             from mcap.writer import Writer
@@ -173,9 +225,18 @@ class _McapSink:
 
     def write(self, rec: Record) -> None:
         topic = f"/esp32emu/serial/{rec.dir}" if rec.stream == "serial" else _TOPIC[rec.stream]
-        ns = int(rec.ts * 1_000_000)
+        ns = self.wall_start_ns + int(rec.ts * 1_000_000)
+        body = rec.data if rec.stream == "meta" else {"ts": rec.ts, **_flat(rec)}
+        self._add(topic, ns, body)
+        log = _log_line(rec)
+        if log is not None:
+            level, message = log
+            stamp = {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
+            self._add("/esp32emu/log", ns, {"timestamp": stamp, "level": level, "message": message,
+                                            "name": "esp32emu", "file": "", "line": 0})  # fmt: skip
+
+    def _add(self, topic: str, ns: int, body: Any) -> None:
         self._seq += 1
-        body = rec.data if rec.stream == "meta" else _flat(rec)
         self._w.add_message(
             channel_id=self._ids[topic],
             log_time=ns,
@@ -206,14 +267,17 @@ class Recorder:
 
     def start(self, *, seed: int | None = None) -> None:
         emu = self.emu
+        wall_start = time.time()
         meta = {
             "format": "esp32emu-recording",
             "version": FORMAT_VERSION,
             "profile": emu.profile.name,
             "seed": emu.seed if seed is None else seed,
-            "wall_start": time.time(),
+            "wall_start": wall_start,
             "state": emu.state(),
         }
+        if isinstance(self.sink, _McapSink):  # emulator time 0 is this wall-clock instant
+            self.sink.wall_start_ns = int((wall_start - emu.now_ms / 1000) * 1e9)
         self.sink.write(Record(0, "meta", 0, meta))
         if emu.keep_outputs and emu.boots == 1:
             for item in emu.outputs:  # a virtual-clock emulator kept what it emitted before us
@@ -233,6 +297,11 @@ class Recorder:
 
     def _on_emission(self, item: Emission) -> None:
         self._write(item, ts=self.emu.now_ms)
+        if item.kind == "motor":  # the physical robot beside what the firmware believes, at 50 Hz
+            robot = self.emu.robot
+            truth = {"pitch": round(robot.pitch_deg, 3), "v": round(robot.v_mps, 4), "held": robot.held}
+            self.sink.write(Record(self.emu.now_ms, "truth", item.t, truth))
+            self.count += 1
 
     def _on_serial(self, direction: str, data: bytes) -> None:
         self.sink.write(Record(self.emu.now_ms, "serial", self.emu.board_ms, data.decode("latin-1"), direction))
@@ -298,9 +367,12 @@ def _read_mcap(path: str) -> Iterator[Record]:
     except ImportError:
         raise RecordError("reading .mcap needs the mcap extra: pip install 'esp32emu[mcap]'") from None
     with open(path, "rb") as f:
+        wall_start_ns = 0
         for _schema, channel, message in make_reader(f).iter_messages(log_time_order=False):
             body = json.loads(message.data)
-            ts = message.log_time / 1_000_000
+            if channel.topic == "/esp32emu/meta" and isinstance(body.get("wall_start"), (int, float)):
+                wall_start_ns = message.log_time  # older files: 0 (log time was emulator time)
+            ts = body.pop("ts") if isinstance(body, dict) and "ts" in body else (message.log_time - wall_start_ns) / 1e6
             if channel.topic.startswith("/esp32emu/serial/"):
                 yield Record(ts, "serial", body["t"], body["data"], body["dir"])
                 continue

@@ -66,7 +66,11 @@ def test_collect_has_every_panel(recording: Path) -> None:
     assert max(s.spd) == 300 and max(s.steer) == 100
     assert {"CAL", "DISARMED", "ARMING", "ARMED"} <= set(s.state)
     labels = [m[1] for m in s.markers]
-    assert labels == ["motor_dead", "clear motor_dead", "push 20.0"]
+    assert labels == ["fault motor_dead side=left", "clear motor_dead", "push 20.0"]
+    # the firmware's estimate beside the physics, and measured speed beside true speed
+    assert len(s.speed) == len(s.tel_t) and max(abs(v) for v in s.speed) > 0.05
+    assert abs(len(s.truth_t) - len(s.motor_t)) <= 1 and len(s.true_pitch) == len(s.true_speed) == len(s.truth_t)
+    assert max(abs(p) for p in s.true_pitch) > 35  # the push tipped it over
     assert "disarmed" in [e[1] for e in s.events]  # the push tipped it over: tilt fault
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import time
 from collections import Counter
 from pathlib import Path
 
@@ -80,7 +81,39 @@ def test_mcap_read_back_with_the_mcap_reader(tmp_path: Path) -> None:
         first_tel = next(m for _, c, m in make_reader(f).iter_messages(topics=["/esp32emu/telemetry"]))
         body = json.loads(first_tel.data)
         assert {"t", "st", "p", "ml", "mr"} <= body.keys()  # flat: Foxglove plots /esp32emu/telemetry.p
-        assert first_tel.log_time == body["t"] * 1_000_000 + 0  # first boot: emulator ms == board ms
+        # log times are wall clock (Foxglove shows the day of the run, not 1970), offset from the
+        # meta message by emulator time; the body keeps emulator ms (ts) and board ms (t)
+        f.seek(0)
+        meta = next(m for _, c, m in make_reader(f).iter_messages(topics=["/esp32emu/meta"]))
+        assert abs(meta.log_time / 1e9 - time.time()) < 600
+        assert meta.log_time / 1e9 == pytest.approx(json.loads(meta.data)["wall_start"], abs=1e-3)
+        assert first_tel.log_time - meta.log_time == body["ts"] * 1_000_000
+
+
+def test_mcap_events_on_a_foxglove_log_channel(tmp_path: Path) -> None:
+    from mcap.reader import make_reader
+
+    path = tmp_path / "run.mcap"
+    _session(path)
+    with path.open("rb") as f:
+        msgs = list(make_reader(f).iter_messages(topics=["/esp32emu/log"]))
+    assert msgs[0][0].name == "foxglove.Log"
+    logs = [json.loads(m.data) for _, _, m in msgs]
+    armed = next(x for x in logs if " armed " in x["message"] + " ")
+    assert armed["message"] == "[board t=2.000 s] armed src=jetson"  # board time in the message
+    assert set(armed) == {"timestamp", "level", "message", "name", "file", "line"}
+    ns = armed["timestamp"]["sec"] * 1_000_000_000 + armed["timestamp"]["nsec"]
+    assert ns == next(m.log_time for _, _, m in msgs if json.loads(m.data) == armed)
+    fault = next(x for x in logs if "control fault" in x["message"])
+    assert fault["level"] == 3 and "fault=battery_sag" in fault["message"]  # a fault set is a warning
+
+
+def test_truth_is_recorded_beside_the_estimate(tmp_path: Path) -> None:
+    path = tmp_path / "run.jsonl"
+    _session(path)
+    truth = [r for r in read_recording(path) if r.stream == "truth"]
+    assert len(truth) > 100 and {"pitch", "v", "held"} == set(truth[0].data)
+    assert truth[0].data["held"] is True and truth[-1].data["held"] is False  # arming released it
 
 
 def test_mcap_and_jsonl_hold_the_same_records(tmp_path: Path) -> None:
