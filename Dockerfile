@@ -24,10 +24,12 @@ COPY --from=build /wheels /wheels
 # mcap: record .mcap files for Foxglove; matplotlib: `esp32emu plot` in the same image.
 RUN pip install --no-cache-dir /wheels/*.whl "mcap>=1.1" "matplotlib>=3.7" && rm -rf /wheels \
     && useradd --create-home --uid 10001 --user-group --shell /usr/sbin/nologin esp32emu \
-    && install -d -o esp32emu -g esp32emu /run/esp32emu /work
+    && install -d -o esp32emu -g esp32emu /run/esp32emu /work /work/out
 COPY --chown=esp32emu:esp32emu examples /work/examples
 USER 10001:10001
 WORKDIR /work
+# A named volume mounted here starts as a copy of this directory, owned by the board's user.
+VOLUME ["/work/out"]
 EXPOSE 5555
 # Healthy while the control socket answers a ping.
 HEALTHCHECK --interval=10s --timeout=3s --start-period=5s \

@@ -141,3 +141,23 @@ def test_close_unsubscribes(tmp_path: Path) -> None:
     rec.close()  # idempotent
     assert rec._on_emission not in emu._listeners
     assert rec._on_serial not in emu.serial.taps
+
+
+def test_the_shipped_foxglove_layout_names_recorded_topics_and_fields() -> None:
+    layout = json.loads((Path(__file__).resolve().parents[2] / "examples" / "foxglove-layout.json").read_text())
+    paths = [p["value"] for cfg in layout["configById"].values() for p in cfg.get("paths", [])]
+    paths += [cfg[k] for cfg in layout["configById"].values() for k in ("topicToRender", "topicPath") if k in cfg]
+    assert paths
+    for path in paths:
+        topic, _, fld = path.partition(".")
+        assert topic in MCAP_CHANNELS, path
+        if fld:
+            assert fld in MCAP_CHANNELS[topic][1]["properties"], path
+
+    def panels(node: object) -> list[str]:
+        if isinstance(node, str):
+            return [node]
+        assert isinstance(node, dict)
+        return panels(node["first"]) + panels(node["second"])
+
+    assert sorted(panels(layout["layout"])) == sorted(layout["configById"])
