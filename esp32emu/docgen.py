@@ -145,6 +145,25 @@ def _streams() -> str:
     return _table(["stream", "message"], [(f"`{s}`", shapes.get(s, "UNDOCUMENTED")) for s in STREAMS])
 
 
+def _tui_keys() -> str:
+    from esp32emu.tui.keys import BINDINGS
+
+    names = {" ": "Space", "arrows": "arrow keys", "tab": "Tab"}
+    rows = []
+    for b in BINDINGS:
+        if b.fault is not None:
+            params = " ".join(f"{k}={v}" for k, v in b.params)
+            what = f"toggle fault `{b.fault}`" + (f" ({params})" if params else "")
+            if b.fault == "motor_dead":
+                what = "fault `motor_dead`: each press steps left, right, both, off"
+            elif FAULTS[b.fault].momentary:
+                what = f"fault `{b.fault}` (momentary: fires each press)"
+        else:
+            what = b.label
+        rows.append((f"`{names.get(b.key, b.key)}`", b.group, what))
+    return _table(["key", "group", "what it does"], rows)
+
+
 #: Block name -> renderer.
 BLOCKS: dict[str, Callable[[], str]] = {
     "commands": _commands,
@@ -157,6 +176,7 @@ BLOCKS: dict[str, Callable[[], str]] = {
     "profile": _profile,
     "control": _control,
     "streams": _streams,
+    "tui_keys": _tui_keys,
 }
 
 

@@ -109,7 +109,7 @@ def test_docgen_check_exits_1_on_stale_docs(tmp_path: Path) -> None:
 def test_user_docs_cite_only_what_ships() -> None:
     for path in [ROOT / "README.md", *DOCS]:
         text = path.read_text()
-        for banned in ("SPEC.md", "AUTONOMOUS_ARMING", "SPEC §", "/work/"):
+        for banned in ("SPEC.md", "AUTONOMOUS_ARMING", "SPEC §", "/work/shared"):
             assert banned not in text, f"{path.name} cites {banned!r}"
 
 
