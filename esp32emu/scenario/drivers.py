@@ -84,8 +84,8 @@ def _requests(action: str, value: Any, params: dict[str, Any]) -> list[tuple[str
         return [("push", {"ns": value})]
     if action == "hold":
         return [("hold", {"deg": value})]
-    if action == "release":
-        return [("release", {})]
+    if action in ("release", "stand"):
+        return [(action, {})]
     if action == "reset":
         return [("reset", {"kind": value})]
     raise ValueError(f"not a board action: {action}")  # pragma: no cover - the runner handles the rest

@@ -23,7 +23,7 @@ __all__ = ["ACTIONS", "Client", "Scenario", "ScenarioError", "Step", "load_scena
 
 #: Step actions; a step has exactly one.
 ACTIONS = (
-    "send", "fault", "clear", "rc", "push", "hold", "release", "reset", "wait", "heartbeat",
+    "send", "fault", "clear", "rc", "push", "hold", "stand", "release", "reset", "wait", "heartbeat",
     "expect", "expect_not",
 )  # fmt: skip
 _STEP_KEYS = {"at", "after", "name", "params", "within", "every", "for", *ACTIONS}
@@ -88,8 +88,8 @@ class Step:
             return f"{verb} {v.describe()} within {self.within:g} ms"
         if a == "rc":
             return "rc " + " ".join(f"{k}={x}" for k, x in v.items())
-        if a == "release":
-            return "release"
+        if a in ("release", "stand"):
+            return a
         if a == "wait":
             return f"wait {v:g} ms"
         if a == "heartbeat":
@@ -382,9 +382,9 @@ def _action_value(action: str, value: Any, raw: dict[str, Any]) -> tuple[Any, di
         if x > hi:
             raise ValueError(f"{x:g} out of range {lo:g}..{hi:g}")
         return x, params, every, duration
-    if action == "release":
+    if action in ("release", "stand"):
         if value is not True:
-            raise ValueError("write release = true")
+            raise ValueError(f"write {action} = true")
         return True, params, every, duration
     if action == "reset":
         if value not in _RESETS:

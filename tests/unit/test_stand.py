@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 from esp32emu import Emulator, VirtualClock
 from esp32emu.control.protocol import handle_request, parse_request
 
@@ -66,3 +68,72 @@ def test_a_fault_is_announced_before_its_effects() -> None:
     emu.set_fault("remote_estop")
     assert [(o.kind, o.t) for o in emu.outputs[-2:]] == [("control", emu.board_ms), ("event", emu.board_ms)]
     assert emu.outputs[-1].data == {"ev": "estop", "src": "remote"}
+
+
+STAND_SCENARIO = """\
+[scenario]
+name = "stand-after-estop"
+
+[[step]]
+at = 1500
+send = ["H", "A"]
+
+[[step]]
+expect = { event = "armed" }
+within = 1000
+
+[[step]]
+wait = 1000
+
+[[step]]
+push = 1.0
+
+[[step]]
+send = "E"
+
+[[step]]
+expect = { telemetry = { p = { abs_gt = 60 } } }
+within = 3000
+
+[[step]]
+send = "Z"
+
+[[step]]
+stand = true
+
+[[step]]
+expect = { telemetry = { p = { abs_lt = 3 } } }
+within = 2000
+
+[[step]]
+send = "A"
+
+[[step]]
+expect = { event = "armed", src = "jetson" }
+within = 1500
+"""
+
+
+def test_a_scenario_can_stand_the_robot_up(tmp_path: Path) -> None:
+    import subprocess
+    import sys
+
+    path = tmp_path / "stand.toml"
+    path.write_text(STAND_SCENARIO)
+    r = subprocess.run(
+        [sys.executable, "-m", "esp32emu", "scenario", str(path), "--virtual"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "ok    #8 stand" in r.stdout
+    bad = path.with_name("bad.toml")
+    bad.write_text(STAND_SCENARIO.replace("stand = true", "stand = 1"))
+    r = subprocess.run(
+        [sys.executable, "-m", "esp32emu", "scenario", str(bad), "--virtual"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert r.returncode == 2 and "write stand = true" in r.stdout + r.stderr
