@@ -14,7 +14,7 @@ from collections.abc import Callable
 from typing import Any
 
 from esp32emu.clock import Clock, VirtualClock
-from esp32emu.errors import ControlError
+from esp32emu.errors import ControlError, did_you_mean
 from esp32emu.faults import FAULTS, validate_fault
 from esp32emu.firmware.board import Board, Emission
 from esp32emu.plant.imu import Imu
@@ -60,6 +60,8 @@ class Emulator:
         self.imu = Imu(self.profile.imu, self._rng_imu)
         self.rc = RcLink(self.profile.rc.frame_hz)
         self.faults: dict[str, dict[str, Any]] = {}
+        #: What clients open (set by the daemon: link, pty, network endpoints), for dashboards.
+        self.ports: list[str] = []
         self._listeners: list[Listener] = []
         self.serial = SerialLink(self)
         self.board_on_us: int | None = None  # board held in reset until then (brownout)
@@ -289,18 +291,20 @@ class Emulator:
         spec = FAULTS[name]
         if not spec.momentary:
             self.faults[name] = full
-        self._apply_fault(name, full, active=True)
+        # Announced before it acts, so a stream shows the cause before its effects (a brownout's
+        # boot, a remote e-stop's estop event) and with the board time it happened at.
         self.control_emission({"action": "fault", "fault": name, "set": True, "params": full})
+        self._apply_fault(name, full, active=True)
         return full
 
     def clear_fault(self, name: str) -> bool:
         """Deactivate a fault; returns whether it was active."""
         if name not in FAULTS:
-            raise ControlError(f"unknown fault {name!r} (known: {', '.join(FAULTS)})")
+            raise ControlError(f"unknown fault {name!r}{did_you_mean(name, FAULTS)} (known: {', '.join(FAULTS)})")
         params = self.faults.pop(name, None)
+        self.control_emission({"action": "fault", "fault": name, "set": False})
         if params is not None:
             self._apply_fault(name, params, active=False)
-        self.control_emission({"action": "fault", "fault": name, "set": False})
         return params is not None
 
     def _apply_fault(self, name: str, p: dict[str, Any], *, active: bool) -> None:
@@ -352,6 +356,14 @@ class Emulator:
         self.robot.hold(angle_deg)
         self.control_emission({"action": "hold", "deg": angle_deg})
 
+    def stand(self) -> None:
+        """Pick the robot up and set it upright on its stand (held still at 0 deg, wheels stopped).
+
+        What a person does after an e-stop or a kill let it fall: it can then be armed again.
+        """
+        self.robot.stand()
+        self.control_emission({"action": "stand"})
+
     def release(self) -> None:
         """Let go of the robot."""
         self.robot.release()
@@ -371,6 +383,7 @@ class Emulator:
         r = self.robot
         snap.update(
             profile=self.profile.name,
+            ports=list(self.ports),
             board_on=self.board_on_us is None,
             uptime_ms=self.now_ms,
             boots=self.boots,
