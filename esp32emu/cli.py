@@ -21,7 +21,7 @@ if TYPE_CHECKING:
 
 __all__ = ["main"]
 
-SUBCOMMANDS = ("ctl", "tui", "profiles", "profile", "scenario", "plot")
+SUBCOMMANDS = ("ctl", "tui", "profiles", "profile", "scenario", "plot", "tap", "replay", "conformance")
 
 _EPILOG = """\
 subcommands (run 'esp32emu SUBCOMMAND --help'):
@@ -31,6 +31,9 @@ subcommands (run 'esp32emu SUBCOMMAND --help'):
   profile    'profile show NAME|FILE': print a resolved profile
   scenario   run a timed scenario file against a fresh board
   plot       draw a recording to a PNG
+  tap        transparent proxy in front of a real board's port, recording both ways
+  replay     replay a tap recording against the emulator and diff the answers
+  conformance  the arming Testing Checklist against any port (emulator or real board)
 
 examples:
   esp32emu --pty                       # board on a pty; first stdout line is the port
@@ -308,7 +311,16 @@ _DISPATCH: dict[str, Callable[[Sequence[str]], int]] = {
     "profile": _run_profile,
     "scenario": _run_scenario,
     "plot": _run_plot,
+    **{name: (lambda m: lambda argv: _module_main(m, argv))(f"esp32emu.{name}") for name in ("tap", "replay", "conformance")},
 }
+
+
+def _module_main(module: str, argv: Sequence[str]) -> int:
+    """Subcommands living in their own module (``esp32emu.tap`` ...): import on use."""
+    import importlib
+
+    entry: Callable[[list[str]], int] = importlib.import_module(module).main
+    return entry(list(argv))
 
 
 def main(argv: Sequence[str] | None = None) -> int:

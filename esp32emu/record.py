@@ -30,7 +30,7 @@ from typing import IO, Any, Protocol
 from esp32emu.emulator import Emission, Emulator
 from esp32emu.errors import EmuError
 
-__all__ = ["FORMAT_VERSION", "Record", "RecordError", "Recorder", "open_recorder", "read_recording"]
+__all__ = ["FORMAT_VERSION", "Record", "RecordError", "Recorder", "open_recorder", "open_sink", "read_recording"]
 
 FORMAT_VERSION = 1
 STREAMS = ("meta", "telemetry", "event", "text", "motor", "control", "serial")
@@ -255,17 +255,25 @@ class Recorder:
         self.close()
 
 
+def open_sink(path: str | os.PathLike[str]) -> _Sink:
+    """A writer of :class:`Record` values to ``path``; the suffix picks the format.
+
+    What :func:`open_recorder` writes through, and what ``esp32emu tap`` uses to record a real
+    board in the same schema (so ``plot``, ``replay`` and Foxglove read both).
+    """
+    path = os.fspath(path)
+    suffix = os.path.splitext(path)[1].lower()
+    if suffix in (".jsonl", ".json", ".ndjson"):
+        return _JsonlSink(path)
+    if suffix == ".mcap":
+        return _McapSink(path)
+    raise RecordError(f"--record {path}: unknown suffix {suffix!r} (use .jsonl or .mcap)")
+
+
 def open_recorder(path: str | os.PathLike[str], emu: Emulator) -> Recorder:
     """Start recording ``emu`` to ``path``; the suffix picks the format (``.jsonl``, ``.mcap``)."""
     path = os.fspath(path)
-    suffix = os.path.splitext(path)[1].lower()
-    sink: _Sink
-    if suffix in (".jsonl", ".json", ".ndjson"):
-        sink = _JsonlSink(path)
-    elif suffix == ".mcap":
-        sink = _McapSink(path)
-    else:
-        raise RecordError(f"--record {path}: unknown suffix {suffix!r} (use .jsonl or .mcap)")
+    sink = open_sink(path)
     rec = Recorder(emu, sink, path)
     rec.start()
     return rec

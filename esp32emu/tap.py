@@ -1,0 +1,533 @@
+"""``esp32emu tap --port /dev/esp32 --pty --record FILE``: sit between the Jetson and a real board.
+
+The Jetson side gets a pty exactly as from ``esp32emu --pty`` (first stdout line is its path,
+``--link`` keeps a symlink to it); the board side is any serial port pyserial opens (a real
+``/dev/ttyUSB0``/``/dev/ttyACM0``, or another program's pty). Every chunk read from one side is
+written to the other at once — one thread, one ``poll``, no buffering in between — and only
+then recorded, so the recording never sits on the forwarding path.
+
+The recording has the schema of the emulator's own (:mod:`esp32emu.record`): ``serial``
+records with ``dir`` ``in`` (Jetson -> board) and ``out``, the board's output decoded into
+``telemetry``, ``event`` and ``text`` records, and ``control`` records for what happened on the
+line: the Jetson opening/closing the port, baud changes, modem lines, the board port vanishing
+and coming back. ``ts`` is host ms since the tap started; ``t`` is the board's own clock, taken
+from the last telemetry ``t`` plus the host time since it arrived.
+
+What passes through, and how:
+- **Baud**: the Jetson's termios baud on the pty (read from the master before every chunk and
+  when a client opens) is set on the board port with pyserial.
+- **Modem lines**: a pty has none (Linux rejects TIOCMSET on it), so the tap does what the
+  kernel does to a real tty: raise DTR and RTS together when the Jetson opens the port and drop
+  them when it closes (HUPCL). Whether the board port took them is recorded.
+- **Unplug**: a board port that fails (EIO, POLLHUP/POLLERR, gone from ``/dev``) is closed,
+  recorded as ``port lost``, and reopened by path every ``reconnect_s`` until it is back
+  (``port back``; a symlink such as ``/dev/serial/by-id/...`` or an emulator's ``--link`` is
+  followed afresh). The Jetson's pty stays up meanwhile and simply hears nothing.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import errno
+import fcntl
+import json
+import os
+import select
+import signal
+import stat
+import struct
+import sys
+import termios
+import time
+from dataclasses import dataclass
+from typing import Any, TextIO
+
+from esp32emu.errors import TransportError
+from esp32emu.record import FORMAT_VERSION, Record, open_sink
+from esp32emu.transports.pty import baud_from_termios, replace_symlink
+
+__all__ = ["Tap", "TapOptions", "main"]
+
+#: Largest single read from either side.
+_CHUNK = 65536
+#: How often a disconnected Jetson pty is checked for a new opener (as the daemon does).
+CLIENT_POLL_S = 0.02
+#: How often a piped stdout is checked for a reader that went away.
+_STDOUT_CHECK_S = 0.25
+
+
+@dataclass
+class TapOptions:
+    """What the command line asked for."""
+
+    port: str
+    baud: int = 115200
+    link: str | None = None
+    record: str | None = None
+    reconnect_s: float = 0.2
+    modem: bool = True
+    foreground: bool = False
+
+
+class _Clock:
+    """Host ms since the tap started (monotonic)."""
+
+    def __init__(self) -> None:
+        self._t0 = time.perf_counter()
+
+    def ms(self) -> float:
+        return (time.perf_counter() - self._t0) * 1000.0
+
+
+class _LineDecoder:
+    """The board's output split into lines and decoded like a Jetson would (JSON dialect)."""
+
+    def __init__(self) -> None:
+        self._buf = b""
+
+    def feed(self, data: bytes) -> list[tuple[str, Any]]:
+        """``(stream, payload)`` for each completed line: telemetry, event or text."""
+        self._buf += data
+        out: list[tuple[str, Any]] = []
+        while True:
+            cut = min((i for i in (self._buf.find(b"\n"), self._buf.find(b"\r")) if i >= 0), default=-1)
+            if cut < 0:
+                if len(self._buf) > 4096:  # no newline for 4 KB: not a line protocol; keep it bounded
+                    out.append(("text", self._buf.decode("latin-1")))
+                    self._buf = b""
+                return out
+            raw, self._buf = self._buf[:cut], self._buf[cut + 1 :]
+            text = raw.decode("latin-1").strip()
+            if text:
+                out.append(_classify(text))
+
+
+def _classify(text: str) -> tuple[str, Any]:
+    if text.startswith("{"):
+        try:
+            obj = json.loads(text)
+        except ValueError:
+            return "text", text
+        if isinstance(obj, dict):
+            if "ev" in obj:
+                return "event", obj
+            if "st" in obj and "t" in obj:
+                return "telemetry", obj
+    return "text", text
+
+
+def _modem_lines(fd: int, up: bool) -> bool:
+    """Raise or drop DTR and RTS together (one ioctl, as the kernel's open/HUPCL does)."""
+    bits = struct.pack("I", termios.TIOCM_DTR | termios.TIOCM_RTS)
+    try:
+        fcntl.ioctl(fd, termios.TIOCMBIS if up else termios.TIOCMBIC, bits)
+    except OSError:
+        return False  # a pty or a port without modem lines
+    return True
+
+
+class Tap:
+    """The proxy: a Jetson pty, a board port, and a recorder. Single-threaded."""
+
+    def __init__(self, opts: TapOptions, *, out: TextIO | None = None) -> None:
+        self.opts = opts
+        self.out = out or sys.stdout
+        self.clock = _Clock()
+        self.master: int | None = None
+        self.path = ""
+        self.client = False
+        self.board: Any = None  # pyserial Serial while the port is present
+        self.board_fd: int | None = None
+        self.baud = opts.baud
+        self.sink: Any = None
+        self._decoder = _LineDecoder()
+        self._board_t: tuple[float, int] | None = None  # (host ms, board t) of the last telemetry
+        self._stop_r, self._stop_w = os.pipe()
+        self._next_client_check = 0.0
+        self._next_reconnect = 0.0
+        #: Set (from the stdout watcher) when a piped stdout's reader went away: serve on detached.
+        self.detach_requested = False
+        self.counters = {"in_bytes": 0, "out_bytes": 0, "out_dropped_no_client": 0, "in_dropped_no_board": 0}
+
+    # ------------------------------------------------------------------ setup
+    def start(self) -> str:
+        """Open the board port (must be present now), the Jetson pty and the recording."""
+        if self.opts.record:
+            self.sink = open_sink(self.opts.record)
+        self._open_board(first=True)
+        master, slave = os.openpty()
+        from esp32emu.transports.pty import _set_raw
+
+        _set_raw(slave, self.opts.baud)
+        self.path = os.ttyname(slave)
+        os.close(slave)
+        os.set_blocking(master, False)
+        self.master = master
+        if self.opts.link:
+            replace_symlink(self.path, self.opts.link)
+        meta = {
+            "format": "esp32emu-recording",
+            "version": FORMAT_VERSION,
+            "source": "tap",
+            "port": self.opts.port,
+            "baud": self.opts.baud,
+            "profile": "",
+            "seed": 0,
+            "wall_start": time.time(),
+            "state": {},
+        }
+        self._record(Record(0, "meta", 0, meta))
+        return self.path
+
+    def _open_board(self, *, first: bool = False) -> bool:
+        import serial
+
+        try:
+            ser = serial.Serial(os.path.realpath(self.opts.port), self.baud, timeout=0, exclusive=False)
+        except (serial.SerialException, OSError, ValueError) as exc:
+            if first:
+                raise TransportError(f"--port {self.opts.port}: cannot open: {exc}") from None
+            return False
+        self.board = ser
+        self.board_fd = ser.fileno()
+        os.set_blocking(self.board_fd, False)
+        if not first:
+            self._control({"action": "port", "state": "back", "port": self.opts.port})
+            if self.client and self.opts.modem:
+                self._control({"action": "modem", "dtr": True, "rts": True, "applied": _modem_lines(self.board_fd, True)})
+        return True
+
+    def _board_lost(self, why: str) -> None:
+        if self.board is not None:
+            with contextlib.suppress(Exception):
+                self.board.close()
+        self.board = None
+        self.board_fd = None
+        self._control({"action": "port", "state": "lost", "why": why, "port": self.opts.port})
+        self._next_reconnect = self.clock.ms() + self.opts.reconnect_s * 1000
+
+    # ------------------------------------------------------------------ recording
+    def _board_time(self, now: float) -> int:
+        if self._board_t is None:
+            return 0
+        host, t = self._board_t
+        return int(t + (now - host))
+
+    def _record(self, rec: Record) -> None:
+        if self.sink is not None:
+            self.sink.write(rec)
+
+    def _control(self, data: dict[str, Any]) -> None:
+        now = self.clock.ms()
+        self._record(Record(round(now, 3), "control", self._board_time(now), data))
+
+    def _record_serial(self, direction: str, data: bytes, now: float) -> None:
+        ts = round(now, 3)
+        self._record(Record(ts, "serial", self._board_time(now), data.decode("latin-1"), direction))
+        if direction != "out":
+            return
+        for stream, payload in self._decoder.feed(data):
+            if stream == "telemetry" and isinstance(payload.get("t"), int):
+                self._board_t = (now, payload["t"])
+            self._record(Record(ts, stream, self._board_time(now), payload))
+
+    # ------------------------------------------------------------------ the Jetson side
+    def _check_client(self) -> None:
+        assert self.master is not None
+        poller = select.poll()
+        poller.register(self.master, select.POLLIN)
+        if any(mask & select.POLLHUP for _, mask in poller.poll(0)):
+            return
+        self.client = True
+        self._flush_stale()
+        self._control({"action": "client", "state": "open"})
+        self._follow_baud()
+        if self.opts.modem and self.board_fd is not None:
+            self._control({"action": "modem", "dtr": True, "rts": True, "applied": _modem_lines(self.board_fd, True)})
+
+    def _flush_stale(self) -> None:
+        """Bytes a previous client left unread in the slave's input queue are not for this one."""
+        try:
+            fd = os.open(self.path, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+        except OSError:
+            return
+        try:
+            termios.tcflush(fd, termios.TCIFLUSH)
+        finally:
+            os.close(fd)
+
+    def _client_left(self) -> None:
+        self.client = False
+        self._control({"action": "client", "state": "closed"})
+        if self.opts.modem and self.board_fd is not None:
+            self._control({"action": "modem", "dtr": False, "rts": False, "applied": _modem_lines(self.board_fd, False)})
+        self._next_client_check = self.clock.ms() + CLIENT_POLL_S * 1000
+
+    def _follow_baud(self) -> None:
+        assert self.master is not None
+        baud = baud_from_termios(self.master)
+        if baud is None or baud == self.baud:
+            return
+        self.baud = baud
+        applied = True
+        if self.board is not None:
+            try:
+                self.board.baudrate = baud
+            except (ValueError, OSError, Exception):
+                applied = False
+        self._control({"action": "baud", "baud": baud, "applied": applied})
+
+    def _from_jetson(self) -> None:
+        assert self.master is not None
+        try:
+            data = os.read(self.master, _CHUNK)
+        except BlockingIOError:
+            return
+        except OSError as exc:
+            if exc.errno != errno.EIO:
+                raise
+            data = b""
+        if not data:
+            self._client_left()
+            return
+        self._follow_baud()
+        now = self.clock.ms()
+        if self.board_fd is not None:
+            self._write_all(self.board_fd, data)
+        else:
+            self.counters["in_dropped_no_board"] += len(data)
+        self.counters["in_bytes"] += len(data)
+        self._record_serial("in", data, now)
+
+    def _write_all(self, fd: int, data: bytes) -> None:
+        """Write every byte to the board port (a real UART drains; wait for it rather than drop)."""
+        view = memoryview(data)
+        while view:
+            try:
+                n = os.write(fd, view)
+            except BlockingIOError:
+                select.select([], [fd], [], 0.05)
+                continue
+            except OSError as exc:
+                self._board_lost(f"write: {exc.strerror or exc}")
+                return
+            view = view[n:]
+
+    # ------------------------------------------------------------------ the board side
+    def _from_board(self, mask: int) -> None:
+        assert self.board_fd is not None
+        try:
+            data = os.read(self.board_fd, _CHUNK)
+        except BlockingIOError:
+            return
+        except OSError as exc:
+            self._board_lost(f"read: {exc.strerror or exc}")
+            return
+        if not data:
+            if mask & (select.POLLHUP | select.POLLERR):
+                self._board_lost("hangup")
+            return
+        now = self.clock.ms()
+        if self.client and self.master is not None:
+            try:
+                n = os.write(self.master, data)
+            except OSError:
+                n = 0
+            if n < len(data):
+                self.counters["out_dropped_no_client"] += len(data) - n
+        else:
+            self.counters["out_dropped_no_client"] += len(data)
+        self.counters["out_bytes"] += len(data)
+        self._record_serial("out", data, now)
+
+    # ------------------------------------------------------------------ the loop
+    def stop(self) -> None:
+        """Ask :meth:`serve` to return (signal-safe)."""
+        with contextlib.suppress(OSError):
+            os.write(self._stop_w, b"x")
+
+    def serve(self) -> None:
+        """Forward until :meth:`stop`."""
+        assert self.master is not None
+        while True:
+            now = self.clock.ms()
+            poller = select.poll()
+            poller.register(self._stop_r, select.POLLIN)
+            timeout = 1000.0
+            if self.client:
+                poller.register(self.master, select.POLLIN)
+            else:
+                if now >= self._next_client_check:
+                    self._check_client()
+                    self._next_client_check = now + CLIENT_POLL_S * 1000
+                if self.client:
+                    poller.register(self.master, select.POLLIN)
+                else:
+                    timeout = min(timeout, CLIENT_POLL_S * 1000)
+            if self.board_fd is not None:
+                poller.register(self.board_fd, select.POLLIN)
+            else:
+                if now >= self._next_reconnect and not self._open_board():
+                    self._next_reconnect = now + self.opts.reconnect_s * 1000
+                if self.board_fd is not None:
+                    poller.register(self.board_fd, select.POLLIN)
+                else:
+                    timeout = min(timeout, self.opts.reconnect_s * 1000)
+            try:
+                ready = poller.poll(timeout)
+            except InterruptedError:
+                continue
+            for fd, mask in ready:
+                if fd == self._stop_r:
+                    with contextlib.suppress(OSError):
+                        os.read(self._stop_r, 64)
+                    return
+                if fd == self.master and self.client:
+                    self._from_jetson()
+                elif fd == self.board_fd:
+                    self._from_board(mask)
+
+    def close(self) -> None:
+        """Release the pty, the link, the board port and finish the recording. Idempotent."""
+        if self.board is not None:
+            with contextlib.suppress(Exception):
+                self.board.close()
+            self.board = None
+            self.board_fd = None
+        if self.master is not None:
+            os.close(self.master)
+            self.master = None
+        if self.opts.link:
+            with contextlib.suppress(OSError):
+                if os.path.islink(self.opts.link):
+                    os.unlink(self.opts.link)
+        if self.sink is not None:
+            self._control({"action": "tap", "state": "stopped", **self.counters})
+            self.sink.close()
+            self.sink = None
+        for fd in (self._stop_r, self._stop_w):
+            with contextlib.suppress(OSError):
+                os.close(fd)
+        self._stop_r = self._stop_w = -1
+
+
+def _detach(out: TextIO) -> None:
+    """Leave a ``PORT=$(esp32emu tap ... | head -1)`` pipeline: the parent exits, the child serves."""
+    if os.fork() > 0:
+        os._exit(0)
+    os.setsid()
+    with contextlib.suppress(OSError, ValueError):
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, out.fileno())
+        os.close(devnull)
+
+
+def _watch_stdout(tap: Tap) -> None:
+    """Detach once a piped stdout's reader is gone (a helper thread; the fork happens in it)."""
+    try:
+        fd = tap.out.fileno()
+    except (AttributeError, OSError, ValueError):
+        return
+    if not stat.S_ISFIFO(os.fstat(fd).st_mode):
+        return
+    import threading
+
+    def watch() -> None:
+        poller = select.poll()
+        poller.register(fd, 0)
+        while tap.master is not None:
+            if poller.poll(_STDOUT_CHECK_S * 1000):
+                tap.detach_requested = True
+                tap.stop()  # the forwarding loop returns, run() forks and serves on
+                return
+
+    threading.Thread(target=watch, name="esp32emu-tap-stdout", daemon=True).start()
+
+
+def _parser() -> Any:
+    import argparse
+
+    p = argparse.ArgumentParser(
+        prog="esp32emu tap",
+        description="Transparent serial proxy between the Jetson software and a real board, recording both ways.",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="""\
+The first stdout line is the pty the Jetson software opens (as from 'esp32emu --pty').
+
+examples:
+  esp32emu tap --port /dev/esp32 --pty --link /tmp/esp32 --record session.jsonl
+  esp32emu replay session.jsonl          # the same session against the emulator
+""",
+    )
+    p.add_argument("--port", required=True, metavar="DEVICE", help="the board's serial port (e.g. /dev/esp32)")
+    p.add_argument("--baud", type=int, default=115200, metavar="N", help="initial baud (default: %(default)s)")
+    p.add_argument("--pty", action="store_true", help="serve the Jetson side on a pty (the only transport)")
+    p.add_argument("--link", metavar="PATH", help="keep a symlink PATH pointing at the pty")
+    p.add_argument("--record", metavar="FILE", help="record both directions (.jsonl, or .mcap)")
+    p.add_argument(
+        "--reconnect-ms", type=float, default=200.0, metavar="MS", help="retry period for a vanished port"
+    )
+    p.add_argument("--no-modem", action="store_true", help="leave DTR/RTS alone when the Jetson opens/closes")
+    p.add_argument("--foreground", action="store_true", help="never detach from a pipeline")
+    return p
+
+
+def main(argv: list[str]) -> int:
+    """Entry point of ``esp32emu tap``."""
+    args = _parser().parse_args(argv)
+    if args.baud <= 0 or args.reconnect_ms <= 0:
+        print("esp32emu tap: --baud and --reconnect-ms must be positive", file=sys.stderr)
+        return 2
+    opts = TapOptions(
+        port=args.port,
+        baud=args.baud,
+        link=args.link,
+        record=args.record,
+        reconnect_s=args.reconnect_ms / 1000,
+        modem=not args.no_modem,
+        foreground=args.foreground,
+    )
+    from esp32emu.errors import EmuError
+
+    tap = Tap(opts)
+    try:
+        return _run_detaching(tap)
+    except (EmuError, OSError) as exc:
+        print(f"esp32emu tap: {exc}", file=sys.stderr)
+        return 2
+
+
+def _run_detaching(tap: Tap) -> int:
+    """Start, print the pty path (flushed), forward until SIGINT/SIGTERM, clean up.
+
+    A stop caused by a vanished stdout reader (``| head -1``) forks and serves on instead.
+    """
+    previous = {sig: signal.signal(sig, lambda *_: tap.stop()) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        try:
+            tap.start()
+        except BaseException:
+            tap.close()
+            raise
+        try:
+            try:
+                print(tap.path, file=tap.out, flush=True)
+            except BrokenPipeError:
+                if not tap.opts.foreground:
+                    _detach(tap.out)
+            else:
+                if not tap.opts.foreground:
+                    _watch_stdout(tap)
+            print(f"esp32emu tap: {tap.opts.port} <-> {tap.path}", file=sys.stderr, flush=True)
+            while True:
+                tap.serve()
+                if not tap.detach_requested:
+                    break
+                tap.detach_requested = False
+                _detach(tap.out)
+        finally:
+            tap.close()
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    return 0
