@@ -48,6 +48,9 @@ DEFAULT_TOLERANCES: dict[str, float] = {
     "st": 0, "es": 0, "kill": 0, "mode": 0, "rc": 0, "jet": 0, "cal": 0, "spd": 0, "str": 0,
     "p": 3.0, "r": 3.0, "gz": 20.0, "v": 0.25, "bat": 1.0,
 }  # fmt: skip
+#: A line's motors count as on when any line this close had a non-zero frame.
+GATE_SMOOTH_MS = 50.0
+_LEAD_MS = 1000  # emulator telemetry kept from before the first real line, for matching windows
 _WINDOW = 3  # items either side of a divergence in the report
 
 
@@ -58,10 +61,12 @@ class Side:
     events: list[tuple[float, dict[str, Any]]] = field(default_factory=list)
     telemetry: list[tuple[float, dict[str, Any]]] = field(default_factory=list)
 
-    def states(self) -> list[tuple[float, str]]:
-        """Each change of the state (``st`` plus ``kill``/``e-stop`` flags) and when."""
+    def states(self, since: float = -math.inf) -> list[tuple[float, str]]:
+        """Each change of the state (``st`` plus ``kill``/``e-stop`` flags) and when, from ``since`` on."""
         out: list[tuple[float, str]] = []
         for off, tel in self.telemetry:
+            if off < since:
+                continue
             name = str(tel.get("st"))
             if tel.get("kill"):
                 name += "+kill"
@@ -80,7 +85,7 @@ class Session:
     profile: str
     seed: int
     board_t0: int  # the real board's t at the alignment point
-    start_offset: float  # offset of the first board output (<= 0)
+    start_offset: float  # offset of the first record the tap made (<= 0)
     end_offset: float
     inputs: list[tuple[float, str, Any]]  # (offset, "bytes"|"baud", payload)
     real: Side
@@ -123,13 +128,21 @@ def load_session(path: str) -> Session:
     first_tel = next((r for r in records if r.stream == "telemetry" and isinstance(r.data, dict)), None)
     if first_tel is None:
         raise ReplayError(f"{path}: no telemetry line to align on (is the board's dialect json?)")
-    ts0, board_t0 = first_tel.ts, int(first_tel.data.get("t", first_tel.t))
+    board_t0 = int(first_tel.data.get("t", first_tel.t))
+    skew = _clock_skew(records)
     real = Side()
     inputs: list[tuple[float, str, Any]] = []
-    board_out = [r.ts for r in records if r.stream in ("telemetry", "event", "text")]
     profile = str(meta.get("profile") or "")
+
+    def offset(rec: Record) -> float:  # host time -> the real board's clock -> offset from T0
+        return rec.ts + skew - board_t0
+
+    # the first thing the tap saw, either way: from there on, the real board was being listened to
+    board_out = [offset(r) for r in records if r.stream in ("telemetry", "event", "text", "serial")]
     for r in records:
-        off = r.ts - ts0
+        off = offset(r)
+        if r.stream == "telemetry" and isinstance(r.data, dict) and isinstance(r.data.get("t"), int):
+            off = r.data["t"] - board_t0  # the board's own clock, exact
         if r.stream == "serial" and r.dir == "in":
             inputs.append((off, "bytes", str(r.data).encode("latin-1")))
         elif r.stream == "control" and isinstance(r.data, dict) and r.data.get("action") == "baud":
@@ -145,12 +158,33 @@ def load_session(path: str) -> Session:
         profile=profile or "esp32s3-balance",
         seed=int(meta.get("seed") or 0),
         board_t0=board_t0,
-        start_offset=min(board_out) - ts0,
-        end_offset=max(r.ts for r in records) - ts0,
+        start_offset=min(board_out),
+        end_offset=max(offset(r) for r in records),
         inputs=inputs,
         real=real,
         initial_baud=meta.get("baud") if isinstance(meta.get("baud"), int) else None,
     )
+
+
+def _clock_skew(records: list[Record]) -> float:
+    """Board clock minus host clock, from the telemetry that arrived fastest.
+
+    Each telemetry line says the board's time ``t`` and was recorded at host time ``ts``; a
+    loaded host or a USB frame only ever makes ``ts`` later, so the smallest ``t - ts`` is the
+    best estimate of the clock offset (the minimum-delay rule of clock synchronisation). Only
+    the first boot's telemetry counts: a reset restarts ``t``.
+    """
+    best = math.inf
+    last_t = -1
+    for r in records:
+        if r.stream != "telemetry" or not isinstance(r.data, dict) or not isinstance(r.data.get("t"), int):
+            continue
+        t = r.data["t"]
+        if t < last_t:
+            break
+        last_t = t
+        best = min(best, t - r.ts)
+    return best
 
 
 # ====================================================================== running
@@ -168,11 +202,10 @@ def emulate(session: Session, *, profile: str, seed: int) -> tuple[Side, int]:
 
     def on_emission(item: Any) -> None:
         off = emu.now_ms - warmup
-        if off < from_ms - 1:
-            return  # before the recording's first board output: nobody was listening there
-        if item.kind == "event":
+        if item.kind == "event" and off >= from_ms - 2:  # (2 ms: host times vs whole board ms)
+            # (earlier events happened before anyone listened to the real board)
             side.events.append((off, item.data))
-        elif item.kind == "telemetry":
+        elif item.kind == "telemetry" and off >= from_ms - _LEAD_MS:  # some before: matching windows
             side.telemetry.append((float(item.data.get("t", item.t)) - warmup, item.data))
 
     emu.add_listener(on_emission)
@@ -214,7 +247,7 @@ def replay(
     emulated.events = [(o, e) for o, e in emulated.events if o <= last + time_tol_ms]
     checks = [
         compare_events(real.events, emulated.events, time_tol_ms),
-        compare_states(real.states(), emulated.states(), time_tol_ms),
+        compare_states(real.states(), emulated.states(since=real.telemetry[0][0] - 1), time_tol_ms),
         compare_gating(real.telemetry, emulated.telemetry, time_tol_ms),
         compare_telemetry(real.telemetry, emulated.telemetry, tol, time_tol_ms),
     ]
@@ -282,7 +315,7 @@ def compare_states(real: list[tuple[float, str]], emu: list[tuple[float, str]], 
             side = "emulator" if i >= len(real) else "real board"
             return Comparison("states", False, f"state change #{i}: only the {side} has it", _two_columns(real, emu, i, fmt))
         (ro, rn), (eo, en) = real[i], emu[i]
-        if rn != en or abs(ro - eo) > tol_ms:
+        if rn != en or (i > 0 and abs(ro - eo) > tol_ms):  # #0 is the state at the start, not a change
             why = f"state change #{i}: real {rn} at {ro:+.0f} ms, emulator {en} at {eo:+.0f} ms"
             return Comparison("states", False, why, _two_columns(real, emu, i, fmt))
     return Comparison("states", True, f"{len(real)} state changes agree")
@@ -309,6 +342,22 @@ def _closest(emu: list[tuple[float, dict[str, Any]]], offsets: list[float], off:
     return emu[best]
 
 
+def _gate(telemetry: list[tuple[float, dict[str, Any]]]) -> list[bool]:
+    """Motors on at each line: a non-zero ``ml``/``mr`` within :data:`GATE_SMOOTH_MS`.
+
+    The balance controller's output crosses zero now and then while armed; one zero frame is
+    not the board cutting the motors, so each line looks at its neighbours too.
+    """
+    raw = [bool(t.get("ml")) or bool(t.get("mr")) for _, t in telemetry]
+    offsets = [o for o, _ in telemetry]
+    out = []
+    for off in offsets:
+        lo = bisect.bisect_left(offsets, off - GATE_SMOOTH_MS)
+        hi = bisect.bisect_right(offsets, off + GATE_SMOOTH_MS)
+        out.append(any(raw[lo:hi]))
+    return out
+
+
 def compare_gating(
     real: list[tuple[float, dict[str, Any]]], emu: list[tuple[float, dict[str, Any]]], tol_ms: float
 ) -> Comparison:
@@ -316,22 +365,22 @@ def compare_gating(
     if not emu:
         return Comparison("motor gating", False, "the emulator sent no telemetry")
     offsets = [o for o, _ in emu]
-
-    def on(tel: dict[str, Any]) -> bool:
-        return bool(tel.get("ml")) or bool(tel.get("mr"))
-
+    real_on, emu_on = _gate(real), _gate(emu)
     for i, (off, tel) in enumerate(real):
         if off > offsets[-1] + tol_ms:
             break
-        if not any(on(t) == on(tel) for t in _near(emu, offsets, off, tol_ms)):
+        lo = bisect.bisect_left(offsets, off - tol_ms)
+        hi = bisect.bisect_right(offsets, off + tol_ms)
+        if real_on[i] not in emu_on[lo:hi]:
             eo, et = _closest(emu, offsets, off)
+            was = "on" if real_on[i] else "off"
             why = (
-                f"at {off:+.0f} ms the real board's motors were {'on' if on(tel) else 'off'} "
+                f"at {off:+.0f} ms the real board's motors were {was} "
                 f"(ml={tel.get('ml')} mr={tel.get('mr')} st={tel.get('st')}), the emulator's "
-                f"{'on' if on(et) else 'off'} (ml={et.get('ml')} mr={et.get('mr')} st={et.get('st')} at {eo:+.0f} ms)"
+                f"{'off' if real_on[i] else 'on'} (ml={et.get('ml')} mr={et.get('mr')} st={et.get('st')} at {eo:+.0f} ms)"
             )
             return Comparison("motor gating", False, why, "real board:\n" + _tel_window(real, i, ("st", "ml", "mr")))
-    n_on = sum(1 for _, t in real if on(t))
+    n_on = sum(real_on)
     return Comparison("motor gating", True, f"{len(real)} telemetry lines agree ({n_on} with motors on)")
 
 

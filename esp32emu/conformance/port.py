@@ -49,6 +49,7 @@ class PortLink:
         self.telemetry: list[dict[str, Any]] = []
         self.motor: list[dict[str, Any]] = []
         self.text: list[str] = []
+        self._board_clock: tuple[float, int] | None = None  # (our ms, board t) of the last telemetry
         self._write_lock = threading.Lock()
         self._stop = threading.Event()
         self._reader = threading.Thread(target=self._read, name="esp32emu-conformance-port", daemon=True)
@@ -82,9 +83,14 @@ class PortLink:
         if not isinstance(obj, dict):
             self.text.append(text)
         elif "ev" in obj:
-            self.event_t.append(self.now_ms())
+            now = self.now_ms()
+            # board ms since boot, from the last telemetry t (what the failure report prints)
+            clock = self._board_clock
+            self.event_t.append(clock[1] + now - clock[0] if clock else now)
             self.events.append(obj)
         elif "st" in obj:
+            if isinstance(obj.get("t"), int):
+                self._board_clock = (self.now_ms(), obj["t"])
             self.telemetry.append(obj)
             if "ml" in obj and "mr" in obj:
                 self.motor.append({"t": obj.get("t"), "l": obj["ml"], "r": obj["mr"]})

@@ -1,0 +1,70 @@
+"""A tap subprocess in front of some port, and a scripted Jetson session through it."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import serial
+
+
+class TapProcess:
+    """``esp32emu tap --port PORT --pty --link tmp/jetson --record FILE`` as a child process."""
+
+    def __init__(self, tmp: Path, port: str, *args: str, record: str | None = "rec.jsonl") -> None:
+        self.link = str(tmp / "jetson")
+        self.record = str(tmp / record) if record else None
+        cmd = [sys.executable, "-m", "esp32emu", "tap", "--port", port, "--pty", "--link", self.link, *args]
+        if self.record:
+            cmd += ["--record", self.record]
+        self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        assert self.proc.stdout is not None
+        self.port = self.proc.stdout.readline().strip()
+        assert self.port.startswith("/dev/pts/"), (self.port, self.proc.stderr.read() if self.proc.stderr else "")
+
+    def stop(self) -> int:
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+        try:
+            return self.proc.wait(timeout=15)
+        finally:
+            for stream in (self.proc.stdout, self.proc.stderr):
+                if stream is not None:
+                    stream.close()
+
+
+def jetson_session(port: str, *, legacy_safe: bool = False) -> None:
+    """Heartbeats, arm, drive, disarm and one bad line: what a Jetson stack does in 4 s."""
+    s = serial.Serial(port, 115200, timeout=0.05)
+
+    def run(seconds: float, line: bytes = b"H\n", every: float = 0.1) -> None:
+        end = time.monotonic() + seconds
+        nxt = 0.0
+        while time.monotonic() < end:
+            if time.monotonic() >= nxt:
+                s.write(line)
+                nxt = time.monotonic() + every
+            s.read(4096)
+
+    try:
+        run(0.5)
+        s.write(b"A\n")
+        run(1.0)
+        run(1.2, b"C300,0\n")
+        s.write(b"D\n")
+        run(0.5)
+        s.write(b"X\n")
+        run(0.3)
+    finally:
+        s.close()
+
+
+def wait_path(path: str, timeout: float = 10.0) -> None:
+    deadline = time.monotonic() + timeout
+    while not os.path.exists(path):
+        assert time.monotonic() < deadline, f"{path} never appeared"
+        time.sleep(0.02)

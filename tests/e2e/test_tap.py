@@ -1,0 +1,259 @@
+"""``esp32emu tap`` in front of real processes: a plain echo, socat, and a second esp32emu board."""
+
+from __future__ import annotations
+
+import json
+import os
+import select
+import shutil
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+import serial
+
+from esp32emu.record import read_recording
+from esp32emu.transports.pty import baud_from_termios
+from tests.e2e.daemon import Daemon
+from tests.e2e.tap_rig import TapProcess, jetson_session, wait_path
+
+
+class Echo:
+    """A "board" that echoes every byte: a pty pair whose master side this thread serves."""
+
+    def __init__(self) -> None:
+        self.master, slave = os.openpty()
+        self.path = os.ttyname(slave)
+        import tty
+
+        tty.setraw(slave)
+        self._slave = slave  # kept open so the master never sees a hangup between clients
+        self.bauds: list[int | None] = []
+        self._stop = False
+        self.thread = threading.Thread(target=self._serve, daemon=True)
+        self.thread.start()
+
+    def _serve(self) -> None:
+        while not self._stop:
+            ready, _, _ = select.select([self.master], [], [], 0.05)
+            if ready:
+                try:
+                    data = os.read(self.master, 4096)
+                except OSError:
+                    return
+                self.bauds.append(baud_from_termios(self.master))
+                os.write(self.master, data)
+
+    def say(self, data: bytes) -> None:
+        os.write(self.master, data)
+
+    def close(self) -> None:
+        self._stop = True
+        self.thread.join(timeout=2)
+        os.close(self.master)
+        os.close(self._slave)
+
+
+@pytest.fixture
+def echo() -> Iterator[Echo]:
+    e = Echo()
+    yield e
+    e.close()
+
+
+def _read_until(port: serial.Serial, want: bytes, timeout: float = 10.0) -> bytes:
+    got = b""
+    deadline = time.monotonic() + timeout
+    while want not in got and time.monotonic() < deadline:
+        got += port.read(4096)
+    return got
+
+
+def test_echo_through_the_tap_both_ways_recorded_with_direction(tmp_path: Path, echo: Echo) -> None:
+    tap = TapProcess(tmp_path, echo.path)
+    try:
+        assert os.path.realpath(tap.link) == tap.port
+        with serial.Serial(tap.link, 115200, timeout=0.05) as jetson:
+            jetson.write(b"hello board\n")
+            assert b"hello board\n" in _read_until(jetson, b"hello board\n")
+    finally:
+        assert tap.stop() == 0
+    assert not os.path.lexists(tap.link), "the link is removed at exit"
+    recs = list(read_recording(tap.record))  # type: ignore[arg-type]
+    assert recs[0].stream == "meta" and recs[0].data["source"] == "tap"
+    ins = "".join(r.data for r in recs if r.stream == "serial" and r.dir == "in")
+    outs = "".join(r.data for r in recs if r.stream == "serial" and r.dir == "out")
+    assert ins == "hello board\n" and outs == "hello board\n"
+    assert [r.data["line"] if isinstance(r.data, dict) else r.data for r in recs if r.stream == "text"] == [
+        "hello board"
+    ]
+
+
+def test_baud_follows_the_jetson_and_a_plain_termios_client_works(tmp_path: Path, echo: Echo) -> None:
+    import termios
+
+    tap = TapProcess(tmp_path, echo.path)
+    try:
+        fd = os.open(tap.port, os.O_RDWR | os.O_NOCTTY)  # no pyserial: raw termios, like picocom
+        try:
+            attrs = termios.tcgetattr(fd)
+            attrs[4] = attrs[5] = termios.B9600
+            termios.tcsetattr(fd, termios.TCSANOW, attrs)
+            os.write(fd, b"x\n")
+            got = b""
+            deadline = time.monotonic() + 10
+            while b"x\n" not in got and time.monotonic() < deadline:
+                if select.select([fd], [], [], 0.1)[0]:
+                    got += os.read(fd, 100)
+            assert got == b"x\n"
+        finally:
+            os.close(fd)
+        deadline = time.monotonic() + 15  # control records are flushed as they happen
+        while '"state":"closed"' not in Path(tap.record).read_text():  # type: ignore[arg-type]
+            assert time.monotonic() < deadline, "the client's close was never recorded"
+            time.sleep(0.05)
+    finally:
+        tap.stop()
+    assert echo.bauds and echo.bauds[-1] == 9600, "the board port was switched to the Jetson's baud"
+    controls = [r.data for r in read_recording(tap.record) if r.stream == "control"]  # type: ignore[arg-type]
+    assert {"action": "baud", "baud": 9600, "applied": True} in controls
+    assert [c["state"] for c in controls if c["action"] == "client"][:2] == ["open", "closed"]
+
+
+def test_board_output_without_a_jetson_is_recorded_not_queued(tmp_path: Path, echo: Echo) -> None:
+    tap = TapProcess(tmp_path, echo.path)
+    try:
+        echo.say(b"said to nobody\n")
+        time.sleep(0.5)
+        fd = os.open(tap.port, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)  # a reader that never flushes
+        try:
+            time.sleep(0.5)
+            echo.say(b"now\n")
+            got = b""
+            deadline = time.monotonic() + 10
+            while b"now\n" not in got and time.monotonic() < deadline:
+                if select.select([fd], [], [], 0.1)[0]:
+                    got += os.read(fd, 100)
+            assert got == b"now\n", "no stale bytes from before the client opened"
+        finally:
+            os.close(fd)
+    finally:
+        tap.stop()
+    outs = "".join(r.data for r in read_recording(tap.record) if r.stream == "serial" and r.dir == "out")  # type: ignore[arg-type]
+    assert outs == "said to nobody\nnow\n"
+
+
+@pytest.mark.skipif(shutil.which("socat") is None, reason="socat is installed by .ci/run")
+def test_tap_in_front_of_socat(tmp_path: Path) -> None:
+    board = str(tmp_path / "socat-board")
+    socat = subprocess.Popen(["socat", f"PTY,link={board},raw,echo=0", "EXEC:cat"], stderr=subprocess.PIPE)
+    try:
+        wait_path(board)
+        tap = TapProcess(tmp_path, board)
+        try:
+            with serial.Serial(tap.port, 115200, timeout=0.05) as jetson:
+                for i in range(20):
+                    jetson.write(f"C{i},0\n".encode())
+                want = b"".join(f"C{i},0\n".encode() for i in range(20))
+                assert _read_until(jetson, want) == want
+        finally:
+            assert tap.stop() == 0
+    finally:
+        socat.terminate()
+        socat.wait(timeout=10)
+        assert socat.stderr is not None
+        socat.stderr.close()
+
+
+def test_tap_cli_refuses_a_missing_port_cleanly(tmp_path: Path) -> None:
+    r = subprocess.run([sys.executable, "-m", "esp32emu", "tap", "--port", str(tmp_path / "nope"), "--pty"],
+                       capture_output=True, text=True, timeout=30)  # fmt: skip
+    assert r.returncode == 2 and "cannot open" in r.stderr and "Traceback" not in r.stderr
+    r = subprocess.run([sys.executable, "-m", "esp32emu", "tap", "--pty"], capture_output=True, text=True, timeout=30)
+    assert r.returncode == 2 and "--port" in r.stderr
+
+
+# ---------------------------------------------------------------------- in front of a board
+def _replay(record: str, *args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "esp32emu", "replay", record, "--time-tol", "250", *args],
+                          capture_output=True, text=True, timeout=120)  # fmt: skip
+
+
+def test_session_through_the_tap_replays_in_agreement_and_diverges_on_legacy(tmp_path: Path) -> None:
+    board = Daemon(tmp_path, seed=5)
+    try:
+        board.wait_state(lambda s: s["cal"] == 1)
+        tap = TapProcess(tmp_path, board.link)
+        try:
+            jetson_session(tap.port)
+        finally:
+            tap.stop()
+    finally:
+        board.stop()
+    assert tap.record is not None
+    events = [r.data["ev"] for r in read_recording(tap.record) if r.stream == "event"]
+    assert "armed" in events and "disarmed" in events, events
+
+    same = _replay(tap.record, "--seed", "5")
+    assert same.returncode == 0, same.stdout + same.stderr
+    assert "AGREE" in same.stdout and "events       PASS" in same.stdout
+
+    legacy = _replay(tap.record, "--seed", "5", "--profile", "legacy-rc-only", "--junit", str(tmp_path / "r.xml"))
+    assert legacy.returncode == 1, legacy.stdout + legacy.stderr
+    out = legacy.stdout
+    assert "events       FAIL" in out and "real arming, emulator arm_refused why=rc_required" in out
+    assert "real board" in out and "| emulator" in out, "a window of both sides"
+    assert "motor gating FAIL" in out
+    junit = (tmp_path / "r.xml").read_text()
+    assert 'failures="4"' in junit and "arm_refused" in junit
+
+
+def test_board_unplug_is_survived_and_recorded(tmp_path: Path) -> None:
+    board = Daemon(tmp_path, seed=2)
+    try:
+        board.wait_state(lambda s: s["cal"] == 1)
+        tap = TapProcess(tmp_path, board.link, "--reconnect-ms", "50")
+        try:
+            with serial.Serial(tap.port, 115200, timeout=0.1) as jetson:
+                assert b'"st"' in _read_until(jetson, b'"st"')
+                board.request("fault", name="hangup", params={"ms": 1000})
+                # the board port is gone for a second; then telemetry flows through the tap again
+                time.sleep(1.0)
+                jetson.reset_input_buffer()
+                got = _read_until(jetson, b'"st"', timeout=15)
+                assert b'"st"' in got, "traffic resumes through the same Jetson pty after the unplug"
+        finally:
+            assert tap.stop() == 0
+    finally:
+        board.stop()
+    recs = list(read_recording(tap.record))  # type: ignore[arg-type]
+    port = [(r.ts, r.data["state"]) for r in recs if r.stream == "control" and r.data.get("action") == "port"]
+    assert [s for _, s in port][:2] == ["lost", "back"], port
+    lost, back = port[0][0], port[1][0]
+    assert 500 < back - lost < 10_000, "away about as long as the cable was out"
+    assert any(r.stream == "telemetry" and r.ts > back for r in recs), "recording continues after the comeback"
+
+
+def test_tap_recording_reads_like_an_emulator_recording(tmp_path: Path) -> None:
+    board = Daemon(tmp_path, seed=1)
+    try:
+        board.wait_state(lambda s: s["cal"] == 1)
+        tap = TapProcess(tmp_path, board.link)
+        try:
+            with serial.Serial(tap.port, 115200, timeout=0.1) as jetson:
+                jetson.write(b"H\n")
+                _read_until(jetson, b'"jetson"')
+        finally:
+            tap.stop()
+    finally:
+        board.stop()
+    lines = Path(tap.record).read_text().splitlines()  # type: ignore[arg-type]
+    first = json.loads(lines[0])
+    assert first["stream"] == "meta" and first["data"]["format"] == "esp32emu-recording"
+    tel = [json.loads(x) for x in lines if '"stream":"telemetry"' in x]
+    assert tel and all(set(t) == {"ts", "stream", "t", "data"} and t["t"] == t["data"]["t"] for t in tel[:5])
+    assert {"ev": "jetson", "link": "active"} in [r.data for r in read_recording(tap.record) if r.stream == "event"]  # type: ignore[arg-type]
