@@ -88,8 +88,13 @@ def for_person(sc: Scenario) -> Scenario:
 
 
 # ====================================================================== running
-def _settle(link: Any, control: str | None, out: TextIO) -> str | None:
-    """Bring the board to rest; None when it is calibrated, disarmed and level, else why not."""
+def _settle(link: Any, control: str | None, prompter: Any) -> tuple[str, str] | None:
+    """Bring the board to rest: None when calibrated, disarmed and level, else (status, why).
+
+    A board that will not disarm, calibrate or drop its e-stop latch fails. A robot that is not
+    upright (it fell after a disarm, nobody holds it) needs hands: with a control socket the
+    emulator holds it; at a terminal the person is asked; otherwise the check is skipped.
+    """
     from esp32emu.control.client import ControlClient
 
     if control:
@@ -100,28 +105,35 @@ def _settle(link: Any, control: str | None, out: TextIO) -> str | None:
                 client.request("rc", up=False, channels={"5": 988, "6": 1500})
                 client.request("hold", deg=0.0)
         except ControlError as exc:
-            return f"control socket: {exc}"
+            return "fail", f"control socket: {exc}"
     deadline = time.monotonic() + SETTLE_S
+    asked = False
     n = len(link.telemetry)
     last: dict[str, Any] = {}
     while time.monotonic() < deadline:
-        link.send("D")
-        link.send("Z")
-        link.send("H")
+        for line in ("D", "Z", "H"):
+            link.send(line)
         time.sleep(0.2)
         fresh = link.telemetry[n:]
         n = len(link.telemetry)
-        if fresh:
-            last = fresh[-1]
-            if (
-                last.get("st") == "DISARMED"
-                and last.get("cal") == 1
-                and not last.get("es")
-                and abs(float(last.get("p", 99))) < 5
-                and abs(float(last.get("r", 99))) < 5
-            ):
-                return None
-    return f"board not at rest after {SETTLE_S:g} s (want DISARMED, cal=1, es=0, |p|,|r| < 5); last telemetry: {last or 'none'}"
+        if not fresh:
+            continue
+        last = fresh[-1]
+        ready = last.get("st") == "DISARMED" and last.get("cal") == 1 and not last.get("es")
+        level = abs(float(last.get("p", 99))) < 5 and abs(float(last.get("r", 99))) < 5
+        if ready and level:
+            return None
+        if ready and not level and not control and not asked and time.monotonic() > deadline - SETTLE_S + 2:
+            if prompter is None or not prompter.interactive:
+                return "skipped", f"the robot is not upright (p={last.get('p')}): needs a person or --control"
+            asked = True
+            if not prompter.ask("Put the robot upright on its stand (RC transmitter off)", lambda: link.send("H")):
+                return "skipped", "the person did not put the robot upright"
+            deadline = time.monotonic() + SETTLE_S
+    return "fail", (
+        f"board not at rest after {SETTLE_S:g} s (want DISARMED, cal=1, es=0, |p|,|r| < 5); "
+        f"last telemetry: {last or 'none'}"
+    )
 
 
 def _evidence(res: RunResult) -> tuple[str, str]:
@@ -159,9 +171,9 @@ def run_checks(
         for sc in checks if checks is not None else load_checks():
             item = sc.description or sc.name
             t0 = time.monotonic()
-            unsettled = _settle(link, ctl, out)
+            unsettled = _settle(link, ctl, prompter)
             if unsettled:
-                results.append(CheckResult(sc.name, item, "fail", unsettled, seconds=time.monotonic() - t0))
+                results.append(CheckResult(sc.name, item, *unsettled, seconds=time.monotonic() - t0))
                 _print(out, results[-1])
                 continue
             driver = PortDriver(link, control=ctl, prompter=prompter)
@@ -176,17 +188,10 @@ def run_checks(
                 out.write(log.getvalue())
             results.append(CheckResult(sc.name, item, status, evidence, detail, time.monotonic() - t0))
             _print(out, results[-1])
-            if driver.prompted and ctl is None:
-                _ask_restore(prompter, link)
-        _settle(link, ctl, io.StringIO())  # leave the board at rest
+        _settle(link, ctl, None)  # leave the board at rest
     finally:
         link.close()
     return results, ctl
-
-
-def _ask_restore(prompter: Any, link: Any) -> None:
-    if prompter is not None and prompter.interactive:
-        prompter.ask("Put the robot back upright on its stand, RC transmitter off", lambda: link.send("H"))
 
 
 def _print(out: TextIO, r: CheckResult) -> None:
