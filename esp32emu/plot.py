@@ -52,8 +52,14 @@ def _nan(x: Any) -> float:
     return float("nan") if x is None else float(x)
 
 
+#: Control records drawn as no marker (RC moves constantly; a tap's client/modem/summary records).
+_UNMARKED = ("rc", "client", "modem", "tap")
+
+
 def _control_label(data: dict[str, Any]) -> tuple[str, bool]:
     action = data.get("action", "?")
+    if action == "port":  # a tap's board port vanished or came back
+        return f"port {data.get('state')}", data.get("state") == "lost"
     if action == "fault":
         return (f"{data.get('fault')}" if data.get("set") else f"clear {data.get('fault')}"), bool(data.get("set"))
     if action == "rc":
@@ -66,10 +72,13 @@ def _control_label(data: dict[str, Any]) -> tuple[str, bool]:
 def collect(records: Iterable[Record]) -> Series:
     """Sort a recording's records into plot columns (times in seconds)."""
     s = Series()
+    tel_motor: list[tuple[float, int, int]] = []
     for rec in records:
         ts = rec.ts / 1000
         if rec.stream == "telemetry":
             d = rec.data
+            if "ml" in d and "mr" in d:
+                tel_motor.append((ts, int(d["ml"]), int(d["mr"])))
             s.tel_t.append(ts)
             s.pitch.append(_nan(d.get("p")))
             s.roll.append(_nan(d.get("r")))
@@ -82,13 +91,18 @@ def collect(records: Iterable[Record]) -> Series:
             s.motor_t.append(ts)
             s.left.append(int(rec.data["l"]))
             s.right.append(int(rec.data["r"]))
-        elif rec.stream == "control" and isinstance(rec.data, dict) and rec.data.get("action") != "rc":
+        elif rec.stream == "control" and isinstance(rec.data, dict) and rec.data.get("action") not in _UNMARKED:
             label, is_set = _control_label(rec.data)
             s.markers.append((ts, label, is_set))
         elif rec.stream == "event":
             s.events.append((ts, str(rec.data.get("ev"))))
         elif rec.stream == "meta":
             s.profile = str(rec.data.get("profile", ""))
+    if not s.motor_t:  # a tap recording: frames never cross the serial line, telemetry's ml/mr do
+        for ts, left, right in tel_motor:
+            s.motor_t.append(ts)
+            s.left.append(left)
+            s.right.append(right)
     return s
 
 

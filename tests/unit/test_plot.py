@@ -75,3 +75,18 @@ def test_plot_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None
     assert "esp32emu plot:" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         main([str(tmp_path / "x.jsonl"), "--size", "10x10"])
+
+
+def test_a_tap_recording_plots_motors_from_telemetry_and_marks_the_unplug() -> None:
+    from esp32emu.record import Record
+
+    recs = [
+        Record(0, "meta", 0, {"format": "esp32emu-recording", "source": "tap", "profile": ""}),
+        Record(10, "telemetry", 500, {"t": 500, "st": "ARMED", "p": 1.0, "ml": 40, "mr": 38}),
+        Record(15, "control", 505, {"action": "client", "state": "open"}),
+        Record(20, "control", 510, {"action": "port", "state": "lost", "why": "hangup"}),
+        Record(30, "telemetry", 520, {"t": 520, "st": "ARMED", "p": 1.1, "ml": 0, "mr": 0}),
+    ]
+    s = collect(recs)
+    assert s.motor_t == [0.01, 0.03] and s.left == [40, 0] and s.right == [38, 0]
+    assert s.markers == [(0.02, "port lost", True)], "client/modem records are not markers; the unplug is"
