@@ -70,7 +70,8 @@ def main() -> None:
         for proc in (tap, bare_echo, tap_echo):
             proc.terminate()
             proc.wait()
-    n_in = sum(1 for line in open(record) if '"dir":"in"' in line)
+    with open(record) as f:
+        n_in = sum(1 for line in f if '"dir":"in"' in line)
     b50, b99 = percentile(bare, 0.50), percentile(bare, 0.99)
     t50, t99 = percentile(tapped, 0.50), percentile(tapped, 0.99)
     print(f"round trip of {LINE!r}, {len(bare)} each, rounds interleaved (machine shared, numbers noisy)")

@@ -311,7 +311,10 @@ _DISPATCH: dict[str, Callable[[Sequence[str]], int]] = {
     "profile": _run_profile,
     "scenario": _run_scenario,
     "plot": _run_plot,
-    **{name: (lambda m: lambda argv: _module_main(m, argv))(f"esp32emu.{name}") for name in ("tap", "replay", "conformance")},
+    **{
+        name: (lambda m: lambda argv: _module_main(m, argv))(f"esp32emu.{name}")
+        for name in ("tap", "replay", "conformance")
+    },
 }
 
 

@@ -124,7 +124,7 @@ class ReplayError(EmuError):
 def load_session(path: str) -> Session:
     """Read a recording and put every record on the offset axis of its first telemetry."""
     records: list[Record] = list(read_recording(path))
-    meta = next((r.data for r in records if r.stream == "meta"), {}) or {}
+    meta: dict[str, Any] = next((r.data for r in records if r.stream == "meta"), {}) or {}
     first_tel = next((r for r in records if r.stream == "telemetry" and isinstance(r.data, dict)), None)
     if first_tel is None:
         raise ReplayError(f"{path}: no telemetry line to align on (is the board's dialect json?)")
@@ -313,7 +313,9 @@ def compare_states(real: list[tuple[float, str]], emu: list[tuple[float, str]], 
     for i in range(max(len(real), len(emu))):
         if i >= len(real) or i >= len(emu):
             side = "emulator" if i >= len(real) else "real board"
-            return Comparison("states", False, f"state change #{i}: only the {side} has it", _two_columns(real, emu, i, fmt))
+            return Comparison(
+                "states", False, f"state change #{i}: only the {side} has it", _two_columns(real, emu, i, fmt)
+            )
         (ro, rn), (eo, en) = real[i], emu[i]
         if rn != en or (i > 0 and abs(ro - eo) > tol_ms):  # #0 is the state at the start, not a change
             why = f"state change #{i}: real {rn} at {ro:+.0f} ms, emulator {en} at {eo:+.0f} ms"
@@ -321,7 +323,9 @@ def compare_states(real: list[tuple[float, str]], emu: list[tuple[float, str]], 
     return Comparison("states", True, f"{len(real)} state changes agree")
 
 
-def _near(emu: list[tuple[float, dict[str, Any]]], offsets: list[float], off: float, tol_ms: float) -> list[dict[str, Any]]:
+def _near(
+    emu: list[tuple[float, dict[str, Any]]], offsets: list[float], off: float, tol_ms: float
+) -> list[dict[str, Any]]:
     lo = bisect.bisect_left(offsets, off - tol_ms)
     hi = bisect.bisect_right(offsets, off + tol_ms)
     return [tel for _, tel in emu[lo:hi]]
@@ -377,7 +381,8 @@ def compare_gating(
             why = (
                 f"at {off:+.0f} ms the real board's motors were {was} "
                 f"(ml={tel.get('ml')} mr={tel.get('mr')} st={tel.get('st')}), the emulator's "
-                f"{'off' if real_on[i] else 'on'} (ml={et.get('ml')} mr={et.get('mr')} st={et.get('st')} at {eo:+.0f} ms)"
+                f"{'off' if real_on[i] else 'on'} (ml={et.get('ml')} mr={et.get('mr')} st={et.get('st')}"
+                f" at {eo:+.0f} ms)"
             )
             return Comparison("motor gating", False, why, "real board:\n" + _tel_window(real, i, ("st", "ml", "mr")))
     n_on = sum(real_on)
@@ -409,10 +414,15 @@ def compare_telemetry(
             if key not in tel:
                 continue
             if not any(_within(tel[key], t.get(key), tol[key]) for t in near):
-                eo, et = _closest(emu, offsets, off)
+                _, et = _closest(emu, offsets, off)
                 allowed = "equal" if tol[key] == 0 else f"+-{tol[key]:g}"
                 why = f"at {off:+.0f} ms {key}: real {tel[key]!r}, emulator {et.get(key)!r} ({allowed})"
-                return Comparison("telemetry", False, why, "real board:\n" + _tel_window(real, i, ("st", key) if key != "st" else ("st",)))
+                return Comparison(
+                    "telemetry",
+                    False,
+                    why,
+                    "real board:\n" + _tel_window(real, i, ("st", key) if key != "st" else ("st",)),
+                )
     return Comparison("telemetry", True, f"{len(real)} lines within tolerance ({', '.join(fields)})")
 
 
@@ -484,7 +494,9 @@ example:
 """,
     )
     p.add_argument("file", help="a recording (.jsonl or .mcap) from 'esp32emu tap' or '--record'")
-    p.add_argument("--profile", metavar="NAME|FILE", help="emulator profile (default: the recording's, else esp32s3-balance)")
+    p.add_argument(
+        "--profile", metavar="NAME|FILE", help="emulator profile (default: the recording's, else esp32s3-balance)"
+    )
     p.add_argument("--seed", type=int, metavar="N", help="emulator seed (default: the recording's, else 0)")
     p.add_argument("--time-tol", type=float, default=100.0, metavar="MS", help="allowed time offset (default: 100)")
     p.add_argument("--tol", action="append", default=[], metavar="FIELD=VALUE", help="telemetry field tolerance")

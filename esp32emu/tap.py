@@ -194,7 +194,9 @@ class Tap:
         if not first:
             self._control({"action": "port", "state": "back", "port": self.opts.port})
             if self.client and self.opts.modem:
-                self._control({"action": "modem", "dtr": True, "rts": True, "applied": _modem_lines(self.board_fd, True)})
+                self._control(
+                    {"action": "modem", "dtr": True, "rts": True, "applied": _modem_lines(self.board_fd, True)}
+                )
         return True
 
     def _board_lost(self, why: str) -> None:
@@ -260,7 +262,9 @@ class Tap:
         self.client = False
         self._control({"action": "client", "state": "closed"})
         if self.opts.modem and self.board_fd is not None:
-            self._control({"action": "modem", "dtr": False, "rts": False, "applied": _modem_lines(self.board_fd, False)})
+            self._control(
+                {"action": "modem", "dtr": False, "rts": False, "applied": _modem_lines(self.board_fd, False)}
+            )
         self._next_client_check = self.clock.ms() + CLIENT_POLL_S * 1000
 
     def _follow_baud(self) -> None:
@@ -464,9 +468,7 @@ examples:
     p.add_argument("--pty", action="store_true", help="serve the Jetson side on a pty (the only transport)")
     p.add_argument("--link", metavar="PATH", help="keep a symlink PATH pointing at the pty")
     p.add_argument("--record", metavar="FILE", help="record both directions (.jsonl, or .mcap)")
-    p.add_argument(
-        "--reconnect-ms", type=float, default=200.0, metavar="MS", help="retry period for a vanished port"
-    )
+    p.add_argument("--reconnect-ms", type=float, default=200.0, metavar="MS", help="retry period for a vanished port")
     p.add_argument("--no-modem", action="store_true", help="leave DTR/RTS alone when the Jetson opens/closes")
     p.add_argument("--foreground", action="store_true", help="never detach from a pipeline")
     return p

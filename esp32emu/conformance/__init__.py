@@ -84,7 +84,7 @@ def for_person(sc: Scenario) -> Scenario:
         elif step.action not in ("expect", "expect_not"):
             after_hand = False
         steps.append(step)
-    return replace(sc, steps=steps)
+    return replace(sc, steps=tuple(steps))
 
 
 # ====================================================================== running

@@ -219,7 +219,8 @@ class PortDriver(Driver):
         if self.control_path:
             with ControlClient(self.control_path) as client:
                 return client.request(cmd, **fields)
-        words = _PERSON.get(cmd, lambda f: None)(fields)
+        describe = _PERSON.get(cmd)
+        words = describe(fields) if describe is not None else None
         if words is None:
             self.skipped = f"'{cmd} {fields.get('name', '')}'".replace(" '", "'") + " has no physical equivalent"
             raise CheckSkipped(self.skipped + " (give --control)")
