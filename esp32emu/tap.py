@@ -39,6 +39,7 @@ import struct
 import sys
 import termios
 import time
+import tty
 from dataclasses import dataclass
 from typing import Any, TextIO
 
@@ -116,6 +117,15 @@ def _classify(text: str) -> tuple[str, Any]:
     return "text", text
 
 
+def _set_raw(fd: int, baud: int) -> None:
+    """Raw mode at ``baud``, as ``esp32emu --pty`` sets its slave (the Jetson sees the same port)."""
+    tty.setraw(fd)
+    attrs = termios.tcgetattr(fd)
+    code = getattr(termios, f"B{baud}", termios.B115200)
+    attrs[4] = attrs[5] = code
+    termios.tcsetattr(fd, termios.TCSANOW, attrs)
+
+
 def _modem_lines(fd: int, up: bool) -> bool:
     """Raise or drop DTR and RTS together (one ioctl, as the kernel's open/HUPCL does)."""
     bits = struct.pack("I", termios.TIOCM_DTR | termios.TIOCM_RTS)
@@ -156,8 +166,6 @@ class Tap:
             self.sink = open_sink(self.opts.record)
         self._open_board(first=True)
         master, slave = os.openpty()
-        from esp32emu.transports.pty import _set_raw
-
         _set_raw(slave, self.opts.baud)
         self.path = os.ttyname(slave)
         os.close(slave)

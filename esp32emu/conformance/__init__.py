@@ -95,11 +95,12 @@ def _settle(link: Any, control: str | None, prompter: Any) -> tuple[str, str] | 
     upright (it fell after a disarm, nobody holds it) needs hands: with a control socket the
     emulator holds it; at a terminal the person is asked; otherwise the check is skipped.
     """
+    from esp32emu.conformance.port import CONTROL_TIMEOUT_S
     from esp32emu.control.client import ControlClient
 
     if control:
         try:
-            with ControlClient(control) as client:
+            with ControlClient(control, timeout=CONTROL_TIMEOUT_S) as client:
                 for name in client.request("state")["state"].get("faults", {}):
                     client.request("clear", name=name)
                 client.request("rc", up=False, channels={"5": 988, "6": 1500})

@@ -25,7 +25,10 @@ from esp32emu.errors import ControlError, EmuError
 from esp32emu.scenario.drivers import Driver
 from esp32emu.testing.handle import format_event
 
-__all__ = ["CheckSkipped", "PortDriver", "PortLink", "Prompter", "discover_control"]
+__all__ = ["CONTROL_TIMEOUT_S", "CheckSkipped", "PortDriver", "PortLink", "Prompter", "discover_control"]
+
+#: A loaded machine may keep a daemon from answering for seconds; a dead one is still noticed.
+CONTROL_TIMEOUT_S = 30.0
 
 
 class CheckSkipped(EmuError):
@@ -217,7 +220,7 @@ class PortDriver(Driver):
             self.link.send(str(fields["line"]))
             return {"ok": True}
         if self.control_path:
-            with ControlClient(self.control_path) as client:
+            with ControlClient(self.control_path, timeout=CONTROL_TIMEOUT_S) as client:
                 return client.request(cmd, **fields)
         describe = _PERSON.get(cmd)
         words = describe(fields) if describe is not None else None
@@ -267,13 +270,13 @@ def discover_control(link: PortLink, explicit: str | None = None) -> str | None:
     """
     for path in _candidates(link.port, explicit):
         try:
-            with ControlClient(path, timeout=2.0) as client:
+            with ControlClient(path, timeout=CONTROL_TIMEOUT_S) as client:
                 before = client.request("state")["state"]["serial"]["rx_bytes"]
                 probe = b"\n" * 7
                 with link._write_lock:
                     link.ser.write(probe)
                     link.ser.flush()
-                deadline = time.monotonic() + 2.0
+                deadline = time.monotonic() + 10.0
                 while time.monotonic() < deadline:
                     after = client.request("state")["state"]["serial"]["rx_bytes"]
                     if after - before >= len(probe):

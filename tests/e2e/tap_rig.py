@@ -8,6 +8,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import serial
 
@@ -61,6 +62,31 @@ def jetson_session(port: str, *, legacy_safe: bool = False) -> None:
         run(0.3)
     finally:
         s.close()
+
+
+def patient_request(board: Any, cmd: str, **fields: Any) -> dict[str, Any]:
+    """One control request with a timeout a loaded machine can meet."""
+    from esp32emu.control.client import ControlClient
+
+    with ControlClient(board.control, timeout=30) as client:
+        return client.request(cmd, **fields)
+
+
+def wait_calibrated(board: Any, timeout: float = 60.0) -> None:
+    """The board daemon has finished its IMU calibration (patient: a loaded machine is slow)."""
+    from esp32emu.control.client import ControlClient
+    from esp32emu.errors import ControlError
+
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        try:
+            with ControlClient(board.control, timeout=30) as client:
+                if client.request("state")["state"]["cal"] == 1:
+                    return
+        except ControlError:
+            pass
+        time.sleep(0.1)
+    raise AssertionError("the board never finished calibrating")
 
 
 def wait_path(path: str, timeout: float = 10.0) -> None:

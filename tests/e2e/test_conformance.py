@@ -12,6 +12,7 @@ from pathlib import Path
 
 from esp32emu.conformance import load_checks, run_checks
 from tests.e2e.daemon import Daemon
+from tests.e2e.tap_rig import patient_request, wait_calibrated
 
 
 def _conformance(*args: str) -> subprocess.CompletedProcess[str]:
@@ -22,7 +23,7 @@ def _conformance(*args: str) -> subprocess.CompletedProcess[str]:
 def test_the_whole_checklist_passes_against_the_emulator(tmp_path: Path) -> None:
     board = Daemon(tmp_path, seed=11)
     try:
-        board.wait_state(lambda s: s["cal"] == 1)
+        wait_calibrated(board)
         r = _conformance(board.link, "--junit", str(tmp_path / "c.xml"))  # the socket is found beside the link
     finally:
         board.stop()
@@ -38,7 +39,7 @@ def test_the_whole_checklist_passes_against_the_emulator(tmp_path: Path) -> None
 def test_a_wrong_board_fails_by_name(tmp_path: Path) -> None:
     board = Daemon(tmp_path, "--profile", "legacy-rc-only", seed=12)
     try:
-        board.wait_state(lambda s: s["cal"] == 1)
+        wait_calibrated(board)
         r = _conformance(board.link, "--check", "arm-without-rc", "--check", "rc-failsafe", "--check", "arm-hold")
     finally:
         board.stop()
@@ -56,7 +57,7 @@ def test_a_short_arming_hold_is_caught(tmp_path: Path) -> None:
     profile.write_text('name = "short-hold"\nversion = 1\n[safety]\narm_hold_ms = 150\n')
     board = Daemon(tmp_path, "--profile", str(profile), seed=13)
     try:
-        board.wait_state(lambda s: s["cal"] == 1)
+        wait_calibrated(board)
         r = _conformance(board.link, "--check", "arm-hold", "--check", "disarm-cmd")
     finally:
         board.stop()
@@ -69,7 +70,7 @@ def test_a_short_arming_hold_is_caught(tmp_path: Path) -> None:
 def test_without_a_socket_or_a_terminal_physical_checks_are_skipped(tmp_path: Path) -> None:
     board = Daemon(tmp_path, seed=14)
     try:
-        board.wait_state(lambda s: s["cal"] == 1)
+        wait_calibrated(board)
 
         def run(*args: str) -> subprocess.CompletedProcess[str]:
             return subprocess.run([sys.executable, "-m", "esp32emu", "conformance", board.link, "--no-discover", *args],
@@ -106,25 +107,26 @@ def test_a_person_at_the_terminal_does_the_rc_steps(tmp_path: Path) -> None:
                 text = out.getvalue().rsplit(">>>", 1)[1]
                 seen.append(text.split(",  then")[0].strip())
                 if "transmitter on" in text:
-                    board.request("rc", up=True, channels={"5": 988, "6": 2012})
+                    patient_request(board, "rc", up=True, channels={"5": 988, "6": 2012})
                 elif "CH5 (arm switch) ON" in text:
-                    board.request("rc", channels={"5": 2000})
+                    patient_request(board, "rc", channels={"5": 2000})
                 elif "CH5 (arm switch) OFF" in text:
-                    board.request("rc", channels={"5": 988})
+                    patient_request(board, "rc", channels={"5": 988})
                 os.write(master, b"\n")
                 answered = prompts
             time.sleep(0.05)
 
     helper = threading.Thread(target=person, daemon=True)
     try:
-        board.wait_state(lambda s: s["cal"] == 1)
+        wait_calibrated(board)
         helper.start()
         results, ctl = run_checks(
             board.link, discover=False, checks=load_checks(["rc-kill"]), stdin=stdin, out=out, prompt_timeout_s=30
         )
     finally:
         done.set()
-        helper.join(timeout=5)
+        if helper.is_alive():
+            helper.join(timeout=5)
         stdin.close()
         os.close(master)
         board.stop()

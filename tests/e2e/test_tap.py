@@ -19,7 +19,7 @@ import serial
 from esp32emu.record import read_recording
 from esp32emu.transports.pty import baud_from_termios
 from tests.e2e.daemon import Daemon
-from tests.e2e.tap_rig import TapProcess, jetson_session, wait_path
+from tests.e2e.tap_rig import TapProcess, jetson_session, patient_request, wait_calibrated, wait_path
 
 
 class Echo:
@@ -186,7 +186,7 @@ def _replay(record: str, *args: str) -> subprocess.CompletedProcess[str]:
 def test_session_through_the_tap_replays_in_agreement_and_diverges_on_legacy(tmp_path: Path) -> None:
     board = Daemon(tmp_path, seed=5)
     try:
-        board.wait_state(lambda s: s["cal"] == 1)
+        wait_calibrated(board)
         tap = TapProcess(tmp_path, board.link)
         try:
             jetson_session(tap.port)
@@ -215,12 +215,12 @@ def test_session_through_the_tap_replays_in_agreement_and_diverges_on_legacy(tmp
 def test_board_unplug_is_survived_and_recorded(tmp_path: Path) -> None:
     board = Daemon(tmp_path, seed=2)
     try:
-        board.wait_state(lambda s: s["cal"] == 1)
+        wait_calibrated(board)
         tap = TapProcess(tmp_path, board.link, "--reconnect-ms", "50")
         try:
             with serial.Serial(tap.port, 115200, timeout=0.1) as jetson:
                 assert b'"st"' in _read_until(jetson, b'"st"')
-                board.request("fault", name="hangup", params={"ms": 1000})
+                patient_request(board, "fault", name="hangup", params={"ms": 1000})
                 # the board port is gone for a second; then telemetry flows through the tap again
                 time.sleep(1.0)
                 jetson.reset_input_buffer()
@@ -241,7 +241,7 @@ def test_board_unplug_is_survived_and_recorded(tmp_path: Path) -> None:
 def test_tap_recording_reads_like_an_emulator_recording(tmp_path: Path) -> None:
     board = Daemon(tmp_path, seed=1)
     try:
-        board.wait_state(lambda s: s["cal"] == 1)
+        wait_calibrated(board)
         tap = TapProcess(tmp_path, board.link)
         try:
             with serial.Serial(tap.port, 115200, timeout=0.1) as jetson:
