@@ -304,14 +304,15 @@ class Tap:
             return
         self._follow_baud()
         now = self.clock.ms()
-        if self.board_fd is not None:
-            self._write_all(self.board_fd, data)
-        else:
-            self.counters["in_dropped_no_board"] += len(data)
         self.counters["in_bytes"] += len(data)
-        self._record_serial("in", data, now)
+        if self.board_fd is not None and self._write_all(self.board_fd, data):
+            self._record_serial("in", data, now)
+            return
+        # The board never got these (its port is away): not "in" bytes, or replay would feed them.
+        self.counters["in_dropped_no_board"] += len(data)
+        self._control({"action": "dropped", "dir": "in", "data": data.decode("latin-1")})
 
-    def _write_all(self, fd: int, data: bytes) -> None:
+    def _write_all(self, fd: int, data: bytes) -> bool:
         """Write every byte to the board port (a real UART drains; wait for it rather than drop)."""
         view = memoryview(data)
         while view:
@@ -322,8 +323,9 @@ class Tap:
                 continue
             except OSError as exc:
                 self._board_lost(f"write: {exc.strerror or exc}")
-                return
+                return False
             view = view[n:]
+        return True
 
     # ------------------------------------------------------------------ the board side
     def _from_board(self, mask: int) -> None:

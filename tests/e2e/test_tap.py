@@ -222,7 +222,9 @@ def test_board_unplug_is_survived_and_recorded(tmp_path: Path) -> None:
                 assert b'"st"' in _read_until(jetson, b'"st"')
                 patient_request(board, "fault", name="hangup", params={"ms": 1000})
                 # the board port is gone for a second; then telemetry flows through the tap again
-                time.sleep(1.0)
+                time.sleep(0.3)
+                jetson.write(b"H\n")  # said while the board is away: never reaches it
+                time.sleep(0.7)
                 jetson.reset_input_buffer()
                 got = _read_until(jetson, b'"st"', timeout=15)
                 assert b'"st"' in got, "traffic resumes through the same Jetson pty after the unplug"
@@ -236,6 +238,9 @@ def test_board_unplug_is_survived_and_recorded(tmp_path: Path) -> None:
     lost, back = port[0][0], port[1][0]
     assert 500 < back - lost < 10_000, "away about as long as the cable was out"
     assert any(r.stream == "telemetry" and r.ts > back for r in recs), "recording continues after the comeback"
+    dropped = [r for r in recs if r.stream == "control" and r.data.get("action") == "dropped"]
+    assert [d.data["data"] for d in dropped] == ["H\n"] and lost < dropped[0].ts < back
+    assert not any(r.stream == "serial" and r.dir == "in" and lost < r.ts < back for r in recs)
 
 
 def test_tap_recording_reads_like_an_emulator_recording(tmp_path: Path) -> None:
