@@ -48,8 +48,6 @@ DEFAULT_TOLERANCES: dict[str, float] = {
     "st": 0, "es": 0, "kill": 0, "mode": 0, "rc": 0, "jet": 0, "cal": 0, "spd": 0, "str": 0,
     "p": 3.0, "r": 3.0, "gz": 20.0, "v": 0.25, "bat": 1.0,
 }  # fmt: skip
-#: A line's motors count as on when any line this close had a non-zero frame.
-GATE_SMOOTH_MS = 50.0
 _LEAD_MS = 1000  # emulator telemetry kept from before the first real line, for matching windows
 _WINDOW = 3  # items either side of a divergence in the report
 
@@ -159,7 +157,7 @@ def load_session(path: str) -> Session:
         seed=int(meta.get("seed") or 0),
         board_t0=board_t0,
         start_offset=min(board_out),
-        end_offset=max(offset(r) for r in records),
+        end_offset=max([offset(r) for r in records] + [o for o, _ in real.telemetry]),
         inputs=inputs,
         real=real,
         initial_baud=meta.get("baud") if isinstance(meta.get("baud"), int) else None,
@@ -170,11 +168,11 @@ def _clock_skew(records: list[Record]) -> float:
     """Board clock minus host clock, from the telemetry that arrived fastest.
 
     Each telemetry line says the board's time ``t`` and was recorded at host time ``ts``; a
-    loaded host or a USB frame only ever makes ``ts`` later, so the smallest ``t - ts`` is the
+    loaded host or a USB frame only ever makes ``ts`` later, so the largest ``t - ts`` is the
     best estimate of the clock offset (the minimum-delay rule of clock synchronisation). Only
     the first boot's telemetry counts: a reset restarts ``t``.
     """
-    best = math.inf
+    best = -math.inf
     last_t = -1
     for r in records:
         if r.stream != "telemetry" or not isinstance(r.data, dict) or not isinstance(r.data.get("t"), int):
@@ -183,7 +181,7 @@ def _clock_skew(records: list[Record]) -> float:
         if t < last_t:
             break
         last_t = t
-        best = min(best, t - r.ts)
+        best = max(best, t - r.ts)
     return best
 
 
@@ -346,47 +344,50 @@ def _closest(emu: list[tuple[float, dict[str, Any]]], offsets: list[float], off:
     return emu[best]
 
 
-def _gate(telemetry: list[tuple[float, dict[str, Any]]]) -> list[bool]:
-    """Motors on at each line: a non-zero ``ml``/``mr`` within :data:`GATE_SMOOTH_MS`.
-
-    The balance controller's output crosses zero now and then while armed; one zero frame is
-    not the board cutting the motors, so each line looks at its neighbours too.
-    """
-    raw = [bool(t.get("ml")) or bool(t.get("mr")) for _, t in telemetry]
-    offsets = [o for o, _ in telemetry]
-    out = []
-    for off in offsets:
-        lo = bisect.bisect_left(offsets, off - GATE_SMOOTH_MS)
-        hi = bisect.bisect_right(offsets, off + GATE_SMOOTH_MS)
-        out.append(any(raw[lo:hi]))
-    return out
+def _nonzero(tel: dict[str, Any]) -> bool:
+    return bool(tel.get("ml")) or bool(tel.get("mr"))
 
 
 def compare_gating(
     real: list[tuple[float, dict[str, Any]]], emu: list[tuple[float, dict[str, Any]]], tol_ms: float
 ) -> Comparison:
-    """Motors non-zero on the emulator exactly when on the real board (within ``tol_ms``)."""
+    """Motors non-zero on the emulator exactly when on the real board (within ``tol_ms``).
+
+    Two ways to differ. The real board drove its motors (a non-zero frame) while every
+    emulator frame within ``tol_ms`` was zero: the emulator cut them. Or the real board held
+    its motors at zero for the whole window while most emulator frames in it were non-zero:
+    the emulator drove them. A balancing controller's output crosses zero or rounds to zero
+    now and then, so a single zero frame on either side is never a difference.
+    """
     if not emu:
         return Comparison("motor gating", False, "the emulator sent no telemetry")
     offsets = [o for o, _ in emu]
-    real_on, emu_on = _gate(real), _gate(emu)
+    real_offsets = [o for o, _ in real]
+    emu_on = [_nonzero(t) for _, t in emu]
     for i, (off, tel) in enumerate(real):
         if off > offsets[-1] + tol_ms:
             break
-        lo = bisect.bisect_left(offsets, off - tol_ms)
-        hi = bisect.bisect_right(offsets, off + tol_ms)
-        if real_on[i] not in emu_on[lo:hi]:
-            eo, et = _closest(emu, offsets, off)
-            was = "on" if real_on[i] else "off"
+        lo, hi = bisect.bisect_left(offsets, off - tol_ms), bisect.bisect_right(offsets, off + tol_ms)
+        window = emu_on[lo:hi]
+        why = ""
+        if _nonzero(tel) and not any(window):
             why = (
-                f"at {off:+.0f} ms the real board's motors were {was} "
-                f"(ml={tel.get('ml')} mr={tel.get('mr')} st={tel.get('st')}), the emulator's "
-                f"{'off' if real_on[i] else 'on'} (ml={et.get('ml')} mr={et.get('mr')} st={et.get('st')}"
-                f" at {eo:+.0f} ms)"
+                f"at {off:+.0f} ms the real board drove its motors (ml={tel.get('ml')} mr={tel.get('mr')} "
+                f"st={tel.get('st')}); every emulator frame within {tol_ms:g} ms was zero"
             )
+        elif window and sum(window) > len(window) / 2:
+            rlo = bisect.bisect_left(real_offsets, off - tol_ms)
+            rhi = bisect.bisect_right(real_offsets, off + tol_ms)
+            if not any(_nonzero(t) for _, t in real[rlo:rhi]):
+                _, et = _closest(emu, offsets, off)
+                why = (
+                    f"at {off:+.0f} ms the real board's motors were zero for {2 * tol_ms:g} ms (st={tel.get('st')}); "
+                    f"the emulator drove them (ml={et.get('ml')} mr={et.get('mr')} st={et.get('st')})"
+                )
+        if why:
             return Comparison("motor gating", False, why, "real board:\n" + _tel_window(real, i, ("st", "ml", "mr")))
-    n_on = sum(real_on)
-    return Comparison("motor gating", True, f"{len(real)} telemetry lines agree ({n_on} with motors on)")
+    n_on = sum(1 for _, t in real if _nonzero(t))
+    return Comparison("motor gating", True, f"{len(real)} telemetry lines agree ({n_on} with motors driven)")
 
 
 def _within(a: Any, b: Any, tol: float) -> bool:
