@@ -157,6 +157,8 @@ class Tap:
         self._next_reconnect = 0.0
         #: Set (from the stdout watcher) when a piped stdout's reader went away: serve on detached.
         self.detach_requested = False
+        #: Chunks forwarded but not yet recorded: encoding waits until the line is quiet.
+        self._backlog: list[tuple[str, bytes, float]] = []
         self.counters = {"in_bytes": 0, "out_bytes": 0, "out_dropped_no_client": 0, "in_dropped_no_board": 0}
 
     # ------------------------------------------------------------------ setup
@@ -228,10 +230,21 @@ class Tap:
             self.sink.write(rec)
 
     def _control(self, data: dict[str, Any]) -> None:
+        self._flush_backlog()  # keep the file in time order
         now = self.clock.ms()
         self._record(Record(round(now, 3), "control", self._board_time(now), data))
 
     def _record_serial(self, direction: str, data: bytes, now: float) -> None:
+        """Queue a chunk for the recording; written when nothing waits to be forwarded."""
+        if self.sink is not None:
+            self._backlog.append((direction, data, now))
+
+    def _flush_backlog(self) -> None:
+        backlog, self._backlog = self._backlog, []
+        for direction, data, now in backlog:
+            self._write_serial(direction, data, now)
+
+    def _write_serial(self, direction: str, data: bytes, now: float) -> None:
         ts = round(now, 3)
         self._record(Record(ts, "serial", self._board_time(now), data.decode("latin-1"), direction))
         if direction != "out":
@@ -388,8 +401,11 @@ class Tap:
                 else:
                     timeout = min(timeout, self.opts.reconnect_s * 1000)
             try:
-                ready = poller.poll(timeout)
+                ready = poller.poll(0 if self._backlog else timeout)
             except InterruptedError:
+                continue
+            if not ready:
+                self._flush_backlog()
                 continue
             for fd, mask in ready:
                 if fd == self._stop_r:
@@ -416,7 +432,7 @@ class Tap:
                 if os.path.islink(self.opts.link):
                     os.unlink(self.opts.link)
         if self.sink is not None:
-            self._control({"action": "tap", "state": "stopped", **self.counters})
+            self._control({"action": "tap", "state": "stopped", **self.counters})  # flushes the backlog
             self.sink.close()
             self.sink = None
         for fd in (self._stop_r, self._stop_w):
