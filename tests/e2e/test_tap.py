@@ -122,6 +122,11 @@ def test_baud_follows_the_jetson_and_a_plain_termios_client_works(tmp_path: Path
     controls = [r.data for r in read_recording(tap.record) if r.stream == "control"]  # type: ignore[arg-type]
     assert {"action": "baud", "baud": 9600, "applied": True} in controls
     assert [c["state"] for c in controls if c["action"] == "client"][:2] == ["open", "closed"]
+    # a pty has no modem lines: the tap tried (raise on open, drop on close) and says it did not take
+    assert [(c["dtr"], c["rts"], c["applied"]) for c in controls if c["action"] == "modem"][:2] == [
+        (True, True, False),
+        (False, False, False),
+    ]
 
 
 def test_board_output_without_a_jetson_is_recorded_not_queued(tmp_path: Path, echo: Echo) -> None:
