@@ -164,9 +164,9 @@ class Tap:
     # ------------------------------------------------------------------ setup
     def start(self) -> str:
         """Open the board port (must be present now), the Jetson pty and the recording."""
+        self._open_board(first=True)  # before the recording: a missing port leaves no empty file
         if self.opts.record:
             self.sink = open_sink(self.opts.record)
-        self._open_board(first=True)
         master, slave = os.openpty()
         _set_raw(slave, self.opts.baud)
         self.path = os.ttyname(slave)

@@ -173,6 +173,8 @@ def run_checks(
             item = sc.description or sc.name
             t0 = time.monotonic()
             unsettled = _settle(link, ctl, prompter)
+            if unsettled and not link.telemetry:
+                raise EmuError(f"no telemetry from {port} in {SETTLE_S:g} s: not a board speaking the json dialect?")
             if unsettled:
                 results.append(CheckResult(sc.name, item, *unsettled, seconds=time.monotonic() - t0))
                 _print(out, results[-1])
@@ -256,7 +258,12 @@ examples:
 
 def main(argv: Sequence[str]) -> int:
     """Entry point of ``esp32emu conformance``."""
-    args = _parser().parse_args(list(argv))
+    parser = _parser()
+    args = parser.parse_args(list(argv))
+    if args.prompt_timeout <= 0:
+        parser.print_usage(sys.stderr)
+        print("esp32emu conformance: --prompt-timeout must be positive", file=sys.stderr)
+        return 2
     out = sys.stdout
     try:
         checks = load_checks(args.check)

@@ -146,3 +146,14 @@ def test_a_socket_of_another_board_is_refused(tmp_path: Path) -> None:
         a.stop()
         b.stop()
     assert r.returncode == 2 and "is not the board behind" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_a_port_that_is_not_a_board_is_a_clear_error() -> None:
+    master, slave = os.openpty()  # a silent device: nothing ever answers
+    try:
+        r = _conformance(os.ttyname(slave), "--no-discover", "--check", "disarm-cmd")
+    finally:
+        os.close(slave)
+        os.close(master)
+    assert r.returncode == 2, r.stdout + r.stderr
+    assert "no telemetry from" in r.stderr and "Traceback" not in r.stderr

@@ -175,9 +175,11 @@ def test_tap_in_front_of_socat(tmp_path: Path) -> None:
 
 
 def test_tap_cli_refuses_a_missing_port_cleanly(tmp_path: Path) -> None:
-    r = subprocess.run([sys.executable, "-m", "esp32emu", "tap", "--port", str(tmp_path / "nope"), "--pty"],
-                       capture_output=True, text=True, timeout=30)  # fmt: skip
+    rec = tmp_path / "never.jsonl"
+    r = subprocess.run([sys.executable, "-m", "esp32emu", "tap", "--port", str(tmp_path / "nope"), "--pty",
+                        "--record", str(rec)], capture_output=True, text=True, timeout=30)  # fmt: skip
     assert r.returncode == 2 and "cannot open" in r.stderr and "Traceback" not in r.stderr
+    assert not rec.exists(), "nothing is created when the tap cannot start"
     r = subprocess.run([sys.executable, "-m", "esp32emu", "tap", "--pty"], capture_output=True, text=True, timeout=30)
     assert r.returncode == 2 and "--port" in r.stderr
 
