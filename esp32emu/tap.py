@@ -44,8 +44,9 @@ from dataclasses import dataclass
 from typing import Any, TextIO
 
 from esp32emu.errors import TransportError
+from esp32emu.owned_paths import OwnedSymlink
 from esp32emu.record import FORMAT_VERSION, Record, open_sink
-from esp32emu.transports.pty import baud_from_termios, replace_symlink
+from esp32emu.transports.pty import baud_from_termios
 
 __all__ = ["Tap", "TapOptions", "main"]
 
@@ -152,6 +153,7 @@ class Tap:
         self.sink: Any = None
         self._decoder = _LineDecoder()
         self._board_t: tuple[float, int] | None = None  # (host ms, board t) of the last telemetry
+        self._link: OwnedSymlink | None = None  # the --link symlink, only ever one we made
         self._stop_r, self._stop_w = os.pipe()
         self._next_client_check = 0.0
         self._next_reconnect = 0.0
@@ -174,7 +176,8 @@ class Tap:
         os.set_blocking(master, False)
         self.master = master
         if self.opts.link:
-            replace_symlink(self.path, self.opts.link)
+            self._link = OwnedSymlink(self.opts.link)
+            self._link.point_at(self.path)
         meta = {
             "format": "esp32emu-recording",
             "version": FORMAT_VERSION,
@@ -427,10 +430,10 @@ class Tap:
         if self.master is not None:
             os.close(self.master)
             self.master = None
-        if self.opts.link:
+        if self._link is not None:
             with contextlib.suppress(OSError):
-                if os.path.islink(self.opts.link):
-                    os.unlink(self.opts.link)
+                self._link.remove()
+            self._link = None
         if self.sink is not None:
             self._control({"action": "tap", "state": "stopped", **self.counters})  # flushes the backlog
             self.sink.close()

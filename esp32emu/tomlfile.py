@@ -10,8 +10,9 @@ consumer after them walks a small tree.
 
 from __future__ import annotations
 
-from esp32emu._toml import tomllib
 from typing import Any
+
+from esp32emu._toml import tomllib
 
 __all__ = ["MAX_NESTING", "TomlFileError", "decode_text", "parse_text"]
 
@@ -43,7 +44,7 @@ def decode_text(data: bytes) -> str:
 def parse_text(text: str) -> dict[str, Any]:
     """``tomllib.loads`` with nesting bounded; raises tomllib.TOMLDecodeError or TomlFileError."""
     try:
-        doc = tomllib.loads(text)
+        doc: dict[str, Any] = tomllib.loads(text)
     except RecursionError:
         line, key = _deep_spot(text)
         raise TomlFileError(
