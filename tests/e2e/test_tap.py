@@ -73,8 +73,9 @@ def _read_until(port: serial.Serial, want: bytes, timeout: float = 10.0) -> byte
     return got
 
 
-def test_echo_through_the_tap_both_ways_recorded_with_direction(tmp_path: Path, echo: Echo) -> None:
-    tap = TapProcess(tmp_path, echo.path)
+@pytest.mark.parametrize("suffix", ["jsonl", "mcap"])
+def test_echo_through_the_tap_both_ways_recorded_with_direction(tmp_path: Path, echo: Echo, suffix: str) -> None:
+    tap = TapProcess(tmp_path, echo.path, record=f"rec.{suffix}")
     try:
         assert os.path.realpath(tap.link) == tap.port
         with serial.Serial(tap.link, 115200, timeout=0.05) as jetson:
