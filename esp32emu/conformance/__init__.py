@@ -92,8 +92,10 @@ def _settle(link: Any, control: str | None, prompter: Any) -> tuple[str, str] | 
     """Bring the board to rest: None when calibrated, disarmed and level, else (status, why).
 
     A board that will not disarm, calibrate or drop its e-stop latch fails. A robot that is not
-    upright (it fell after a disarm, nobody holds it) needs hands: with a control socket the
-    emulator holds it; at a terminal the person is asked; otherwise the check is skipped.
+    upright (it fell after a disarm, nobody holds it) or still hears the RC transmitter needs
+    hands: with a control socket the emulator's robot is held and its RC switched off (the
+    check waits out the failsafe that follows); at a terminal the person is asked; otherwise
+    the check is skipped.
     """
     from esp32emu.conformance.port import CONTROL_TIMEOUT_S
     from esp32emu.control.client import ControlClient
@@ -101,9 +103,10 @@ def _settle(link: Any, control: str | None, prompter: Any) -> tuple[str, str] | 
     if control:
         try:
             with ControlClient(control, timeout=CONTROL_TIMEOUT_S) as client:
+                # RC off first: clearing rc_loss with the link up would bring the frames back
+                client.request("rc", up=False, channels={"5": 988, "6": 1500})
                 for name in client.request("state")["state"].get("faults", {}):
                     client.request("clear", name=name)
-                client.request("rc", up=False, channels={"5": 988, "6": 1500})
                 client.request("hold", deg=0.0)
         except ControlError as exc:
             return "fail", f"control socket: {exc}"
@@ -121,18 +124,21 @@ def _settle(link: Any, control: str | None, prompter: Any) -> tuple[str, str] | 
             continue
         last = fresh[-1]
         ready = last.get("st") == "DISARMED" and last.get("cal") == 1 and not last.get("es")
+        # upright, and no RC link (a failsafe still pending would disarm the next check)
         level = abs(float(last.get("p", 99))) < 5 and abs(float(last.get("r", 99))) < 5
-        if ready and level:
+        quiet = last.get("rc") != "LIVE"
+        if ready and level and quiet:
             return None
-        if ready and not level and not control and not asked and time.monotonic() > deadline - SETTLE_S + 2:
+        if ready and not control and not asked and time.monotonic() > deadline - SETTLE_S + 2:
+            what = f"p={last.get('p')}" if not level else "the RC link is live"
             if prompter is None or not prompter.interactive:
-                return "skipped", f"the robot is not upright (p={last.get('p')}): needs a person or --control"
+                return "skipped", f"the robot is not at rest ({what}): needs a person or --control"
             asked = True
-            if not prompter.ask("Put the robot upright on its stand (RC transmitter off)", lambda: link.send("H")):
-                return "skipped", "the person did not put the robot upright"
+            if not prompter.ask("Put the robot upright on its stand, RC transmitter off", lambda: link.send("H")):
+                return "skipped", "the person did not put the robot at rest"
             deadline = time.monotonic() + SETTLE_S
     return "fail", (
-        f"board not at rest after {SETTLE_S:g} s (want DISARMED, cal=1, es=0, |p|,|r| < 5); "
+        f"board not at rest after {SETTLE_S:g} s (want DISARMED, cal=1, es=0, |p|,|r| < 5, rc not LIVE); "
         f"last telemetry: {last or 'none'}"
     )
 
