@@ -4,7 +4,8 @@ Three tmux windows play the README's three terminals: the board (the README's co
 miniterm as the Jetson, and a shell for ``esp32emu ctl``. Every row of the README's walkthrough
 table is typed literally (only ``/tmp/esp32`` and ``.venv/bin/`` are replaced by this test's
 own link and interpreter), :data:`PACE_S` seconds apart, and what the board answers within
-that time is checked against what the README says. A transcript of every line's answer is
+that time is checked against what the README says. A ``ctl`` line's pause starts when its
+command has returned (a person reads the answer, then types on). A transcript of every line's answer is
 printed (``pytest -s``) and written next to the test's tmp files.
 """
 
@@ -160,6 +161,20 @@ class EventLog:
         self.thread.join(timeout=5)
 
 
+def _prompts(screen: str) -> int:
+    return len(re.findall(r"(?m)(?:^|\^C)\$(?: |$)", screen))  # after Ctrl-C: "^C$ "
+
+
+def _wait_prompt(term: Terminals, before: str, timeout: float = 30.0) -> float:
+    """When terminal 3 shows a new shell prompt (the command returned)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if _prompts(term.screen("t3")) > _prompts(before):
+            return time.monotonic()
+        time.sleep(0.05)
+    raise AssertionError(f"terminal 3 never returned to its prompt:\n{term.screen('t3')[-1000:]}")
+
+
 def _wait_path(path: Path, timeout: float = 30.0) -> None:
     deadline = time.monotonic() + timeout
     while not os.path.exists(path):
@@ -203,7 +218,12 @@ def test_readme_walkthrough_typed_at_human_pace(tmp_path: Path) -> None:
             shell_before = term.screen("t3")
             t0 = time.monotonic()
             term.type(window, local(typed))
-            time.sleep(max(0.0, t0 + PACE_S - time.monotonic()))
+            answered = t0
+            if where == "3" and not typed.startswith("esp32emu ctl watch"):
+                # A person reads the answer once the command has returned, then types on: on a
+                # loaded machine starting `esp32emu ctl` alone can take a second.
+                answered = _wait_prompt(term, shell_before)
+            time.sleep(max(0.0, answered + PACE_S - time.monotonic()))
             got = log.since(t0)
             shell_new = term.screen("t3")[len(shell_before.rstrip()) :] if where == "3" or number == 32 else ""
             want = EXPECT.get(number, {})
