@@ -75,7 +75,7 @@ def _read_for(fd: int, seconds: float) -> bytes:
     return b"".join(chunks)
 
 
-def run(cycles: int, seed: int, rig: Rig | None = None) -> Report:
+def run(cycles: int, seed: int, rig: Rig | None = None, gaps_ms: tuple[float, ...] = GAPS_MS) -> Report:
     rng = random.Random(seed)
     own = rig is None
     rig = rig or Rig(seed=seed)
@@ -91,7 +91,7 @@ def run(cycles: int, seed: int, rig: Rig | None = None) -> Report:
             stay = rng.choice((0.0, 0.005, 0.03, 0.12))
             read = rng.random() < 0.7
             send = rng.random() < 0.3
-            gap = rng.choice(GAPS_MS)
+            gap = rng.choice(gaps_ms)
             if rng.random() < 0.5:
                 rep.raw_sessions += 1
                 opened_board_ms = (time.monotonic() - offset) * 1000.0

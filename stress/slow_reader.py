@@ -45,7 +45,9 @@ def _paced_profile(rig_dir: str) -> str:
     return path
 
 
-def run(seconds: float, *, pace: bool = False, chunk: int = 512, every_s: float = 0.1, seed: int = 1) -> Report:
+def run(
+    seconds: float, *, pace: bool = False, chunk: int = 512, every_s: float = 0.1, quiet_s: float = 1.0, seed: int = 1
+) -> Report:
     import tempfile
 
     args: list[str] = []
@@ -65,7 +67,7 @@ def run(seconds: float, *, pace: bool = False, chunk: int = 512, every_s: float 
                 time.sleep(every_s)
             rig.request("fault", name="serial_drop", params={"direction": "tx", "rate": 1.0})
             quiet_since = time.monotonic()
-            while time.monotonic() - quiet_since < 1.0:  # drain: read fast until nothing comes
+            while time.monotonic() - quiet_since < quiet_s:  # drain: read fast until nothing comes
                 if select.select([fd], [], [], 0.1)[0]:
                     got = os.read(fd, 65536)
                     if got:

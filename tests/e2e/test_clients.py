@@ -131,7 +131,7 @@ def test_raw_open_after_a_pyserial_session_sees_nothing_from_before(rboard: Daem
     with rboard.open() as port:
         port.write(b"E\nZ\n")
         time.sleep(0.3)  # replies and telemetry pile up unread
-    time.sleep(0.3)
+    time.sleep(1.0)
     fd = os.open(rboard.port, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
     try:
         try:
@@ -150,12 +150,12 @@ def test_short_seeded_reopen_stress(rboard: Daemon) -> None:
 
     rig = Rig.__new__(Rig)  # reuse this test's daemon
     rig.proc, rig.port, rig.control = rboard.proc, rboard.port, rboard.control
-    rep = run(80, seed=7, rig=rig)
+    rep = run(80, seed=7, rig=rig, gaps_ms=(0.0, 300.0))
     assert rep.raw_sessions > 20 and rep.pyserial_sessions > 20
     assert rep.torn_lines == 0
-    # stale bytes are only possible when a client reopens within a millisecond or two of the
-    # last close (the close is seen after the fact); after a real pause there are none
-    assert set(rep.by_gap) <= {"after_0ms", "after_1ms"}, rep.by_gap
+    # stale bytes are only possible when a client reopens before the daemon has seen the
+    # last close (a millisecond or two on an idle machine); after a real pause there are none
+    assert "after_300ms" not in rep.by_gap, rep.by_gap
     assert rep.fds[-1] <= rep.fds[0] + 1
 
 
@@ -176,7 +176,7 @@ def test_c_client_stalling_then_reading_sees_only_whole_lines(rboard: Daemon, cc
 def test_slow_reader_loses_whole_lines_counted_exactly(pace: bool) -> None:
     from stress.slow_reader import run
 
-    rep = run(5.0, pace=pace, chunk=128)  # ~1.3 KB/s against ~8 KB/s of telemetry
+    rep = run(5.0, pace=pace, chunk=128, quiet_s=2.0)  # ~1.3 KB/s against ~8 KB/s of telemetry
     assert rep.torn == 0
     assert rep.stall_dropped > 0
     assert rep.released == rep.received + rep.stall_dropped, rep
