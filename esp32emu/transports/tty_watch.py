@@ -53,7 +53,8 @@ class OpenWatch:
         fd = lib.inotify_init1(os.O_NONBLOCK | os.O_CLOEXEC)
         if fd < 0:
             err = ctypes.get_errno()
-            raise WatchError(err, f"inotify_init1: {os.strerror(err)}")
+            hint = " (too many inotify instances: raise fs.inotify.max_user_instances)" if err == 24 else ""
+            raise WatchError(err, f"pty: cannot watch the port for clients: inotify_init1: {os.strerror(err)}{hint}")
         wd = lib.inotify_add_watch(fd, os.fsencode(path), _IN_OPEN | _IN_CLOSE_WRITE | _IN_CLOSE_NOWRITE)
         if wd < 0:
             err = ctypes.get_errno()
