@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from esp32emu.control.client import ControlClient
+from esp32emu.errors import ControlError
 
 
 class Rig:
@@ -42,9 +43,14 @@ class Rig:
         state: dict[str, Any] = self.request("state")["state"]
         return state
 
-    def wait_ready(self, timeout: float = 15.0) -> None:
+    def wait_ready(self, timeout: float = 60.0) -> None:
         deadline = time.monotonic() + timeout
-        while self.state()["cal"] != 1:
+        while True:
+            try:
+                if self.state()["cal"] == 1:
+                    return
+            except ControlError:
+                pass  # a heavily loaded machine: the daemon is still starting
             if time.monotonic() > deadline:
                 raise RuntimeError("the board never finished calibrating")
             time.sleep(0.05)
