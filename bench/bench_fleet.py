@@ -32,10 +32,15 @@ sys.path.insert(0, os.path.dirname(__file__))
 import contextlib
 import itertools
 
-from _daemon import percentile
+from _daemon import percentile as _percentile
 from _floor import FloorBoard
 
 PERIOD_MS = 20.0
+
+
+def percentile(values: list[float], q: float) -> float:
+    """Nearest-rank percentile; NaN when nothing arrived at all."""
+    return _percentile(values, q) if values else float("nan")
 
 
 @dataclass
@@ -184,7 +189,8 @@ def row(name: str, f: Fleet) -> dict[str, float | int | str]:
         "boards": f.n,
         "p50_ms": round(percentile(errs, 0.5), 3),
         "p99_ms": round(percentile(errs, 0.99), 3),
-        "max_ms": round(max(errs), 3),
+        "max_ms": round(max(errs, default=float("nan")), 3),
+        "silent": sum(1 for r in rates if r == 0.0),
         "rate_min_hz": round(min(rates), 2),
         "rate_max_hz": round(max(rates), 2),
         "lost": f.lost(),
