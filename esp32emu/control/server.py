@@ -4,9 +4,10 @@ It runs on the daemon's loop, so every callback here takes time from the board. 
 keep a misbehaving client from costing the board its period:
 
 - **Bounded output.** Each client has a queue of at most :data:`QUEUE_LIMIT` stream messages; a
-  subscriber that stops reading loses its oldest messages (counted, and the count rides on every
-  later message as ``dropped``). Once the kernel buffer is full a client is only appended to
-  until the selector says it is writable again: no syscall per message for a stalled reader.
+  subscriber that stops reading loses its oldest messages, telemetry/motor/serial samples
+  before events (counted, and the count rides on every later message as ``dropped``). Once
+  the kernel buffer is full a client is only appended to until the selector says it is
+  writable again: no syscall per message for a stalled reader.
 - **Encode once.** A broadcast is serialised once for every client that has dropped nothing.
 - **Backpressure on requests.** Replies are never dropped, so a client that sends requests but
   does not read the replies is no longer read from once its queue is full.
@@ -26,6 +27,7 @@ from __future__ import annotations
 import collections
 import contextlib
 import errno
+import itertools
 import json
 import os
 import socket
@@ -275,7 +277,7 @@ class ControlServer:
 
     def _enqueue(self, client: _Client, data: bytes, *, force: bool = False) -> None:
         if not force and len(client.out) >= QUEUE_LIMIT:
-            client.out.popleft()
+            _drop_oldest(client.out)
             client.dropped += 1
         client.out.append(data)
         if not client.writing:  # else the writer callback sends it when the socket drains
@@ -347,6 +349,25 @@ class ControlServer:
             "serial",
             {"type": "serial", "t": self.emu.board_ms, "dir": direction, "data": data.decode("latin-1")},
         )
+
+
+#: Stream messages that are samples of a continuous signal: a slow subscriber loses these first.
+_SAMPLES = (b'{"type":"telemetry"', b'{"type":"motor"', b'{"type":"serial"')
+_SAMPLE_SCAN = 64
+
+
+def _drop_oldest(out: collections.deque[bytes]) -> None:
+    """Make room in a full queue: drop the oldest telemetry/motor/serial sample near its head.
+
+    Events (``ready``, ``armed``...) and control messages are what a slow test waits for and
+    cannot be re-read from the next sample, so they go only when the head of the queue holds
+    nothing else; the queue stays bounded either way.
+    """
+    for i, data in enumerate(itertools.islice(out, _SAMPLE_SCAN)):
+        if data.startswith(_SAMPLES):
+            del out[i]
+            return
+    out.popleft()
 
 
 def _encode(msg: dict[str, Any]) -> bytes:

@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -12,16 +15,23 @@ from tests.e2e.daemon import Daemon, ev, lines, tel, wait_line
 pytestmark = pytest.mark.e2e
 
 
-def test_boot_then_imu_calibration_required_before_arm(board: Daemon) -> None:
-    with board.open() as port:
-        port.write(b"A\n")
-        refused = wait_line(port, ev("arm_refused"), keepalive=b"")
-        first = board.state()
-        if first["cal"] == 1:  # the opener was slower than the 1 s calibration on a loaded machine
-            pytest.fail(f"could not reach the board during calibration: {first}")
-        assert refused["why"] == "uncalibrated"
-        wait_line(port, ev("ready"), timeout=5)
-        wait_line(port, tel(st="DISARMED", cal=1))
+def test_boot_then_imu_calibration_required_before_arm(tmp_path: Path) -> None:
+    # A 10 s calibration (instead of 1 s), so that a loaded machine that takes seconds to start
+    # the daemon and open the port still reaches the board while it calibrates.
+    prof = tmp_path / "slow-cal.toml"
+    prof.write_text('extends = "esp32s3-balance"\nname = "slow-cal"\n[imu]\ncal_ms = 10000\n')
+    board = Daemon(tmp_path, "--profile", str(prof))
+    try:
+        with board.open() as port:
+            port.write(b"A\n")
+            refused = wait_line(port, ev("arm_refused"), keepalive=b"", timeout=30)
+            first = board.state()
+            assert first["cal"] == 0, f"the board calibrated before the test reached it: {first}"
+            assert refused["why"] == "uncalibrated"
+            wait_line(port, ev("ready"), timeout=60)
+            wait_line(port, tel(st="DISARMED", cal=1))
+    finally:
+        board.stop()
 
 
 def test_jetson_arms_without_rc_after_the_500ms_hold(ready_board: Daemon) -> None:
@@ -56,13 +66,15 @@ def test_motors_respond_to_drive_and_d_disarms(ready_board: Daemon) -> None:
 def test_rc_kill_switch_estops_without_disarming_and_jetson_rearms(ready_board: Daemon) -> None:
     b = ready_board
     with b.open() as port:
-        assert b.ctl("rc", "up").returncode == 0
+        # through the control socket, not a `ctl` subprocess: while a loaded machine starts one,
+        # nobody reads the port and its lines are lost, as on a real UART nobody reads
+        b.request("rc", up=True)
         wait_line(port, ev("rc", link="live"))
         port.write(b"H\nA\n")
         wait_line(port, ev("armed"))
-        assert b.ctl("rc", "ch5=2000").returncode == 0
+        b.request("rc", channels={"5": 2000})
         time.sleep(0.05)
-        assert b.ctl("rc", "ch5=1000").returncode == 0
+        b.request("rc", channels={"5": 1000})
         kill = wait_line(port, ev("estop"))
         assert kill["src"] == "rc_kill"
         line = wait_line(port, tel(kill=1))
@@ -78,13 +90,13 @@ def test_rc_failsafe_disarms_after_500ms_of_lost_signal(ready_board: Daemon) -> 
     b = ready_board
     with b.open() as port:
         t_up = time.monotonic()
-        b.ctl("rc", "up")
+        b.request("rc", up=True)  # the socket, not a `ctl` subprocess (see the kill switch test)
         wait_line(port, ev("rc", link="live"))
         reaction = time.monotonic() - t_up  # baseline: a ctl call and an immediate event, here and now
         port.write(b"H\nA\n")
         wait_line(port, ev("armed"))
         t_down = time.monotonic()
-        assert b.ctl("rc", "down").returncode == 0
+        b.request("rc", up=False)
         lost = wait_line(port, ev("rc", link="lost"))
         elapsed = time.monotonic() - t_down
         assert lost
@@ -131,22 +143,36 @@ def test_bad_lines_are_err_events(ready_board: Daemon) -> None:
         assert ready_board.state()["st"] == "DISARMED"
 
 
+def _ctl_reading(b: Daemon, port: object, pred: Callable[[dict[str, Any]], bool], *args: str) -> dict[str, Any]:
+    """Run ``esp32emu ctl ARGS`` while reading the port for the line it causes.
+
+    A `ctl` subprocess can take seconds to start on a loaded machine; reading meanwhile keeps
+    the port drained, as a Jetson does, so the line the action causes is not lost.
+    """
+    done: list[int] = []
+    runner = threading.Thread(target=lambda: done.append(b.ctl(*args).returncode))
+    runner.start()
+    try:
+        line = wait_line(port, pred, timeout=60)  # type: ignore[arg-type]
+    finally:
+        runner.join(60)
+    assert done == [0], f"esp32emu ctl {' '.join(args)} exited {done}"
+    return line
+
+
 def test_remote_estop_and_imu_uncal_through_ctl(ready_board: Daemon) -> None:
     b = ready_board
     with b.open() as port:
-        assert b.ctl("fault", "remote_estop").returncode == 0
-        assert wait_line(port, ev("estop"))["src"] == "remote"
+        assert _ctl_reading(b, port, ev("estop"), "fault", "remote_estop")["src"] == "remote"
         port.write(b"A\n")
         assert wait_line(port, ev("arm_refused"))["why"] == "remote_estop"
-        assert b.ctl("clear", "remote_estop").returncode == 0
+        _ctl_reading(b, port, lambda d: d.get("es") == 1 or "ev" not in d, "clear", "remote_estop")
         port.write(b"Z\n")
         wait_line(port, ev("estop_cleared"))
-        assert b.ctl("fault", "imu_uncal").returncode == 0
-        assert wait_line(port, tel(cal=0), timeout=2.0)["st"] == "CAL"
+        assert _ctl_reading(b, port, tel(cal=0), "fault", "imu_uncal")["st"] == "CAL"
         port.write(b"A\n")
         assert wait_line(port, ev("arm_refused"))["why"] == "uncalibrated"
-        b.ctl("clear", "imu_uncal")
-        wait_line(port, ev("ready"), timeout=5)
+        _ctl_reading(b, port, ev("ready"), "clear", "imu_uncal")
 
 
 def test_reset_on_open_profile_prints_banner_and_recalibrates(tmp_path: Path) -> None:

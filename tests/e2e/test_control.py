@@ -263,3 +263,39 @@ def test_subscribe_with_history_replays_every_event_since_boot_then_goes_live(
         assert "history" not in plain.subscribe(["event"])
         with pytest.raises(ControlError, match="'history' must be true or false"):
             plain.request("subscribe", streams=["event"], history="yes")
+
+
+def test_a_subscriber_too_slow_for_the_samples_still_gets_every_event(rig: tuple[DaemonProc, Jetson]) -> None:
+    """Overflowing a subscriber's queue costs it telemetry/serial samples, not its events."""
+    d, j = rig
+    slow = _raw(d)
+    slow.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+    slow.sendall(b'{"cmd":"subscribe","history":true}\n')
+    flood = _raw(d)
+    flood.settimeout(120)
+    try:
+        # pipelined: 5000 serial samples fill the queue, then an err event, then 5000 more samples
+        # that would push that event out of a queue dropping oldest-first
+        flood.sendall(b'{"cmd":"send","line":"H"}\n' * 5000 + b'{"cmd":"send","line":"X"}\n')
+        flood.sendall(b'{"cmd":"send","line":"H"}\n' * 5000)
+        assert len(_lines(flood, 10001)) == 10001
+    finally:
+        flood.close()
+    _still_serving(d, j)
+    slow.settimeout(1)
+    buf = b""
+    deadline = time.monotonic() + 3.0  # the backlog, then live traffic: stop reading at some point
+    try:
+        while time.monotonic() < deadline:
+            data = slow.recv(1 << 20)
+            if not data:
+                break
+            buf += data
+    except TimeoutError:
+        pass
+    finally:
+        slow.close()
+    msgs = [json.loads(x) for x in buf.split(b"\n")[:-1]]
+    names = [m["data"]["ev"] for m in msgs if m.get("type") == "event"]
+    assert max(m.get("dropped", 0) for m in msgs) > 1000, "the queue never overflowed: no test"
+    assert names[:2] == ["boot", "ready"] and "jetson" in names and "err" in names, names
