@@ -43,6 +43,8 @@ _EVENT_TAIL = 12
 #: Seconds a control request may take before the handle gives up on the daemon. Generous: a
 #: daemon starved of CPU (``pytest -n 8`` on two busy cores) answers late, not never.
 REQUEST_TIMEOUT_S = 60.0
+#: Seconds a daemon gets to exit after SIGTERM before it is killed (and reported as a leak).
+STOP_TIMEOUT_S = 60.0
 
 
 class MotorFrame(NamedTuple):
@@ -259,7 +261,8 @@ class BoardHandle:
         """Stop everything this handle started: serials, reader thread, sockets, daemon, tmpdir.
 
         Safe to call twice. The daemon gets SIGTERM (it removes its socket and link), then
-        SIGKILL if it does not exit within 10 s.
+        SIGKILL if it does not exit within :data:`STOP_TIMEOUT_S` (generous: a daemon starved of
+        CPU on a loaded machine finishes its current catch-up first).
         """
         if self.closed:
             return
@@ -283,7 +286,7 @@ class BoardHandle:
             if self.proc.poll() is None:
                 self.proc.send_signal(signal.SIGTERM)
                 try:
-                    self.proc.wait(timeout=10)
+                    self.proc.wait(timeout=STOP_TIMEOUT_S)
                 except subprocess.TimeoutExpired:
                     self.proc.kill()
                     self.proc.wait(timeout=10)
