@@ -39,8 +39,9 @@ from esp32emu.transports.base import Transport, make_transport
 
 __all__ = ["DaemonOptions", "Daemon"]
 
-#: How often a piped stdout is checked for a reader that went away.
-STDOUT_CHECK_S = 0.25
+#: How often a piped stdout is checked for a reader that went away (one poll(0): cheap, and it
+#: bounds how long `PORT=$(esp32emu --pty | head -1)` waits after `head` exits).
+STDOUT_CHECK_S = 0.05
 
 
 @dataclass
