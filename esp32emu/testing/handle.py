@@ -391,7 +391,21 @@ class BoardHandle:
         kw.setdefault("timeout", 1.0)
         ser = serial.Serial(self.port, **kw)
         self._serials.append((ser, _caller()))
+        self._await_attached()
         return ser
+
+    def _await_attached(self) -> None:
+        """Return once the daemon has noticed the new opener of its port.
+
+        The daemon polls for an opener; on a loaded machine that can take a while, and bytes a
+        test writes before it has can go unseen. So ``serial()`` hands the port over only once
+        the board reports a client connected (transports other than the pty may never say so).
+        """
+        deadline = time.monotonic() + REQUEST_TIMEOUT_S
+        while time.monotonic() < deadline:
+            if self.state().get("serial", {}).get("connected", True):
+                return
+            time.sleep(0.02)
 
     # ================================================================== control
     def request(self, cmd: str, **fields: Any) -> dict[str, Any]:
