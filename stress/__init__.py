@@ -1,0 +1,1 @@
+"""The reliability suite: hostile and accidental input at full size (run by hand, see README)."""
