@@ -90,7 +90,9 @@ def _profile_or_none(name: str) -> Profile | None:
     try:
         return load_profile(name)
     except ProfileError as exc:
-        print(f"esp32emu: bad profile: {exc}", file=sys.stderr)
+        text = str(exc)
+        where = "" if name in text else f" {name}"  # the file is named even when only a value is wrong
+        print(f"esp32emu: bad profile{where}: {text}", file=sys.stderr)
         return None
 
 

@@ -42,6 +42,7 @@ def decode_text(data: bytes) -> str:
 
 def parse_text(text: str) -> dict[str, Any]:
     """``tomllib.loads`` with nesting bounded; raises tomllib.TOMLDecodeError or TomlFileError."""
+    _check_dotted_keys(text)  # tomllib takes quadratic time over a key of thousands of parts
     try:
         doc = tomllib.loads(text)
     except RecursionError:
@@ -56,6 +57,21 @@ def parse_text(text: str) -> dict[str, Any]:
     if too_deep is not None:
         raise TomlFileError(f"key {too_deep}: nested more than {MAX_NESTING} levels of tables and arrays", key=too_deep)
     return doc
+
+
+def _check_dotted_keys(text: str) -> None:
+    """Refuse a key or table header with more than MAX_NESTING dotted parts, before parsing."""
+    if text.count(".") <= MAX_NESTING:
+        return
+    for number, line in enumerate(text.splitlines(), 1):
+        key = line.split("=", 1)[0] if "=" in line else (line if line.lstrip().startswith("[") else "")
+        if key.count(".") > MAX_NESTING:
+            shown = key.strip()[:40] + "..."
+            raise TomlFileError(
+                f"key {shown}: more than {MAX_NESTING} dotted parts (allowed: {MAX_NESTING} levels)",
+                line=number,
+                key=shown,
+            )
 
 
 def _deep_spot(text: str) -> tuple[int | None, str]:

@@ -53,7 +53,7 @@ def test_a_deeply_nested_profile_is_exit_2_at_show_and_at_daemon_start(
 def test_deep_dotted_keys_are_refused_naming_the_key(tmp_path: Path) -> None:
     p = tmp_path / "dotted.toml"
     p.write_text("[serial]\n" + "a." * 40 + "b = 1\n")
-    with pytest.raises(ProfileError, match=r"key serial\.a\.a\.\.\.: nested more than 32"):
+    with pytest.raises(ProfileError, match=r"dotted.toml:2: key a\.a\.a.*more than 32 dotted parts"):
         load_profile(str(p))
 
 
