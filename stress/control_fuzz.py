@@ -38,10 +38,11 @@ def _junk(rng: random.Random, depth: int = 0) -> Any:
 
 
 def request_line(rng: random.Random) -> bytes:
-    """One hostile request line (without newline); never shutdown, subscribe or a power-on reset."""
+    """One hostile request line (without newline, never blank); never shutdown or subscribe."""
     r = rng.random()
     if r < 0.1:
-        return bytes(rng.randrange(1, 256) for _ in range(rng.randrange(1, 60))).replace(b"\n", b" ")
+        junk = bytes(rng.randrange(1, 256) for _ in range(rng.randrange(1, 60))).replace(b"\n", b" ")
+        return junk if junk.strip() else b"?" + junk  # a blank line is no request and gets no reply
     if r < 0.15:
         text = json.dumps({"cmd": rng.choice([c for c in COMMANDS if c not in ("shutdown", "subscribe")]), "x": _junk(rng)})
         return text[: rng.randrange(1, len(text) + 1)].encode()
@@ -70,8 +71,21 @@ def request_line(rng: random.Random) -> bytes:
     return json.dumps(req, allow_nan=True).encode()
 
 
+class _Short(Exception):
+    def __init__(self, got: int, why: str) -> None:
+        super().__init__(f"{why} after {got} replies")
+        self.got = got
+
+
 def _read_replies(s: socket.socket, n: int, buf: bytearray) -> list[bytes]:
     out: list[bytes] = []
+    try:
+        return _read_into(s, n, buf, out)
+    except (ConnectionError, TimeoutError) as exc:
+        raise _Short(len(out), type(exc).__name__) from None
+
+
+def _read_into(s: socket.socket, n: int, buf: bytearray, out: list[bytes]) -> list[bytes]:
     while len(out) < n:
         nl = buf.find(b"\n")
         if nl >= 0:
@@ -117,9 +131,12 @@ def run(requests: int, huge: int, stalled: int, seed: int, batch: int = 200) -> 
         conn.sendall(b"\n".join(lines) + b"\n")
         try:
             replies = _read_replies(conn, n, buf)
-        except (ConnectionError, TimeoutError) as exc:
+        except _Short as exc:
             counts["mismatch"] += 1
-            print(f"  reply stream broke: {exc}")
+            with open("/tmp/control_fuzz_failed_batch.txt", "wb") as fh:
+                fh.write(b"\n".join(lines) + b"\n")
+            for j in range(max(0, exc.got - 3), exc.got + 1):
+                print(f"  reply stream broke: {exc}; request {j} of the batch: {lines[j][:300]!r}")
             break
         counts["sent"] += n
         for raw in replies:
