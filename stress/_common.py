@@ -36,21 +36,22 @@ class StressDaemon:
         cmd = [sys.executable, "-m", "esp32emu", "--pty", "--foreground", "--control", self.control,
                "--link", self.link, "--seed", str(seed), *extra]  # fmt: skip
         self.stderr_path = os.path.join(self.tmp, "stderr.txt")
-        self._stderr = open(self.stderr_path, "w")  # noqa: SIM115 - lives as long as the daemon
+        self._stderr = open(self.stderr_path, "w")  # noqa: SIM115 (open as long as the daemon)
         self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=self._stderr, text=True)
         assert self.proc.stdout is not None
         self.endpoints = [self.proc.stdout.readline().strip()]
         if not self.endpoints[0]:
-            raise RuntimeError(f"daemon did not start: {open(self.stderr_path).read()}")
+            with open(self.stderr_path) as fh:
+                raise RuntimeError(f"daemon did not start: {fh.read()}")
         for flag in extra:
             if flag in ("--tcp", "--rfc2217"):
                 self.endpoints.append(self.proc.stdout.readline().strip())
         self.port = self.endpoints[0]
-        wait_until(lambda: self.request("ping").get("pong") is True, 10)
+        wait_until(lambda: self.request("ping").get("pong") is True, 60)
 
     def request(self, cmd: str, **fields: Any) -> dict[str, Any]:
         with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as s:
-            s.settimeout(10)
+            s.settimeout(30)
             s.connect(self.control)
             s.sendall(json.dumps({"cmd": cmd, **fields}).encode() + b"\n")
             buf = b""
@@ -167,6 +168,7 @@ class StreamOracle:
 
 
 def print_table(title: str, rows: dict[str, Any]) -> None:
+    rows = {k: v for k, v in rows.items() if not k.startswith("_")}  # "_" keys are for tests
     width = max(len(k) for k in rows)
     print(f"\n== {title}")
     for key, value in rows.items():

@@ -14,6 +14,7 @@ RSS and fds before/after.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import random
 import socket
@@ -33,7 +34,7 @@ def _junk(rng: random.Random, depth: int = 0) -> Any:
     if r < 0.1 and depth < 3:
         return [_junk(rng, depth + 1) for _ in range(rng.randrange(3))]
     if r < 0.2 and depth < 3:
-        return {rng.choice(_KEYS + ["5", "ch6", "²"]): _junk(rng, depth + 1) for _ in range(rng.randrange(3))}
+        return {rng.choice([*_KEYS, "5", "ch6", "²"]): _junk(rng, depth + 1) for _ in range(rng.randrange(3))}
     return rng.choice(_ODD)
 
 
@@ -44,7 +45,9 @@ def request_line(rng: random.Random) -> bytes:
         junk = bytes(rng.randrange(1, 256) for _ in range(rng.randrange(1, 60))).replace(b"\n", b" ")
         return junk if junk.strip() else b"?" + junk  # a blank line is no request and gets no reply
     if r < 0.15:
-        text = json.dumps({"cmd": rng.choice([c for c in COMMANDS if c not in ("shutdown", "subscribe")]), "x": _junk(rng)})
+        text = json.dumps(
+            {"cmd": rng.choice([c for c in COMMANDS if c not in ("shutdown", "subscribe")]), "x": _junk(rng)}
+        )
         return text[: rng.randrange(1, len(text) + 1)].encode()
     if r < 0.17:
         depth = rng.randrange(100, 100_000)
@@ -99,7 +102,7 @@ def _read_into(s: socket.socket, n: int, buf: bytearray, out: list[bytes]) -> li
     return out
 
 
-def run(requests: int, huge: int, stalled: int, seed: int, batch: int = 200) -> dict[str, Any]:
+def run(requests: int, huge: int, stalled: int, seed: int, batch: int = 200, pipeline: int = 20000) -> dict[str, Any]:
     rng = random.Random(seed)
     d = StressDaemon(seed=seed)
     rss0, fds0 = d.stats()
@@ -108,13 +111,11 @@ def run(requests: int, huge: int, stalled: int, seed: int, batch: int = 200) -> 
         s = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
         s.connect(d.control)
         s.setblocking(False)
-        try:
+        with contextlib.suppress(BlockingIOError):
             s.send(b'{"cmd":"subscribe"}\n' + b'{"cmd":"state"}\n' * 2000)
-        except BlockingIOError:
-            pass
         stalls.append(s)
     conn = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
-    conn.settimeout(60)
+    conn.settimeout(300)  # a 10 MB request on a loaded machine
     conn.connect(d.control)
     buf = bytearray()
     counts = {"sent": 0, "replies": 0, "ok": 0, "refused": 0, "internal": 0, "unparsable": 0, "mismatch": 0}
@@ -166,8 +167,8 @@ def run(requests: int, huge: int, stalled: int, seed: int, batch: int = 200) -> 
     pipe.settimeout(60)
     pipe.connect(d.control)
     t1 = time.monotonic()
-    pipe.sendall(b'{"cmd":"ping"}\n' * 20000)
-    pongs = _read_replies(pipe, 20000, bytearray())
+    pipe.sendall(b'{"cmd":"ping"}\n' * pipeline)
+    pongs = _read_replies(pipe, pipeline, bytearray())
     pipeline_s = time.monotonic() - t1
     pipe.close()
     pongs_ok = sum(p == b'{"ok":true,"pong":true}' for p in pongs)
@@ -186,7 +187,7 @@ def run(requests: int, huge: int, stalled: int, seed: int, batch: int = 200) -> 
         "accepted / refused / internal errors": f"{counts['ok']} / {counts['refused']} / {counts['internal']}",
         "unparsable replies": counts["unparsable"],
         "requests/s": round(counts["sent"] / took),
-        "20000 pipelined pings: s / correct replies": f"{pipeline_s:.2f} / {pongs_ok}",
+        f"{pipeline} pipelined pings: s / correct replies": f"{pipeline_s:.2f} / {pongs_ok}",
         "never-reading clients": stalled,
         "crashes": int(crashed or rc != 0 or "Traceback" in err),
         "hangs (SIGTERM > 5 s)": int(rc is None or stop_s > 5),
@@ -194,6 +195,9 @@ def run(requests: int, huge: int, stalled: int, seed: int, batch: int = 200) -> 
         "worst ping s": round(worst_ping, 3),
         "RSS MB before/after": f"{rss0:.1f} / {rss1:.1f}",
         "fds before/after (with the clients open)": f"{fds0} / {fds1}",
+        "_counts": counts,
+        "_pongs_ok": pongs_ok,
+        "_faults_left": len(left),
     }
 
 
@@ -206,7 +210,9 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     res = run(args.requests, args.huge, args.stalled, args.seed)
     print_table(f"control socket fuzz: {args.requests} requests, seed {args.seed}", res)
-    ok = res["crashes"] == 0 and res["hangs (SIGTERM > 5 s)"] == 0 and "/ 0" in res["accepted / refused / internal errors"][-4:]
+    c = res["_counts"]
+    ok = res["crashes"] == 0 and res["hangs (SIGTERM > 5 s)"] == 0 and c["internal"] == 0
+    ok = ok and c["sent"] == c["replies"] and c["mismatch"] == 0
     return 0 if ok else 1
 
 

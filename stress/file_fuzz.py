@@ -195,7 +195,7 @@ def _deep_text(kind: str, depth: int) -> str:
     return "[serial]\n" + "a." * depth + "b = 1\n"
 
 
-def run(examples: int, seed_value: int, bound: float) -> dict[str, Any]:
+def run(examples: int, seed_value: int, bound: float, *, deep: bool = True) -> dict[str, Any]:
     tmp = tempfile.mkdtemp(prefix="esp32emu-filefuzz-")
     stats = {"profiles": 0, "scenarios": 0, "accepted": 0, "exit 2": 0, "tracebacks": 0, "hangs": 0, "unnamed": 0}
     slowest = [0.0]
@@ -216,7 +216,7 @@ def run(examples: int, seed_value: int, bound: float) -> dict[str, Any]:
             stats["hangs"] += 1
             print(f"  profile over the bound: {text[:160]!r} ({len(text)} bytes)")
             return
-        except BaseException:  # noqa: BLE001 - exactly what the oracle counts
+        except BaseException:
             stats["tracebacks"] += 1
             if stats["tracebacks"] <= 3:
                 print(f"  traceback for {text[:200]!r}:\n{traceback.format_exc()[-800:]}")
@@ -250,7 +250,7 @@ def run(examples: int, seed_value: int, bound: float) -> dict[str, Any]:
         except _Bound:
             stats["hangs"] += 1
             print(f"  scenario over the bound: {text[:160]!r} ({len(text)} bytes)")
-        except BaseException:  # noqa: BLE001
+        except BaseException:
             stats["tracebacks"] += 1
             if stats["tracebacks"] <= 3:
                 print(f"  traceback for {text[:200]!r}:\n{traceback.format_exc()[-800:]}")
@@ -279,7 +279,7 @@ def run(examples: int, seed_value: int, bound: float) -> dict[str, Any]:
     try:
         fuzz_profiles()
         fuzz_scenarios()
-        for depth in (40, 1000, 5000, 100_000):  # the deep documents hypothesis rarely builds
+        for depth in (40, 1000, 5000, 100_000) if deep else (40, 5000):  # what hypothesis rarely builds
             for kind in ("array", "table", "dotted"):
                 check_profile(_deep_text(kind, depth).encode())
                 check_scenario(("[scenario]\n" + _deep_text(kind, depth).replace("[serial]\n", "")).encode())
@@ -287,10 +287,10 @@ def run(examples: int, seed_value: int, bound: float) -> dict[str, Any]:
         os.makedirs(chain_dir)
         with open(os.path.join(chain_dir, "p0.toml"), "w") as fh:
             fh.write('extends = "esp32s3-balance"\n')
-        for i in range(1, 1200):
+        for i in range(1, 1200 if deep else 60):
             with open(os.path.join(chain_dir, f"p{i}.toml"), "w") as fh:
                 fh.write(f'extends = "p{i - 1}.toml"\n')
-        check_profile(f'extends = "{chain_dir}/p1199.toml"\n'.encode())
+        check_profile(f'extends = "{chain_dir}/p{1199 if deep else 59}.toml"\n'.encode())
     finally:
         signal.signal(signal.SIGALRM, old)
     took = time.monotonic() - t0
@@ -303,6 +303,7 @@ def run(examples: int, seed_value: int, bound: float) -> dict[str, Any]:
         f"hangs (> {bound} s)": stats["hangs"],
         "slowest input s": round(slowest[0], 3),
         "inputs/s": round((stats["profiles"] + stats["scenarios"]) / took),
+        "_stats": stats,
     }
 
 

@@ -30,7 +30,7 @@ _NO_ARM = bytes.maketrans(b"A", b"B")
 def packet(rng: random.Random, rfc2217: bool) -> bytes:
     """One hostile packet: random junk, or a Telnet/RFC 2217 sequence that is nearly right."""
     kind = rng.random()
-    if kind < 0.3 or not rfc2217 and kind < 0.8:
+    if kind < 0.3 or (not rfc2217 and kind < 0.8):
         data = bytes(rng.randrange(256) for _ in range(rng.randrange(1, 80)))
     elif kind < 0.45:
         data = bytes([IAC, rng.choice([SE, 0xF1, 0xF2, 0xF3, 0xF4, 0xF5, 0xF6, 0xFB, 0xFC, 0xFD, 0xFE, IAC])])
@@ -114,6 +114,9 @@ def run(connections: int, seed: int) -> dict[str, Any]:
         "worst ping s": round(worst_ping, 3),
         "RSS MB before/after": f"{rss0:.1f} / {rss1:.1f}",
         "fds before/after": f"{fds0} / {fds1}",
+        "_stuck": stuck,
+        "_nonzero": oracle.nonzero_motor,
+        "_closed_bad": closed_bad,
     }
 
 

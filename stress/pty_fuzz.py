@@ -42,7 +42,7 @@ def fuzz_lines(n: int, rng: random.Random, max_line: int = 64) -> list[bytes]:
         elif kind < 0.55:
             line = bytes(rng.choice(_ALPHABET) for _ in range(rng.randrange(1, 12)))
         elif kind < 0.75:
-            a, b = rng.randrange(-10**6, 10**6), rng.randrange(-10**6, 10**6)
+            a, b = rng.randrange(-(10**6), 10**6), rng.randrange(-(10**6), 10**6)
             form = rng.choice([b"C%d,%d", b"C%d;%d", b"C %d,%d", b"C%d,%d,", b"c%d,%d", b"C%d,,%d"])
             line = (form % (a, b))[: rng.randrange(1, 24)]
         elif kind < 0.85:
@@ -153,6 +153,9 @@ def run(lines: int, seed: int, chunk: int = 32768) -> dict[str, Any]:
         "worst ping s": round(worst_ping, 3),
         "RSS MB before/after": f"{rss0:.1f} / {rss1:.1f}",
         "fds before/after": f"{fds0} / {fds1}",
+        "_errs": (want_errs, got["err"]),
+        "_torn": got["torn"],
+        "_nonzero": oracle.nonzero_motor + got["moving"],
     }
 
 

@@ -75,7 +75,8 @@ def run(minutes: float, seed: int) -> dict[str, Any]:
         d.request("state")
         if time.monotonic() >= next_sample:
             rss, fds = d.stats()
-            line = f"minute {len(samples) + 1}: RSS {rss:.1f} MB, fds {fds}, telemetry {got['telemetry']}, lost {got['lost']}"
+            line = f"minute {len(samples) + 1}: RSS {rss:.1f} MB, fds {fds}, "
+            line += f"telemetry {got['telemetry']}, lost {got['lost']}"
             print(line, flush=True)
             samples.append(line)
             next_sample += 60
@@ -98,6 +99,10 @@ def run(minutes: float, seed: int) -> dict[str, Any]:
         "worst ping s": round(worst_ping, 3),
         "RSS MB before/after": f"{rss0:.1f} / {rss1:.1f}",
         "fds before/after": f"{fds0} / {fds1}",
+        "_lost": got["lost"],
+        "_torn": got["torn"],
+        "_expected": expected,
+        "_telemetry": got["telemetry"],
     }
 
 

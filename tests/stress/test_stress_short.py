@@ -1,0 +1,52 @@
+"""Short, seeded runs of every script of the reliability suite in stress/ (the full sizes run by hand).
+
+Each asserts the script's oracle at a size that keeps the whole file well under a minute on a
+loaded two-core machine. Counts that depend on the machine keeping up (lines a slow reader
+missed) are bounded loosely; crashes, hangs, arming and motor output must be exactly zero.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from stress import control_fuzz, file_fuzz, net_fuzz, pty_fuzz, soak
+
+pytestmark = pytest.mark.e2e
+
+
+def test_pty_fuzz_short() -> None:
+    res = pty_fuzz.run(1500, seed=3)
+    assert res["crashes"] == 0 and res["hangs (SIGTERM > 5 s)"] == 0
+    assert res["spurious arms"] == 0 and res["_nonzero"] == 0
+    expected, on_pty = res["_errs"]
+    assert 0 < on_pty <= expected  # at most one err per bad line (a slow reader may miss some)
+
+
+def test_net_fuzz_short() -> None:
+    res = net_fuzz.run(150, seed=3)
+    assert res["crashes"] == 0 and res["_stuck"] == 0
+    assert res["spurious arms"] == 0 and res["_nonzero"] == 0
+    assert res["_closed_bad"] > 0  # the fuzz did reach the bad-sequence path
+
+
+def test_control_fuzz_short() -> None:
+    res = control_fuzz.run(400, huge=1, stalled=2, seed=3, pipeline=2000)
+    counts = res["_counts"]
+    assert res["crashes"] == 0 and res["hangs (SIGTERM > 5 s)"] == 0
+    assert counts["sent"] == counts["replies"] == 400 and counts["mismatch"] == 0
+    assert counts["internal"] == 0 and counts["unparsable"] == 0
+    assert res["_pongs_ok"] == 2000 and res["_faults_left"] == 0
+
+
+def test_file_fuzz_short() -> None:
+    res = file_fuzz.run(24, seed_value=3, bound=10.0, deep=False)
+    stats = res["_stats"]
+    assert stats["tracebacks"] == 0 and stats["hangs"] == 0 and stats["unnamed"] == 0
+    assert stats["exit 2"] > 0
+
+
+def test_soak_short() -> None:
+    res = soak.run(0.1, seed=3)
+    assert res["crashes"] == 0 and res["hangs (SIGTERM > 5 s)"] == 0
+    assert res["_telemetry"] > 0.8 * res["_expected"]
+    assert res["_lost"] <= 0.1 * res["_expected"]
