@@ -119,6 +119,10 @@ class ReplayError(EmuError):
 
 
 # ====================================================================== loading
+#: Records this far before the first telemetry line belong to the board's history, not the session.
+_HISTORY_GAP_MS = 100.0
+
+
 def load_session(path: str) -> Session:
     """Read a recording and put every record on the offset axis of its first telemetry."""
     records: list[Record] = list(read_recording(path))
@@ -136,9 +140,14 @@ def load_session(path: str) -> Session:
         return rec.ts + skew - board_t0
 
     # the first thing the tap saw, either way: from there on, the real board was being listened to
+    # (a recording that starts late may still carry the board's boot from its history: what lies
+    # further before the first telemetry line than a telemetry period or two was not listened to)
     board_out = [offset(r) for r in records if r.stream in ("telemetry", "event", "text", "serial")]
+    board_out = [o for o in board_out if o >= -_HISTORY_GAP_MS]
     for r in records:
         off = offset(r)
+        if off < -_HISTORY_GAP_MS and r.stream in ("event", "text"):
+            continue
         if r.stream == "telemetry" and isinstance(r.data, dict) and isinstance(r.data.get("t"), int):
             off = r.data["t"] - board_t0  # the board's own clock, exact
         if r.stream == "serial" and r.dir == "in":
@@ -207,6 +216,8 @@ def emulate(session: Session, *, profile: str, seed: int) -> tuple[Side, int]:
             side.telemetry.append((float(item.data.get("t", item.t)) - warmup, item.data))
 
     emu.add_listener(on_emission)
+    for item in emu.boot_emissions:  # emitted at construction; kept when the recording starts at boot
+        on_emission(item)
     if session.initial_baud:
         emu.serial.client_baud = session.initial_baud
 

@@ -180,9 +180,11 @@ class PtyTransport(Transport):
         self._apply_scheduled = False
         changes, self._changes = self._changes, []
         self._closing = False
-        for count in changes:
+        for i, count in enumerate(changes):
             if count == 0 and self._attached:
-                self._client_left()
+                # A reopen already queued behind this close: the bytes waiting now may be the new
+                # client's first command, so they are read after it arrives and answered to it.
+                self._client_left(read_first=not any(c > 0 for c in changes[i + 1 :]))
             elif count > 0 and not self._attached:
                 self._client_arrived()
 
@@ -251,8 +253,9 @@ class PtyTransport(Transport):
             self.loop.remove_writer(self.master)
         self.line.detach(self.write)
 
-    def _client_left(self) -> None:
-        self._readable()  # what it wrote before closing still reaches the board
+    def _client_left(self, *, read_first: bool = True) -> None:
+        if read_first:
+            self._readable()  # what it wrote before closing still reaches the board
         self._detach()
         self._flush_stale()
 
@@ -274,6 +277,10 @@ class PtyTransport(Transport):
     def _readable(self) -> None:
         if self.master is None or self._paused:
             return
+        if (self._closing or not self._attached) and self._watch is not None:
+            # Input before the loop saw a close or an open: switch clients first, or the replies
+            # would go to the one that left (and be flushed) instead of the one that came.
+            self._opens_changed()
         chunks: list[bytes] = []
         taken = 0
         while True:

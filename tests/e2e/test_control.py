@@ -219,10 +219,11 @@ def test_stalled_subscriber_drops_oldest_and_counts(rig: tuple[DaemonProc, Jetso
     stalled = _raw(d)
     stalled.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
     stalled.sendall(b'{"cmd":"subscribe"}\n')
-    # Make plenty of stream traffic: each `send` is serial-in, an err event and serial-out.
+    # Make plenty of stream traffic: each `send` is serial-in, an event (arming, then arm_aborted)
+    # and serial-out. (Bad lines would do less: the board rate-limits its err events.)
     with ControlClient(d.control) as flood:
-        for _ in range(3000):
-            flood.request("send", line="X")
+        for i in range(3000):
+            flood.request("send", line="AD"[i % 2])
     _still_serving(d, j)
     stalled.settimeout(1)
     buf = b""
