@@ -14,6 +14,7 @@ import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -214,6 +215,24 @@ def test_client_that_never_reads_replies_is_throttled_not_fatal(rig: tuple[Daemo
     _still_serving(d, j)
 
 
+def _drain(sock: socket.socket, seconds: float) -> list[dict[str, Any]]:
+    """Read a stalled subscriber's backlog, then live traffic for ``seconds``; close it; the messages."""
+    sock.settimeout(1)
+    buf = b""
+    deadline = time.monotonic() + seconds
+    try:
+        while time.monotonic() < deadline:
+            data = sock.recv(1 << 20)
+            if not data:
+                break
+            buf += data
+    except TimeoutError:
+        pass
+    finally:
+        sock.close()
+    return [json.loads(x) for x in buf.split(b"\n")[:-1]]
+
+
 def test_stalled_subscriber_drops_oldest_and_counts(rig: tuple[DaemonProc, Jetson]) -> None:
     d, j = rig
     stalled = _raw(d)
@@ -225,20 +244,7 @@ def test_stalled_subscriber_drops_oldest_and_counts(rig: tuple[DaemonProc, Jetso
         for i in range(3000):
             flood.request("send", line="AD"[i % 2])
     _still_serving(d, j)
-    stalled.settimeout(1)
-    buf = b""
-    deadline = time.monotonic() + 2.0  # the backlog, then live traffic: stop reading at some point
-    try:
-        while time.monotonic() < deadline:
-            data = stalled.recv(1 << 20)
-            if not data:
-                break
-            buf += data
-    except TimeoutError:
-        pass
-    finally:
-        stalled.close()
-    msgs = [json.loads(x) for x in buf.split(b"\n")[:-1]]
+    msgs = _drain(stalled, 2.0)
     counts = [m["dropped"] for m in msgs if "dropped" in m]
     assert len(msgs) <= 4096 + 3000, "a stalled subscriber's queue was not bounded"
     assert counts and max(counts) > 3000, "drops were not counted in the stream"
@@ -283,20 +289,7 @@ def test_a_subscriber_too_slow_for_the_samples_still_gets_every_event(rig: tuple
     finally:
         flood.close()
     _still_serving(d, j)
-    slow.settimeout(1)
-    buf = b""
-    deadline = time.monotonic() + 3.0  # the backlog, then live traffic: stop reading at some point
-    try:
-        while time.monotonic() < deadline:
-            data = slow.recv(1 << 20)
-            if not data:
-                break
-            buf += data
-    except TimeoutError:
-        pass
-    finally:
-        slow.close()
-    msgs = [json.loads(x) for x in buf.split(b"\n")[:-1]]
+    msgs = _drain(slow, 3.0)
     names = [m["data"]["ev"] for m in msgs if m.get("type") == "event"]
     assert max(m.get("dropped", 0) for m in msgs) > 1000, "the queue never overflowed: no test"
     assert names[:2] == ["boot", "ready"] and "jetson" in names and "err" in names, names
