@@ -187,6 +187,8 @@ def test_c_client_at_the_wrong_baud_garbage_safe_board_and_named(rboard: Daemon,
     read_stderr(rboard.proc)
     steps = ["r:200"] + ["w:H", "w:A", "r:100"] * 5
     out = run_c(cclient, rboard.link, 9600, *steps)
+    if out.startswith(b'{"t":'):  # a line sent between the client's open() and its tcsetattr(): old baud
+        out = out.split(b"\n", 1)[1] if b"\n" in out else b""
     assert out and b'{"t":' not in out  # garbage, as on a real UART
     s = rboard.state()
     assert s["st"] == "DISARMED" and s["jet"] == 0  # nothing the garbage said was obeyed
