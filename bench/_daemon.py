@@ -9,6 +9,13 @@ import tempfile
 import time
 
 
+def process_cpu_seconds(pid: int) -> float:
+    """User + system CPU time of a process so far, from /proc (the daemons' CPU figure)."""
+    with open(f"/proc/{pid}/stat") as fh:
+        fields = fh.read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
 class BenchDaemon:
     def __init__(self, *args: str) -> None:
         self.tmp = tempfile.mkdtemp(prefix="esp32emu-bench-")
@@ -23,9 +30,7 @@ class BenchDaemon:
         self.startup_s = time.perf_counter() - t0
 
     def cpu_seconds(self) -> float:
-        with open(f"/proc/{self.proc.pid}/stat") as fh:
-            fields = fh.read().rsplit(")", 1)[1].split()
-        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+        return process_cpu_seconds(self.proc.pid)
 
     def stop(self) -> None:
         self.proc.terminate()

@@ -12,6 +12,9 @@ import os
 import subprocess
 import sys
 
+sys.path.insert(0, os.path.dirname(__file__))
+from _daemon import process_cpu_seconds
+
 #: A telemetry line of the default JSON dialect, as long as esp32emu's.
 TELEMETRY = (
     b'{"t":1580,"st":"DISARMED","es":0,"kill":0,"p":-0.03,"r":-0.25,"gz":0.0,"v":0.0,"ml":0,"mr":0,'
@@ -59,9 +62,7 @@ class FloorBoard:
         self.port = self.proc.stdout.readline().strip()
 
     def cpu_seconds(self) -> float:
-        with open(f"/proc/{self.proc.pid}/stat") as fh:
-            fields = fh.read().rsplit(")", 1)[1].split()
-        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+        return process_cpu_seconds(self.proc.pid)
 
     def stop(self) -> None:
         self.proc.terminate()
