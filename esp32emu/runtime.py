@@ -45,6 +45,7 @@ class Loop:
         self._timers: list[tuple[float, int, Callback]] = []
         self._seq = itertools.count()
         self._handlers: dict[int, dict[int, Callback]] = {}
+        self._before_steps: set[int] = set()
         self.running = False
         self.stop_requested = False
         self._wake_r, self._wake_w = os.pipe()
@@ -77,12 +78,23 @@ class Loop:
         if not handlers:
             self._handlers.pop(fd, None)
 
-    def add_reader(self, fd: int, callback: Callback) -> None:
+    def add_reader(self, fd: int, callback: Callback, *, before_steps: bool = False) -> None:
+        """Call ``callback`` when ``fd`` is readable.
+
+        ``before_steps``: call it as soon as the loop wakes, before the board runs the steps
+        that fell due while it slept (up to a millisecond of work). Only for callbacks that
+        must not wait and do not touch the board (the pty's close notice flushes the port).
+        """
         self._handlers.setdefault(fd, {})[selectors.EVENT_READ] = callback
+        if before_steps:
+            self._before_steps.add(fd)
+        else:
+            self._before_steps.discard(fd)
         self._update(fd)
 
     def remove_reader(self, fd: int) -> None:
         self._handlers.get(fd, {}).pop(selectors.EVENT_READ, None)
+        self._before_steps.discard(fd)
         self._update(fd)
 
     def add_writer(self, fd: int, callback: Callback) -> None:
@@ -120,6 +132,11 @@ class Loop:
             if self._timers:
                 timeout = min(timeout, max(0.0, self._timers[0][0] - emu.clock.now()))
             events = self._wait(timeout)
+            early = self._before_steps
+            if early:
+                for key, mask in events:
+                    if key.fd in early and mask & selectors.EVENT_READ:
+                        self._handlers[key.fd][selectors.EVENT_READ]()
             emu.sync()
             for key, mask in events:
                 if key.data is None:
@@ -128,6 +145,8 @@ class Loop:
                     continue
                 handlers = self._handlers.get(key.fd, {})
                 for event in (selectors.EVENT_READ, selectors.EVENT_WRITE):
+                    if event == selectors.EVENT_READ and key.fd in early:
+                        continue
                     cb = handlers.get(event)
                     if cb is not None and mask & event:
                         cb()

@@ -124,7 +124,7 @@ class PtyTransport(Transport):
         self.master = master
         self._held = slave
         self._watch = OpenWatch(self.path)  # after our own open, so it does not count
-        self.loop.add_reader(self._watch.fd, self._opens_changed)
+        self.loop.add_reader(self._watch.fd, self._opens_noticed, before_steps=True)
         self.loop.add_reader(master, self._readable)
         if self._link is not None:
             try:
@@ -170,6 +170,16 @@ class PtyTransport(Transport):
                 self._link.remove()
 
     # ------------------------------------------------------------------ clients
+    def _opens_noticed(self) -> None:
+        """inotify woke the loop: flush at once if the last client left, act on it after the steps.
+
+        Called before the board catches up on the steps due (up to a millisecond): a client
+        that reopens right behind a close must find the queue already empty, and what waits
+        there now is the old session's. Attaching, detaching and reading the client's last
+        input happen at board time, after the catch-up.
+        """
+        self._closed_just_now()
+
     def _opens_changed(self) -> None:
         """inotify: someone opened or closed the slave; the first arrives, the last leaves."""
         if self._watch is not None:
@@ -277,7 +287,7 @@ class PtyTransport(Transport):
     def _readable(self) -> None:
         if self.master is None or self._paused:
             return
-        if (self._closing or not self._attached) and self._watch is not None:
+        if (self._closing or not self._attached or self._changes) and self._watch is not None:
             # Input before the loop saw a close or an open: switch clients first, or the replies
             # would go to the one that left (and be flushed) instead of the one that came.
             self._opens_changed()
