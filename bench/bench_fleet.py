@@ -103,10 +103,16 @@ def start_floors(n: int) -> list[_Board]:
 
 
 def stop(boards: list[_Board]) -> None:
+    """SIGTERM every board; one that has not exited 20 s later is killed, so no daemon outlives the bench."""
     for b in boards:
         b.proc.terminate()
     for b in boards:
-        b.proc.wait(timeout=20)
+        try:
+            b.proc.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            print(f"bench_fleet: board {b.port} ignored SIGTERM for 20 s: killed", file=sys.stderr)
+            b.proc.kill()
+            b.proc.wait()
 
 
 def measure(boards: list[_Board], seconds: float, settle: float) -> Fleet:
