@@ -26,7 +26,7 @@ import time
 import tty
 from typing import Any
 
-from esp32emu.firmware.protocol import DecodeError, LineDecoder
+from esp32emu.firmware.protocol import Command, CommandKind, DecodeError, LineDecoder
 from stress._common import StreamOracle, StressDaemon, print_table
 
 _ALPHABET = b"ACDEHZ0123456789,-+ .eE\r\tx?"
@@ -51,10 +51,15 @@ def fuzz_lines(n: int, rng: random.Random, max_line: int = 64) -> list[bytes]:
             line = b"x" * rng.randrange(max_line - 2, max_line * 4)
         else:
             line = b"A" + rng.choice([b"A", b"1", b" ", b"\x00", b"\r\r", b"RM", b"\x7f"])
-        if line.rstrip(b"\r") == b"A":
+        if _arms(line):
             line = b"A?"
         out.append(line)
     return out
+
+
+def _arms(line: bytes) -> bool:
+    """Does this line, as the board reads it, carry a valid ``A``? ``\r`` also ends a line."""
+    return any(isinstance(item, Command) and item.kind is CommandKind.ARM for item in LineDecoder().feed(line + b"\n"))
 
 
 def expected_errors(stream: bytes, max_line: int) -> int:

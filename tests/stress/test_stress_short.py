@@ -7,11 +7,22 @@ missed) are bounded loosely; crashes, hangs, arming and motor output must be exa
 
 from __future__ import annotations
 
+import random
+
 import pytest
 
+from esp32emu.firmware.protocol import Command, CommandKind, LineDecoder
 from stress import control_fuzz, file_fuzz, net_fuzz, pty_fuzz, soak
 
 pytestmark = pytest.mark.e2e
+
+
+def test_pty_fuzz_lines_never_carry_a_valid_arm_as_the_board_reads_them() -> None:
+    """``\r`` ends a line too: ``H\rA`` is an ``H`` and a valid ``A``, so the oracle's premise needs checking."""
+    lines = pty_fuzz.fuzz_lines(50_000, random.Random(1))
+    decoded = LineDecoder().feed(b"".join(line + b"\n" for line in lines))
+    assert not [c for c in decoded if isinstance(c, Command) and c.kind is CommandKind.ARM]
+    assert any(b"\rA" in line for line in lines)  # the generator still makes the near-miss
 
 
 def test_pty_fuzz_short() -> None:
