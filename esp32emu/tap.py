@@ -1,7 +1,13 @@
 """``esp32emu tap --port /dev/esp32 --pty --record FILE``: sit between the Jetson and a real board.
 
 The Jetson side gets a pty exactly as from ``esp32emu --pty`` (first stdout line is its path,
-``--link`` keeps a symlink to it); the board side is any serial port pyserial opens (a real
+``--link`` keeps a symlink to it), with the same client semantics: the tap holds the slave open
+itself (the master never hangs up), learns of every Jetson ``open``/``close`` from inotify
+(:class:`~esp32emu.transports.tty_watch.OpenWatch`), flushes what the Jetson left unread the
+moment it closes and again when it reopens (a client that does not flush on open, such as a
+plain termios program or socat, gets no stale lines), and hands board output to the Jetson by
+whole lines (:class:`~esp32emu.line_gate.LineGate`): a Jetson that stops reading loses whole
+lines, counted, never half of one. The board side is any serial port pyserial opens (a real
 ``/dev/ttyUSB0``/``/dev/ttyACM0``, or another program's pty). Every chunk read from one side is
 written to the other at once — one thread, one ``poll``, no buffering in between — and only
 then recorded, so the recording never sits on the forwarding path.
@@ -27,6 +33,7 @@ What passes through, and how:
 
 from __future__ import annotations
 
+import array
 import contextlib
 import errno
 import fcntl
@@ -44,16 +51,16 @@ from dataclasses import dataclass
 from typing import Any, TextIO
 
 from esp32emu.errors import TransportError
+from esp32emu.line_gate import LineGate
 from esp32emu.owned_paths import OwnedSymlink
 from esp32emu.record import FORMAT_VERSION, Record, open_sink
 from esp32emu.transports.pty import baud_from_termios
+from esp32emu.transports.tty_watch import OpenWatch
 
 __all__ = ["Tap", "TapOptions", "main"]
 
 #: Largest single read from either side.
 _CHUNK = 65536
-#: How often a disconnected Jetson pty is checked for a new opener (as the daemon does).
-CLIENT_POLL_S = 0.02
 #: How often a piped stdout is checked for a reader that went away.
 _STDOUT_CHECK_S = 0.25
 
@@ -146,7 +153,11 @@ class Tap:
         self.clock = _Clock()
         self.master: int | None = None
         self.path = ""
+        self._held: int | None = None  # our own slave fd: the master never hangs up between clients
+        self._watch: OpenWatch | None = None
         self.client = False
+        #: Board output to the Jetson's pty, by whole lines.
+        self.gate = LineGate(self._write_master)
         self.board: Any = None  # pyserial Serial while the port is present
         self.board_fd: int | None = None
         self.baud = opts.baud
@@ -155,13 +166,14 @@ class Tap:
         self._board_t: tuple[float, int] | None = None  # (host ms, board t) of the last telemetry
         self._link: OwnedSymlink | None = None  # the --link symlink, only ever one we made
         self._stop_r, self._stop_w = os.pipe()
-        self._next_client_check = 0.0
         self._next_reconnect = 0.0
         #: Set (from the stdout watcher) when a piped stdout's reader went away: serve on detached.
         self.detach_requested = False
         #: Chunks forwarded but not yet recorded: encoding waits until the line is quiet.
         self._backlog: list[tuple[str, bytes, float]] = []
         self.counters = {"in_bytes": 0, "out_bytes": 0, "out_dropped_no_client": 0, "in_dropped_no_board": 0}
+        #: Bytes the Jetson left unread in the pty, discarded when it closed or reopened.
+        self.stale_flushed = 0
 
     # ------------------------------------------------------------------ setup
     def start(self) -> str:
@@ -172,9 +184,10 @@ class Tap:
         master, slave = os.openpty()
         _set_raw(slave, self.opts.baud)
         self.path = os.ttyname(slave)
-        os.close(slave)
         os.set_blocking(master, False)
         self.master = master
+        self._held = slave
+        self._watch = OpenWatch(self.path)  # after our own open, so it does not count
         if self.opts.link:
             self._link = OwnedSymlink(self.opts.link)
             self._link.point_at(self.path)
@@ -258,38 +271,63 @@ class Tap:
             self._record(Record(ts, stream, self._board_time(now), payload))
 
     # ------------------------------------------------------------------ the Jetson side
-    def _check_client(self) -> None:
-        assert self.master is not None
-        poller = select.poll()
-        poller.register(self.master, select.POLLIN)
-        if any(mask & select.POLLHUP for _, mask in poller.poll(0)):
+    def _opens_changed(self) -> None:
+        """inotify: the Jetson opened or closed the pty; the first open arrives, the last close leaves."""
+        if self._watch is None:
             return
+        for count in self._watch.read_changes():
+            if count == 0 and self.client:
+                self._client_left()
+            elif count > 0 and not self.client:
+                self._client_arrived()
+
+    def _client_arrived(self) -> None:
         self.client = True
         self._flush_stale()
+        self.gate.attach()
         self._control({"action": "client", "state": "open"})
         self._follow_baud()
         if self.opts.modem and self.board_fd is not None:
             self._control({"action": "modem", "dtr": True, "rts": True, "applied": _modem_lines(self.board_fd, True)})
 
-    def _flush_stale(self) -> None:
-        """Bytes a previous client left unread in the slave's input queue are not for this one."""
+    def _unread(self) -> int:
+        """Bytes in the pty's input queue the Jetson has not read."""
+        if self._held is None:
+            return 0
+        buf = array.array("i", [0])
         try:
-            fd = os.open(self.path, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+            fcntl.ioctl(self._held, termios.FIONREAD, buf)
         except OSError:
+            return 0
+        return buf[0]
+
+    def _flush_stale(self) -> None:
+        """Board output the Jetson left unread is not for the next opener (a serial driver drops it)."""
+        if self._held is None:
             return
-        try:
-            termios.tcflush(fd, termios.TCIFLUSH)
-        finally:
-            os.close(fd)
+        self.stale_flushed += self._unread()
+        with contextlib.suppress(termios.error, OSError):
+            termios.tcflush(self._held, termios.TCIFLUSH)
 
     def _client_left(self) -> None:
+        self._from_jetson()  # what it wrote before closing still reaches the board
         self.client = False
+        self.gate.detach()
+        self._flush_stale()
         self._control({"action": "client", "state": "closed"})
         if self.opts.modem and self.board_fd is not None:
             self._control(
                 {"action": "modem", "dtr": False, "rts": False, "applied": _modem_lines(self.board_fd, False)}
             )
-        self._next_client_check = self.clock.ms() + CLIENT_POLL_S * 1000
+
+    def _write_master(self, data: bytes) -> int:
+        """What the pty takes of ``data`` without blocking (0 when the Jetson's queue is full)."""
+        if self.master is None:
+            return 0
+        try:
+            return os.write(self.master, data)
+        except OSError:
+            return 0
 
     def _follow_baud(self) -> None:
         assert self.master is not None
@@ -316,7 +354,6 @@ class Tap:
                 raise
             data = b""
         if not data:
-            self._client_left()
             return
         self._follow_baud()
         now = self.clock.ms()
@@ -358,15 +395,10 @@ class Tap:
                 self._board_lost("hangup")
             return
         now = self.clock.ms()
-        if self.client and self.master is not None:
-            try:
-                n = os.write(self.master, data)
-            except OSError:
-                n = 0
-            if n < len(data):
-                self.counters["out_dropped_no_client"] += len(data) - n
-        else:
+        self._opens_changed()  # a close not seen yet: nothing more may wait in the pty for the next opener
+        if not self.client:
             self.counters["out_dropped_no_client"] += len(data)
+        self.gate.feed(data)
         self.counters["out_bytes"] += len(data)
         self._record_serial("out", data, now)
 
@@ -378,22 +410,15 @@ class Tap:
 
     def serve(self) -> None:
         """Forward until :meth:`stop`."""
-        assert self.master is not None
+        assert self.master is not None and self._watch is not None
         while True:
             now = self.clock.ms()
             poller = select.poll()
             poller.register(self._stop_r, select.POLLIN)
+            poller.register(self._watch.fd, select.POLLIN)
             timeout = 1000.0
             if self.client:
-                poller.register(self.master, select.POLLIN)
-            else:
-                if now >= self._next_client_check:
-                    self._check_client()
-                    self._next_client_check = now + CLIENT_POLL_S * 1000
-                if self.client:
-                    poller.register(self.master, select.POLLIN)
-                else:
-                    timeout = min(timeout, CLIENT_POLL_S * 1000)
+                poller.register(self.master, select.POLLIN | (select.POLLOUT if self.gate.pending else 0))
             if self.board_fd is not None:
                 poller.register(self.board_fd, select.POLLIN)
             else:
@@ -410,15 +435,34 @@ class Tap:
             if not ready:
                 self._flush_backlog()
                 continue
+            # opens and closes first: input and output that follow them belong to the new state
+            watch_fd = self._watch.fd
+            ready.sort(key=lambda item: item[0] != watch_fd)
             for fd, mask in ready:
                 if fd == self._stop_r:
                     with contextlib.suppress(OSError):
                         os.read(self._stop_r, 64)
                     return
-                if fd == self.master and self.client:
-                    self._from_jetson()
+                if fd == watch_fd:
+                    self._opens_changed()
+                elif fd == self.master and self.client:
+                    if mask & select.POLLOUT:
+                        self.gate.finish()
+                    if mask & select.POLLIN:
+                        self._from_jetson()
                 elif fd == self.board_fd:
                     self._from_board(mask)
+
+    def summary(self) -> str:
+        """One line for stderr at exit: what crossed and what was dropped."""
+        c = self.counters
+        return (
+            f"esp32emu tap: stopped; {c['in_bytes']} B Jetson->board, {c['out_bytes']} B board->Jetson; "
+            f"dropped {self.gate.dropped_lines} whole lines ({self.gate.dropped_bytes} B) the Jetson was not "
+            f"reading, {c['out_dropped_no_client']} B while no client had the port open, "
+            f"{self.stale_flushed} B left unread at a close; {c['in_dropped_no_board']} B Jetson->board "
+            "while the board port was away"
+        )
 
     def close(self) -> None:
         """Release the pty, the link, the board port and finish the recording. Idempotent."""
@@ -427,15 +471,27 @@ class Tap:
                 self.board.close()
             self.board = None
             self.board_fd = None
+        if self._watch is not None:
+            self._watch.close()
+            self._watch = None
         if self.master is not None:
             os.close(self.master)
             self.master = None
+        if self._held is not None:
+            os.close(self._held)
+            self._held = None
         if self._link is not None:
             with contextlib.suppress(OSError):
                 self._link.remove()
             self._link = None
         if self.sink is not None:
-            self._control({"action": "tap", "state": "stopped", **self.counters})  # flushes the backlog
+            counts = {
+                **self.counters,
+                "out_stall_lines": self.gate.dropped_lines,
+                "out_stall_bytes": self.gate.dropped_bytes,
+                "stale_flushed_bytes": self.stale_flushed,
+            }
+            self._control({"action": "tap", "state": "stopped", **counts})  # flushes the backlog
             self.sink.close()
             self.sink = None
         for fd in (self._stop_r, self._stop_w):
@@ -558,6 +614,8 @@ def _run_detaching(tap: Tap) -> int:
                 _detach(tap.out)
         finally:
             tap.close()
+            with contextlib.suppress(OSError, ValueError):
+                print(tap.summary(), file=sys.stderr, flush=True)
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)

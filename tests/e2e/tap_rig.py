@@ -26,12 +26,17 @@ class TapProcess:
         assert self.proc.stdout is not None
         self.port = self.proc.stdout.readline().strip()
         assert self.port.startswith("/dev/pts/"), (self.port, self.proc.stderr.read() if self.proc.stderr else "")
+        #: Everything the tap printed on stderr, once :meth:`stop` has returned.
+        self.stderr_text: str | None = None
 
     def stop(self) -> int:
         if self.proc.poll() is None:
             self.proc.send_signal(signal.SIGTERM)
         try:
-            return self.proc.wait(timeout=15)
+            code = self.proc.wait(timeout=15)
+            if self.proc.stderr is not None and self.stderr_text is None:
+                self.stderr_text = self.proc.stderr.read()
+            return code
         finally:
             for stream in (self.proc.stdout, self.proc.stderr):
                 if stream is not None:

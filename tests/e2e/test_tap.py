@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import select
@@ -270,3 +271,82 @@ def test_tap_recording_reads_like_an_emulator_recording(tmp_path: Path) -> None:
     tel = [json.loads(x) for x in lines if '"stream":"telemetry"' in x]
     assert tel and all(set(t) == {"ts", "stream", "t", "data"} and t["t"] == t["data"]["t"] for t in tel[:5])
     assert {"ev": "jetson", "link": "active"} in [r.data for r in read_recording(tap.record) if r.stream == "event"]  # type: ignore[arg-type]
+
+
+# ---------------------------------------------------------------------- the Jetson side's client semantics
+def _raw_read(fd: int, seconds: float) -> bytes:
+    got = b""
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        if select.select([fd], [], [], 0.05)[0]:
+            with contextlib.suppress(BlockingIOError):
+                got += os.read(fd, 65536)
+    return got
+
+
+def _tap_summary(tap: TapProcess) -> dict[str, int]:
+    recs = [r.data for r in read_recording(tap.record) if r.stream == "control"]  # type: ignore[arg-type]
+    stopped = [c for c in recs if c.get("action") == "tap" and c.get("state") == "stopped"]
+    assert len(stopped) == 1, recs[-3:]
+    return stopped[0]
+
+
+def test_a_raw_client_reopening_gets_no_stale_line(tmp_path: Path, echo: Echo) -> None:
+    """A client that does not flush on open reads nothing the board said to the one before it."""
+    tap = TapProcess(tmp_path, echo.path)
+    try:
+        fd = os.open(tap.link, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)  # like a C program: no tcflush
+        time.sleep(0.5)  # the tap has seen the open
+        echo.say(b'{"ev":"estop","why":"jetson"}\n')  # the reply this client leaves unread
+        time.sleep(0.5)
+        os.close(fd)
+        time.sleep(0.5)
+        fd = os.open(tap.link, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+        try:
+            stale = _raw_read(fd, 0.5)  # reads at once, before anything new is said
+            echo.say(b"fresh\n")
+            fresh = _raw_read(fd, 1.0)
+        finally:
+            os.close(fd)
+    finally:
+        assert tap.stop() == 0
+    assert stale == b"", "a line from the previous session reached the next opener"
+    assert fresh == b"fresh\n", "the reopened client still hears the board"
+    summary = _tap_summary(tap)
+    assert summary["stale_flushed_bytes"] == len(b'{"ev":"estop","why":"jetson"}\n')
+    controls = [r.data for r in read_recording(tap.record) if r.stream == "control"]  # type: ignore[arg-type]
+    assert [c["state"] for c in controls if c["action"] == "client"] == ["open", "closed", "open", "closed"]
+
+
+def test_a_stalled_client_then_reading_sees_only_whole_lines_dropped_ones_counted(tmp_path: Path, echo: Echo) -> None:
+    """The board talks 300 KB while the Jetson reads nothing; then it reads: whole lines only."""
+    tap = TapProcess(tmp_path, echo.path)
+    lines = [json.dumps({"t": i, "st": "DISARMED", "pad": "x" * (40 + i % 37)}).encode() + b"\n" for i in range(3000)]
+    try:
+        fd = os.open(tap.link, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+        try:
+            time.sleep(0.5)
+            blob = b"".join(lines)
+            for i in range(0, len(blob), 997):  # chunks cut mid-line, as a UART delivers them
+                echo.say(blob[i : i + 997])
+                time.sleep(0.0005)
+            time.sleep(1.0)
+            got = _raw_read(fd, 2.0)  # the stall is over
+            echo.say(b'{"t":99999,"st":"DISARMED"}\n')
+            got += _raw_read(fd, 1.0)
+        finally:
+            os.close(fd)
+    finally:
+        assert tap.stop() == 0
+    received = got.split(b"\n")
+    assert received[-1] == b"", "the last byte read ends a line"
+    received = received[:-1]
+    bad = [r for r in received if r + b"\n" not in lines and r != b'{"t":99999,"st":"DISARMED"}']
+    assert not bad, bad[:3]
+    assert received[-1] == b'{"t":99999,"st":"DISARMED"}', "lines after the stall arrive"
+    ts = [json.loads(r)["t"] for r in received[:-1]]
+    assert ts == sorted(ts) and len(ts) < len(lines), "some lines were dropped, the rest in order"
+    summary = _tap_summary(tap)
+    assert summary["out_stall_lines"] == len(lines) - len(ts), "every dropped line is counted"
+    assert summary["out_stall_bytes"] == sum(len(x) for x in lines) - sum(len(r) + 1 for r in received[:-1])
+    assert tap.stderr_text is not None and f"dropped {summary['out_stall_lines']} whole lines" in tap.stderr_text
