@@ -24,7 +24,9 @@ What passes through, and how:
   when a client opens) is set on the board port with pyserial.
 - **Modem lines**: a pty has none (Linux rejects TIOCMSET on it), so the tap does what the
   kernel does to a real tty: raise DTR and RTS together when the Jetson opens the port and drop
-  them when it closes (HUPCL). Whether the board port took them is recorded.
+  them when it closes (HUPCL). Whether the board port took them is recorded. ``--rfc2217``
+  serves the Jetson side as an ``rfc2217://`` URL too, which carries the Jetson's own baud,
+  DTR and RTS to the board port (:mod:`esp32emu.tap_rfc2217`).
 - **Unplug**: a board port that fails (EIO, POLLHUP/POLLERR, gone from ``/dev``) is closed,
   recorded as ``port lost``, and reopened by path every ``reconnect_s`` until it is back
   (``port back``; a symlink such as ``/dev/serial/by-id/...`` or an emulator's ``--link`` is
@@ -76,6 +78,8 @@ class TapOptions:
     reconnect_s: float = 0.2
     modem: bool = True
     foreground: bool = False
+    #: ``HOST:PORT`` to serve the Jetson side over RFC 2217 too (baud, DTR and RTS pass).
+    rfc2217: str | None = None
 
 
 class _Clock:
@@ -161,6 +165,8 @@ class Tap:
         self.board: Any = None  # pyserial Serial while the port is present
         self.board_fd: int | None = None
         self.baud = opts.baud
+        self._pty_baud = opts.baud  # the termios baud last seen on the pty (the Jetson's, there)
+        self.net: Any = None  # the RFC 2217 server (esp32emu.tap_rfc2217), with --rfc2217
         self.sink: Any = None
         self._decoder = _LineDecoder()
         self._board_t: tuple[float, int] | None = None  # (host ms, board t) of the last telemetry
@@ -191,12 +197,17 @@ class Tap:
         if self.opts.link:
             self._link = OwnedSymlink(self.opts.link)
             self._link.point_at(self.path)
+        if self.opts.rfc2217 is not None:
+            from esp32emu.tap_rfc2217 import TapRfc2217Server
+
+            self.net = TapRfc2217Server(self, self.opts.rfc2217)
         meta = {
             "format": "esp32emu-recording",
             "version": FORMAT_VERSION,
             "source": "tap",
             "port": self.opts.port,
             "baud": self.opts.baud,
+            **({"rfc2217": self.net.url} if self.net is not None else {}),
             "profile": "",
             "seed": 0,
             "wall_start": time.time(),
@@ -330,18 +341,52 @@ class Tap:
             return 0
 
     def _follow_baud(self) -> None:
+        """The pty's termios baud moved (the Jetson set it): the board port follows."""
         assert self.master is not None
         baud = baud_from_termios(self.master)
-        if baud is None or baud == self.baud:
+        if baud is None or baud == self._pty_baud:
             return
-        self.baud = baud
+        self._pty_baud = baud
+        self.jetson_baud(baud, "pty")
+
+    def jetson_baud(self, baud: int, source: str) -> bool:
+        """Set the board port to the baud a Jetson client asked for; recorded. False if the port refused."""
+        if baud == self.baud:
+            return True
         applied = True
         if self.board is not None:
             try:
                 self.board.baudrate = baud
             except (ValueError, OSError, Exception):
                 applied = False
-        self._control({"action": "baud", "baud": baud, "applied": applied})
+        if applied:
+            self.baud = baud
+        record: dict[str, Any] = {"action": "baud", "baud": baud, "applied": applied}
+        if source != "pty":
+            record["source"] = source
+        self._control(record)
+        return applied
+
+    def jetson_modem(self, dtr: bool | None, rts: bool | None, source: str) -> None:
+        """DTR and/or RTS as a Jetson client set them, applied to the board port (pyserial); recorded."""
+        applied = self.board is not None
+        for name, value in (("dtr", dtr), ("rts", rts)):
+            if value is None or self.board is None:
+                continue
+            try:
+                setattr(self.board, name, value)
+            except (OSError, ValueError, Exception):
+                applied = False
+        record: dict[str, Any] = {"action": "modem"}
+        if dtr is not None:
+            record["dtr"] = dtr
+        if rts is not None:
+            record["rts"] = rts
+        self._control({**record, "applied": applied, "source": source})
+
+    def net_client(self, state: str, **info: Any) -> None:
+        """The RFC 2217 client connected or went: recorded like the pty's opens and closes."""
+        self._control({"action": "client", "state": state, "via": "rfc2217", **info})
 
     def _from_jetson(self) -> None:
         assert self.master is not None
@@ -356,6 +401,10 @@ class Tap:
         if not data:
             return
         self._follow_baud()
+        self.to_board(data)
+
+    def to_board(self, data: bytes) -> None:
+        """Jetson bytes (from the pty or the network client), forwarded at once, then recorded."""
         now = self.clock.ms()
         self.counters["in_bytes"] += len(data)
         if self.board_fd is not None and self._write_all(self.board_fd, data):
@@ -399,6 +448,8 @@ class Tap:
         if not self.client:
             self.counters["out_dropped_no_client"] += len(data)
         self.gate.feed(data)
+        if self.net is not None:
+            self.net.feed(data)
         self.counters["out_bytes"] += len(data)
         self._record_serial("out", data, now)
 
@@ -419,6 +470,8 @@ class Tap:
             timeout = 1000.0
             if self.client:
                 poller.register(self.master, select.POLLIN | (select.POLLOUT if self.gate.pending else 0))
+            if self.net is not None:
+                self.net.register(poller)
             if self.board_fd is not None:
                 poller.register(self.board_fd, select.POLLIN)
             else:
@@ -452,6 +505,8 @@ class Tap:
                         self._from_jetson()
                 elif fd == self.board_fd:
                     self._from_board(mask)
+                elif self.net is not None:
+                    self.net.handle(fd, mask)
 
     def summary(self) -> str:
         """One line for stderr at exit: what crossed and what was dropped."""
@@ -466,6 +521,8 @@ class Tap:
 
     def close(self) -> None:
         """Release the pty, the link, the board port and finish the recording. Idempotent."""
+        if self.net is not None:
+            self.net.close()
         if self.board is not None:
             with contextlib.suppress(Exception):
                 self.board.close()
@@ -491,6 +548,9 @@ class Tap:
                 "out_stall_bytes": self.gate.dropped_bytes,
                 "stale_flushed_bytes": self.stale_flushed,
             }
+            if self.net is not None:
+                counts["net_stall_lines"] = self.net.gate.dropped_lines
+                counts["net_bad_sequences"] = self.net.bad_sequences
             self._control({"action": "tap", "state": "stopped", **counts})  # flushes the backlog
             self.sink.close()
             self.sink = None
@@ -550,8 +610,13 @@ examples:
     )
     p.add_argument("--port", required=True, metavar="DEVICE", help="the board's serial port (e.g. /dev/esp32)")
     p.add_argument("--baud", type=int, default=115200, metavar="N", help="initial baud (default: %(default)s)")
-    p.add_argument("--pty", action="store_true", help="serve the Jetson side on a pty (the only transport)")
+    p.add_argument("--pty", action="store_true", help="serve the Jetson side on a pty (always served)")
     p.add_argument("--link", metavar="PATH", help="keep a symlink PATH pointing at the pty")
+    p.add_argument(
+        "--rfc2217",
+        metavar="HOST:PORT",
+        help="also serve the Jetson side as rfc2217://HOST:PORT (carries baud, DTR and RTS; port 0 picks one)",
+    )
     p.add_argument("--record", metavar="FILE", help="record both directions (.jsonl, or .mcap)")
     p.add_argument("--reconnect-ms", type=float, default=200.0, metavar="MS", help="retry period for a vanished port")
     p.add_argument("--no-modem", action="store_true", help="leave DTR/RTS alone when the Jetson opens/closes")
@@ -573,6 +638,7 @@ def main(argv: list[str]) -> int:
         reconnect_s=args.reconnect_ms / 1000,
         modem=not args.no_modem,
         foreground=args.foreground,
+        rfc2217=args.rfc2217,
     )
     from esp32emu.errors import EmuError
 
@@ -599,13 +665,16 @@ def _run_detaching(tap: Tap) -> int:
         try:
             try:
                 print(tap.path, file=tap.out, flush=True)
+                if tap.net is not None:
+                    print(tap.net.url, file=tap.out, flush=True)
             except BrokenPipeError:
                 if not tap.opts.foreground:
                     _detach(tap.out)
             else:
                 if not tap.opts.foreground:
                     _watch_stdout(tap)
-            print(f"esp32emu tap: {tap.opts.port} <-> {tap.path}", file=sys.stderr, flush=True)
+            also = f" and {tap.net.url}" if tap.net is not None else ""
+            print(f"esp32emu tap: {tap.opts.port} <-> {tap.path}{also}", file=sys.stderr, flush=True)
             while True:
                 tap.serve()
                 if not tap.detach_requested:
