@@ -1,21 +1,34 @@
 """Clients nobody here wrote, against the real daemon: the port behaves like /dev/esp32 for all.
 
-A plain C termios program (what a C++ ROS node does: no flush on open), socat, pyserial (which
-flushes on open) and a raw ``os.open``. For each: the arm/drive/e-stop session, a reopen that
-must not deliver lines from before it opened, a stall that must lose whole lines only (and
-count them), and a wrong baud that garbles the line, leaves the board safe and is named on the
-daemon's stderr and in ``ctl state``.
+Every client gets the same four checks, one test function each, parametrized by client so the
+results read as a client x check table (``test_session[socat]``, ``test_wrong_baud[c]``;
+``stress/client_table.py`` prints it; picocom and screen are in test_terminal_clients.py):
+
+- ``test_session``: H, A -> armed about 500 ms later (the hold, in board time), C, E, Z, D;
+- ``test_reopen_no_stale_line``: a client leaves E/Z replies unread and closes; the next
+  opener (which may not flush on open) reads nothing from before it opened;
+- ``test_stall_then_read_whole_lines``: a client stops reading for 5 s while telemetry
+  overflows the pty, then reads: only whole lines, and the daemon counted the dropped ones;
+- ``test_wrong_baud``: the client at 9600 against the board's 115200 gets garbage, the board
+  obeys none of it, and the daemon's stderr names both rates once.
+
+Clients: a plain C termios program (what a C++ ROS node does: no flush on open), socat,
+pyserial (flushes on open), pyserial-asyncio, and pyserial's ``socket://`` and ``rfc2217://``
+URLs (the session; ``socket://`` carries no baud).
 """
 
 from __future__ import annotations
 
+import asyncio
 import json
 import os
 import select
+import signal
 import subprocess
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 import serial
@@ -34,7 +47,7 @@ def cclient(tmp_path_factory: pytest.TempPathFactory) -> str:
 @pytest.fixture
 def rboard(tmp_path: Path) -> Iterator[Daemon]:
     d = Daemon(tmp_path)
-    d.wait_state(lambda s: s["cal"] == 1)
+    d.wait_state(lambda s: s["cal"] == 1, timeout=60)
     yield d
     d.stop()
 
@@ -44,9 +57,9 @@ def session_steps() -> list[str]:
     return ["w:H", "w:A", "r:150", *beat * 5, "w:C200,0", "r:150", "w:E", "r:150", "w:Z", "r:150", "w:D", "r:300"]
 
 
-def check_session(objs: list[dict[str, object]]) -> None:
+def check_session(objs: list[dict[str, Any]]) -> None:
     evs = [o["ev"] for o in objs if "ev" in o]
-    for name in ("arming", "armed", "estop", "estop_cleared"):
+    for name in ("arming", "armed", "estop", "estop_cleared", "disarmed"):
         assert name in evs, evs
     assert evs.index("arming") < evs.index("armed") < evs.index("estop") < evs.index("estop_cleared")
     tels = [o for o in objs if "st" in o]
@@ -54,36 +67,155 @@ def check_session(objs: list[dict[str, object]]) -> None:
     t_armed = next(o["t"] for o in tels if o["st"] == "ARMED")
     assert isinstance(t_arming, int) and isinstance(t_armed, int)
     assert 400 <= t_armed - t_arming <= 650  # the 500 ms hold, in board time
+    assert any(o.get("st") == "ARMED" and o.get("spd", 0) != 0 for o in tels), "C drove while armed"
+
+
+def run_steps(port: Any, steps: list[str]) -> bytes:
+    """The C client's step language on a pyserial-like port (``write``/``read`` with a timeout)."""
+    out = b""
+    for step in steps:
+        kind, arg = step.split(":", 1)
+        if kind == "w":
+            port.write(arg.encode() + b"\n")
+        elif kind == "r":
+            end = time.monotonic() + float(arg) / 1000
+            while time.monotonic() < end:
+                out += port.read(4096)
+        elif kind == "s":
+            time.sleep(float(arg) / 1000)
+    return out
+
+
+class SocatStdio:
+    """``socat STDIO PORT,raw,echo=0,bBAUD``: we write its stdin and read its stdout."""
+
+    def __init__(self, link: str, baud: int = 115200, *, unidirectional_out: bool = False) -> None:
+        socat = need("socat")
+        target = f"{link},raw,echo=0,b{baud}"
+        argv = [socat, "-u", target, "STDOUT"] if unidirectional_out else [socat, "STDIO", target]
+        self.proc = subprocess.Popen(argv, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+        assert self.proc.stdout is not None
+        os.set_blocking(self.proc.stdout.fileno(), False)
+        self.out = b""
+
+    def write(self, data: bytes) -> None:
+        assert self.proc.stdin is not None
+        self.proc.stdin.write(data)
+        self.proc.stdin.flush()
+
+    def read(self, n: int) -> bytes:
+        assert self.proc.stdout is not None
+        if select.select([self.proc.stdout], [], [], 0.05)[0]:
+            try:
+                return os.read(self.proc.stdout.fileno(), n)
+            except BlockingIOError:
+                return b""
+        return b""
+
+    def close(self) -> bytes:
+        """Stop socat (it keeps reading a tty after its stdin ends); what it printed meanwhile."""
+        self.proc.terminate()
+        rest, _ = self.proc.communicate(timeout=15)
+        return rest or b""
+
+
+def _url_daemon(tmp_path: Path, scheme: str) -> tuple[Daemon, str]:
+    d = Daemon(tmp_path, "--tcp" if scheme == "socket" else "--rfc2217", "127.0.0.1:0")
+    assert d.proc.stdout is not None
+    url = d.proc.stdout.readline().strip()
+    assert url.startswith(f"{scheme}://"), url
+    d.wait_state(lambda s: s["cal"] == 1, timeout=60)
+    return d, url
 
 
 # ====================================================================== the session
-def test_c_termios_client_session(rboard: Daemon, cclient: str) -> None:
-    out = run_c(cclient, rboard.link, 115200, *session_steps())
+def _session_c(rboard: Daemon, request: pytest.FixtureRequest) -> None:
+    out = run_c(request.getfixturevalue("cclient"), rboard.link, 115200, *session_steps())
     objs, bad = json_lines(out)
     assert not bad, bad[:3]
     check_session(objs)
 
 
-def test_socat_session(rboard: Daemon) -> None:
-    socat = need("socat")
-    proc = subprocess.Popen(
-        [socat, "STDIO", f"{rboard.link},raw,echo=0,b115200"],
-        stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-    )  # fmt: skip
-    assert proc.stdin is not None
+def _session_socat(rboard: Daemon, request: pytest.FixtureRequest) -> None:
+    socat = SocatStdio(rboard.link)
     try:
-        for step in session_steps():
-            if step.startswith("w:"):
-                proc.stdin.write(step[2:].encode() + b"\n")
-                proc.stdin.flush()
-            else:
-                time.sleep(float(step[2:]) / 1000)
+        out = run_steps(socat, session_steps())
     finally:
-        proc.terminate()  # socat keeps reading a tty after its stdin ends
-        out, _ = proc.communicate(timeout=10)
+        out += socat.close()
     objs, bad = json_lines(out)
     assert not bad, bad[:3]
     check_session(objs)
+
+
+def _session_pyserial(rboard: Daemon, request: pytest.FixtureRequest) -> None:
+    with serial.Serial(rboard.link, 115200, timeout=0.05) as port:
+        out = run_steps(port, session_steps())
+    objs, bad = json_lines(out)
+    assert not bad, bad[:3]
+    check_session(objs)
+
+
+def _session_url(scheme: str) -> Callable[[Any, pytest.FixtureRequest], None]:
+    def session(rboard: None, request: pytest.FixtureRequest) -> None:
+        d, url = _url_daemon(request.getfixturevalue("tmp_path"), scheme)
+        try:
+            with serial.serial_for_url(url, baudrate=115200, timeout=0.05) as net, d.open() as local:
+                out = run_steps(net, session_steps())
+                assert b'"st":"DISARMED"' in local.read(65536), "the pty client is served beside it"
+        finally:
+            d.stop()
+        objs, bad = json_lines(out)
+        assert not bad, bad[:3]
+        check_session(objs)
+
+    return session
+
+
+def _session_asyncio(rboard: Daemon, request: pytest.FixtureRequest) -> None:
+    import serial_asyncio
+
+    async def session() -> bytes:
+        reader, writer = await serial_asyncio.open_serial_connection(url=rboard.link, baudrate=115200)
+        out = b""
+        try:
+            for step in session_steps():
+                kind, arg = step.split(":", 1)
+                if kind == "w":
+                    writer.write(arg.encode() + b"\n")
+                    continue
+                end = time.monotonic() + float(arg) / 1000
+                while (left := end - time.monotonic()) > 0:
+                    try:
+                        out += await asyncio.wait_for(reader.read(4096), left)
+                    except asyncio.TimeoutError:
+                        break
+        finally:
+            writer.close()
+        return out
+
+    objs, bad = json_lines(asyncio.run(session()))
+    assert not bad, bad[:3]
+    check_session(objs)
+
+
+SESSIONS: dict[str, Callable[[Any, pytest.FixtureRequest], None]] = {
+    "c": _session_c,
+    "socat": _session_socat,
+    "pyserial": _session_pyserial,
+    "pyserial-asyncio": _session_asyncio,
+    "socket": _session_url("socket"),
+    "rfc2217": _session_url("rfc2217"),
+}
+
+
+#: Clients served by a daemon of their own (a network transport beside the pty).
+OWN_DAEMON = ("socket", "rfc2217")
+
+
+@pytest.mark.parametrize("client", list(SESSIONS))
+def test_session(client: str, request: pytest.FixtureRequest) -> None:
+    board = None if client in OWN_DAEMON else request.getfixturevalue("rboard")
+    SESSIONS[client](board, request)
 
 
 def test_pyserial_session_with_cr_line_endings(rboard: Daemon) -> None:
@@ -100,31 +232,66 @@ def test_pyserial_session_with_cr_line_endings(rboard: Daemon) -> None:
 
 
 # ====================================================================== no stale lines
-def test_c_client_reopening_gets_no_stale_lines(rboard: Daemon, cclient: str) -> None:
-    """E and Z replies left unread by a closing client never reach the next opener."""
+STALE_EVENTS = ("estop", "estop_cleared", "jetson")
+
+
+def _check_no_stale(objs: list[dict[str, Any]], t_open: int) -> None:
+    assert objs, "the reopened client hears the board"
+    assert not [o for o in objs if o.get("ev") in STALE_EVENTS], objs[:5]
+    assert all(o["t"] >= t_open - 30 for o in objs if "t" in o), [o.get("t") for o in objs][:5]
+
+
+def _left_unread(rboard: Daemon) -> None:
+    """The first session's E and Z reached the board (their replies were left unread)."""
+    s = rboard.state()
+    assert s["es"] == 0 and s["serial"]["rx_bytes"] >= 4, s["serial"]
+
+
+def _reopen_c(rboard: Daemon, request: pytest.FixtureRequest) -> None:
+    cclient = request.getfixturevalue("cclient")
     run_c(cclient, rboard.link, 115200, "w:H", "w:E", "w:Z", "s:300")  # reads nothing
-    assert rboard.state()["es"] == 0  # the commands did arrive (E then Z)
+    _left_unread(rboard)
     time.sleep(1.0)
     t_open = rboard.state()["t"]
-    out = run_c(cclient, rboard.link, 115200, "r:300")
-    objs, bad = json_lines(out)
+    objs, bad = json_lines(run_c(cclient, rboard.link, 115200, "r:300"))
     assert not bad
-    assert not [o for o in objs if o.get("ev") in ("estop", "estop_cleared", "jetson")], objs[:5]
-    assert objs and all(o["t"] >= t_open - 30 for o in objs if "t" in o), [o.get("t") for o in objs][:5]
+    _check_no_stale(objs, t_open)
 
 
-def test_socat_writer_then_reader_gets_no_stale_lines(rboard: Daemon) -> None:
+def _reopen_socat(rboard: Daemon, request: pytest.FixtureRequest) -> None:
     socat = need("socat")
     subprocess.run(
-        [socat, "-u", "STDIN", f"{rboard.link},raw,echo=0,b115200"], input=b"E\nZ\n", timeout=20, check=True
+        [socat, "-u", "STDIN", f"{rboard.link},raw,echo=0,b115200"], input=b"H\nE\nZ\n", timeout=20, check=True
     )  # fmt: skip
+    _left_unread(rboard)
+    time.sleep(1.0)
+    t_open = rboard.state()["t"]
+    reader = SocatStdio(rboard.link, unidirectional_out=True)
     time.sleep(0.5)
-    reader = subprocess.Popen([socat, "-u", f"{rboard.link},raw,echo=0,b115200", "STDOUT"], stdout=subprocess.PIPE)
-    time.sleep(0.5)
-    reader.terminate()
-    out, _ = reader.communicate(timeout=10)
-    objs, _ = json_lines(out)
-    assert objs and not [o for o in objs if o.get("ev") in ("estop", "estop_cleared")], objs[:5]
+    objs, _ = json_lines(reader.close())
+    _check_no_stale(objs, t_open)
+
+
+def _reopen_pyserial(rboard: Daemon, request: pytest.FixtureRequest) -> None:
+    with serial.Serial(rboard.link, 115200, timeout=0.05) as port:
+        port.write(b"H\nE\nZ\n")
+        time.sleep(0.3)  # replies and telemetry pile up unread
+    _left_unread(rboard)
+    time.sleep(1.0)
+    t_open = rboard.state()["t"]
+    with serial.Serial(rboard.link, 115200, timeout=0.05) as port:
+        out = run_steps(port, ["r:300"])
+    objs, bad = json_lines(out)
+    assert not bad
+    _check_no_stale(objs, t_open)
+
+
+REOPENS = {"c": _reopen_c, "socat": _reopen_socat, "pyserial": _reopen_pyserial}
+
+
+@pytest.mark.parametrize("client", list(REOPENS))
+def test_reopen_no_stale_line(rboard: Daemon, client: str, request: pytest.FixtureRequest) -> None:
+    REOPENS[client](rboard, request)
 
 
 def test_raw_open_after_a_pyserial_session_sees_nothing_from_before(rboard: Daemon) -> None:
@@ -160,16 +327,53 @@ def test_short_seeded_reopen_stress(rboard: Daemon) -> None:
 
 
 # ====================================================================== whole lines only
-def test_c_client_stalling_then_reading_sees_only_whole_lines(rboard: Daemon, cclient: str) -> None:
-    before = rboard.state()["serial"]
-    out = run_c(cclient, rboard.link, 115200, "r:100", "s:5000", "r:800")
+#: How long a stalled client reads nothing: telemetry (~8 KB/s) overflows the pty's ~20 KB.
+STALL_S = 5.0
+
+
+def _check_stall(rboard: Daemon, before: dict[str, Any], out: bytes) -> None:
     after = rboard.state()["serial"]
     objs, bad = json_lines(out)
     assert not bad, bad[:3]
-    assert len(objs) > 50
+    assert len(objs) > 50, len(objs)
     dropped = after["tx_stall_lines"] - before["tx_stall_lines"]
-    assert dropped > 0, "5 s of telemetry overflow the pty: lines are dropped, whole, and counted"
+    assert dropped > 0, "the stall overflowed the pty: lines were dropped, whole, and counted"
     assert after["tx_overflow_lines"] - before["tx_overflow_lines"] == dropped
+
+
+def _stall_c(rboard: Daemon, request: pytest.FixtureRequest) -> None:
+    before = rboard.state()["serial"]
+    out = run_c(request.getfixturevalue("cclient"), rboard.link, 115200, "r:100", f"s:{STALL_S * 1000:.0f}", "r:800")
+    _check_stall(rboard, before, out)
+
+
+def _stall_socat(rboard: Daemon, request: pytest.FixtureRequest) -> None:
+    before = rboard.state()["serial"]
+    socat = SocatStdio(rboard.link, unidirectional_out=True)
+    try:
+        out = run_steps(socat, ["r:300"])
+        socat.proc.send_signal(signal.SIGSTOP)  # socat reads nothing for a while
+        time.sleep(STALL_S)
+        socat.proc.send_signal(signal.SIGCONT)
+        out += run_steps(socat, ["r:1000"])
+    finally:
+        out += socat.close()
+    _check_stall(rboard, before, out)
+
+
+def _stall_pyserial(rboard: Daemon, request: pytest.FixtureRequest) -> None:
+    before = rboard.state()["serial"]
+    with serial.Serial(rboard.link, 115200, timeout=0.05) as port:
+        out = run_steps(port, ["r:100", f"s:{STALL_S * 1000:.0f}", "r:800"])
+    _check_stall(rboard, before, out)
+
+
+STALLS = {"c": _stall_c, "socat": _stall_socat, "pyserial": _stall_pyserial}
+
+
+@pytest.mark.parametrize("client", list(STALLS))
+def test_stall_then_read_whole_lines(rboard: Daemon, client: str, request: pytest.FixtureRequest) -> None:
+    STALLS[client](rboard, request)
 
 
 @pytest.mark.parametrize("pace", [False, True])
@@ -183,23 +387,52 @@ def test_slow_reader_loses_whole_lines_counted_exactly(pace: bool) -> None:
 
 
 # ====================================================================== wrong baud
-def test_c_client_at_the_wrong_baud_garbage_safe_board_and_named(rboard: Daemon, cclient: str) -> None:
-    read_stderr(rboard.proc)
-    steps = ["r:200"] + ["w:H", "w:A", "r:100"] * 5
-    out = run_c(cclient, rboard.link, 9600, *steps)
+WRONG_STEPS = ["r:200"] + ["w:H", "w:A", "r:100"] * 5
+
+
+def check_wrong_baud(rboard: Daemon, out: bytes) -> None:
+    """Garbage on the wire, a safe board, and one stderr line naming both rates."""
     if out.startswith(b'{"t":'):  # a line sent between the client's open() and its tcsetattr(): old baud
         out = out.split(b"\n", 1)[1] if b"\n" in out else b""
     assert out and b'{"t":' not in out  # garbage, as on a real UART
     s = rboard.state()
     assert s["st"] == "DISARMED" and s["jet"] == 0  # nothing the garbage said was obeyed
     assert s["serial"]["last_client_baud"] == 9600 and s["serial"]["baud_mismatch"] is True
-    deadline = time.monotonic() + 5
+    deadline = time.monotonic() + 10
     err = ""
     while "9600" not in err and time.monotonic() < deadline:
         err += read_stderr(rboard.proc)
         time.sleep(0.05)
     notes = [line for line in err.splitlines() if "9600" in line]
     assert len(notes) == 1 and "115200" in notes[0], err  # once per change, naming both
+
+
+def _baud_c(rboard: Daemon, request: pytest.FixtureRequest) -> None:
+    check_wrong_baud(rboard, run_c(request.getfixturevalue("cclient"), rboard.link, 9600, *WRONG_STEPS))
+
+
+def _baud_socat(rboard: Daemon, request: pytest.FixtureRequest) -> None:
+    socat = SocatStdio(rboard.link, 9600)
+    try:
+        out = run_steps(socat, WRONG_STEPS)
+    finally:
+        out += socat.close()
+    check_wrong_baud(rboard, out)
+
+
+def _baud_pyserial(rboard: Daemon, request: pytest.FixtureRequest) -> None:
+    with serial.Serial(rboard.link, 9600, timeout=0.05) as port:
+        out = run_steps(port, WRONG_STEPS)
+    check_wrong_baud(rboard, out)
+
+
+BAUDS = {"c": _baud_c, "socat": _baud_socat, "pyserial": _baud_pyserial}
+
+
+@pytest.mark.parametrize("client", list(BAUDS))
+def test_wrong_baud(rboard: Daemon, client: str, request: pytest.FixtureRequest) -> None:
+    read_stderr(rboard.proc)
+    BAUDS[client](rboard, request)
     with rboard.open() as port:  # the right baud fixes it
         port.write(b"H\nA\n")
         wait_line(port, ev("arming"))
@@ -298,54 +531,3 @@ def test_echo_left_on_is_answered_but_err_events_are_rate_limited(rboard: Daemon
     assert summaries and all(isinstance(e["suppressed"], int) and e["suppressed"] > 0 for e in summaries)
     assert rboard.state()["serial"]["err_suppressed"] >= sum(int(str(e["suppressed"])) for e in summaries)
     assert rboard.proc.poll() is None
-
-
-# ====================================================================== asyncio, URLs
-def test_pyserial_asyncio_session(rboard: Daemon) -> None:
-    import asyncio
-    import json as _json
-
-    import serial_asyncio
-
-    async def session() -> list[str]:
-        reader, writer = await serial_asyncio.open_serial_connection(url=rboard.link, baudrate=115200)
-        seen: list[str] = []
-        try:
-            writer.write(b"H\nA\n")
-            deadline = time.monotonic() + 5
-            while "armed" not in seen and time.monotonic() < deadline:
-                line = await asyncio.wait_for(reader.readline(), 2)
-                obj = _json.loads(line)
-                if "ev" in obj:
-                    seen.append(obj["ev"])
-                else:
-                    writer.write(b"H\n")
-            writer.write(b"E\n")
-            while "estop" not in seen and time.monotonic() < deadline:
-                obj = _json.loads(await asyncio.wait_for(reader.readline(), 2))
-                seen.append(obj.get("ev", ""))
-        finally:
-            writer.close()
-        return seen
-
-    seen = asyncio.run(session())
-    assert seen.index("arming") < seen.index("armed") < seen.index("estop")
-
-
-@pytest.mark.parametrize("scheme", ["socket", "rfc2217"])
-def test_pyserial_url_clients_beside_the_pty(tmp_path: Path, scheme: str) -> None:
-    flag = "--tcp" if scheme == "socket" else "--rfc2217"
-    d = Daemon(tmp_path, flag, "127.0.0.1:0")
-    try:
-        assert d.proc.stdout is not None
-        url = d.proc.stdout.readline().strip()
-        assert url.startswith(f"{scheme}://")
-        d.wait_state(lambda s: s["cal"] == 1)
-        with serial.serial_for_url(url, baudrate=115200, timeout=0.2) as net, d.open() as local:
-            net.write(b"H\rA\r")
-            wait_line(net, ev("armed"), keepalive=b"H\n")
-            wait_line(local, tel(st="ARMED"), keepalive=b"")  # the pty client sees it too
-            local.write(b"E\n")
-            wait_line(net, ev("estop"), keepalive=b"")
-    finally:
-        d.stop()
