@@ -74,3 +74,53 @@ def read_stderr(proc: subprocess.Popen[str]) -> str:
             break
         chunks.append(data)
     return b"".join(chunks).decode(errors="replace")
+
+
+def screen_json(screen: str) -> tuple[list[dict[str, Any]], list[str]]:
+    """The board's lines as a terminal shows them: (JSON objects, pieces that are not JSON).
+
+    A terminal in raw mode moves down on ``\\n`` without returning (a staircase) and wraps long
+    lines, so one board line spans rows at any column. The board's lines hold no spaces and
+    each is one ``{...}`` object: the rows' text, stripped and joined, is the lines back to back
+    (``}{`` between two), and a torn line shows as a piece that does not parse. The screen must
+    hold the terminal's whole output (a fresh terminal, rows to spare): the first piece counts
+    (a stale or torn line is most likely there); the last may be the line in progress and is
+    left out.
+    """
+    text = "".join(row.strip() for row in screen.splitlines())
+    pieces = text.split("}{")
+    good: list[dict[str, Any]] = []
+    bad: list[str] = []
+    for i, piece in enumerate(pieces[:-1]):
+        raw = (piece if i == 0 else "{" + piece) + "}"
+        try:
+            obj = json.loads(raw)
+        except ValueError:
+            bad.append(raw)
+            continue
+        if isinstance(obj, dict):
+            good.append(obj)
+        else:
+            bad.append(raw)
+    return good, bad
+
+
+def port_holders(path: str, *, exclude: tuple[int, ...] = ()) -> list[int]:
+    """Pids of the processes that have the tty ``path`` open (a terminal program, screen's server)."""
+    target = os.path.realpath(path)
+    pids: list[int] = []
+    for entry in os.listdir("/proc"):
+        if not entry.isdigit() or int(entry) in exclude:
+            continue
+        try:
+            fds = os.listdir(f"/proc/{entry}/fd")
+        except OSError:
+            continue
+        for fd in fds:
+            try:
+                if os.readlink(f"/proc/{entry}/fd/{fd}") == target:
+                    pids.append(int(entry))
+                    break
+            except OSError:
+                continue
+    return pids

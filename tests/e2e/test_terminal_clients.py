@@ -1,20 +1,35 @@
-"""picocom and screen, typed at in a real terminal (tmux): Enter sends CR, and the board obeys.
+"""picocom and screen, typed at in a real terminal (tmux): the same four checks as every client.
 
 The README tells people to try the board with ``picocom -b 115200 /tmp/esp32``; this drives
-exactly that (and ``screen``) with tmux send-keys, and checks what the board did over the
-control socket. A wrong baud is named on the daemon's stderr.
+exactly that (and ``screen``) with tmux send-keys (Enter sends CR), and reads what the
+terminal shows. The test names match test_clients.py (``test_session[picocom]``), so the
+results read as one client x check table:
+
+- ``test_session``: H, A -> armed about 500 ms later, C, E, Z, D, typed; the events and the
+  hold are read off the screen;
+- ``test_reopen_no_stale_line``: the program is frozen (SIGSTOP: it reads nothing), the board
+  answers an E and a Z sent over the control socket into its unread queue, the program is
+  killed without reading them, and a fresh one started in a fresh terminal must not show them;
+- ``test_stall_then_read_whole_lines``: the program is frozen for 5 s while telemetry
+  overflows the pty, then resumes: every line on the screen is whole, the dropped ones counted;
+- ``test_wrong_baud``: at 9600 the screen shows garbage, the board stays safe, the daemon's
+  stderr names both rates.
 """
 
 from __future__ import annotations
 
+import itertools
+import os
+import signal
 import time
 from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
 
-from tests.e2e.clients import need, read_stderr
+from tests.e2e.clients import need, port_holders, read_stderr, screen_json
 from tests.e2e.daemon import Daemon
+from tests.e2e.test_clients import STALL_S, check_session
 from tests.tui.tmux import Tmux
 
 pytestmark = pytest.mark.e2e
@@ -23,12 +38,14 @@ CLIENTS = {
     "picocom": lambda link, baud: f"{need('picocom')} -q -b {baud} {link}",
     "screen": lambda link, baud: f"{need('screen')} {link} {baud}",
 }
+#: Rows enough to keep every line of a check on screen (screen keeps no tmux history).
+ROWS = 400
 
 
 @pytest.fixture
 def rboard(tmp_path: Path) -> Iterator[Daemon]:
     d = Daemon(tmp_path)
-    d.wait_state(lambda s: s["cal"] == 1)
+    d.wait_state(lambda s: s["cal"] == 1, timeout=60)
     yield d
     d.stop()
 
@@ -38,35 +55,130 @@ def type_line(term: Tmux, text: str) -> None:
     term.send("Enter")
 
 
+def terminal(rboard: Daemon, client: str, baud: int = 115200) -> Tmux:
+    term = Tmux(CLIENTS[client](rboard.link, baud), width=200, height=ROWS)
+    deadline = time.monotonic() + 30
+    while not port_holders(rboard.port, exclude=(rboard.proc.pid,)):
+        assert time.monotonic() < deadline, f"{client} never opened the port:\n{term.capture()}"
+        time.sleep(0.05)
+    return term
+
+
+def holders(rboard: Daemon) -> list[int]:
+    pids = port_holders(rboard.port, exclude=(rboard.proc.pid,))
+    assert pids, "the terminal program has the port open"
+    return pids
+
+
+def signal_all(pids: list[int], sig: int) -> None:
+    for pid in pids:
+        os.kill(pid, sig)
+
+
+# ====================================================================== the session
 @pytest.mark.parametrize("client", sorted(CLIENTS))
-def test_terminal_session_typed_by_hand(rboard: Daemon, client: str) -> None:
-    term = Tmux(CLIENTS[client](rboard.link, 115200), width=200, height=40)
+def test_session(rboard: Daemon, client: str) -> None:
+    term = terminal(rboard, client)
     try:
-        term.wait_for(r'"st":"DISARMED"', timeout=15)  # telemetry scrolls by
+        term.wait_for(r'"st":"DISARMED"', timeout=30)  # telemetry scrolls by
         type_line(term, "H")
         type_line(term, "A")
-        deadline = time.monotonic() + 3.0
+        deadline = time.monotonic() + 5.0
         while time.monotonic() < deadline and rboard.state()["st"] != "ARMED":
             type_line(term, "H")  # a person keeping the link alive
             time.sleep(0.15)
         assert rboard.state()["st"] == "ARMED"
+        type_line(term, "C200,0")
+        time.sleep(0.2)
         type_line(term, "E")
-        rboard.wait_state(lambda s: s["es"] == 1, timeout=5)
+        rboard.wait_state(lambda s: s["es"] == 1, timeout=10)
         type_line(term, "Z")
-        rboard.wait_state(lambda s: s["es"] == 0, timeout=5)
+        rboard.wait_state(lambda s: s["es"] == 0, timeout=10)
         type_line(term, "D")
-        rboard.wait_state(lambda s: s["st"] == "DISARMED", timeout=5)
+        rboard.wait_state(lambda s: s["st"] == "DISARMED", timeout=10)
+        time.sleep(0.3)
+        objs, bad = screen_json(term.history())
+        assert not bad, bad[:3]
+        check_session(objs)  # what the person saw: the events, the 500 ms hold, the drive
         assert rboard.state()["serial"]["err_suppressed"] == 0
     finally:
         term.kill()
 
 
+# ====================================================================== no stale lines
 @pytest.mark.parametrize("client", sorted(CLIENTS))
-def test_terminal_at_the_wrong_baud_is_named_and_the_board_stays_safe(rboard: Daemon, client: str) -> None:
-    read_stderr(rboard.proc)
-    term = Tmux(CLIENTS[client](rboard.link, 9600), width=200, height=40)
+def test_reopen_no_stale_line(rboard: Daemon, client: str) -> None:
+    first = terminal(rboard, client)
     try:
-        rboard.wait_state(lambda s: s["serial"]["client_baud"] == 9600, timeout=15)
+        first.wait_for(r'"st":"DISARMED"', timeout=30)
+        pids = holders(rboard)
+        signal_all(pids, signal.SIGSTOP)  # it reads nothing from now on
+        time.sleep(0.3)
+        before = rboard.state()["serial"]
+        rboard.request("send", line="E")
+        rboard.wait_state(lambda s: s["es"] == 1, timeout=10)
+        rboard.request("send", line="Z")
+        rboard.wait_state(lambda s: s["es"] == 0, timeout=10)
+        time.sleep(0.3)
+        after = rboard.state()["serial"]
+        # the replies went into the program's queue (not dropped): the check below can fail
+        assert after["tx_stall_lines"] == before["tx_stall_lines"] and after["connected"] is True
+        assert after["tx_lines"] > before["tx_lines"]
+        shown, _ = screen_json(first.history())
+        assert not [o for o in shown if "ev" in o], "the frozen program read nothing of it"
+        signal_all(pids, signal.SIGKILL)  # quits without reading what waits for it
+        rboard.wait_state(lambda s: not s["serial"]["connected"], timeout=15)
+    finally:
+        first.kill()
+    time.sleep(1.0)
+    t_open = rboard.state()["t"]
+    second = terminal(rboard, client)
+    try:
+        second.wait_for(r'"st":"DISARMED"', timeout=30)
+        time.sleep(0.5)
+        screen = second.history()
+    finally:
+        second.kill()
+    objs, bad = screen_json(screen)  # a line may wrap anywhere: look at the parsed lines, not the text
+    assert not bad and objs, (bad[:3], screen[-500:])
+    stale = [o for o in objs if o.get("ev") in ("estop", "estop_cleared")]
+    assert not stale, f"a reply from the previous session reached the next one: {stale}"
+    assert all(o["t"] >= t_open - 30 for o in objs if "t" in o), [o.get("t") for o in objs][:5]
+
+
+# ====================================================================== whole lines only
+@pytest.mark.parametrize("client", sorted(CLIENTS))
+def test_stall_then_read_whole_lines(rboard: Daemon, client: str) -> None:
+    term = terminal(rboard, client)
+    try:
+        term.wait_for(r'"st":"DISARMED"', timeout=30)
+        pids = holders(rboard)
+        before = rboard.state()["serial"]
+        signal_all(pids, signal.SIGSTOP)
+        time.sleep(STALL_S)  # ~40 KB of telemetry against a ~20 KB pty
+        signal_all(pids, signal.SIGCONT)
+        time.sleep(1.0)  # the queued burst and a little live telemetry, all on screen
+        screen = term.history()
+        after = rboard.state()["serial"]
+    finally:
+        term.kill()
+    objs, bad = screen_json(screen)
+    assert not bad, bad[:3]
+    dropped = after["tx_stall_lines"] - before["tx_stall_lines"]
+    assert dropped > 0, "the stall overflowed the pty: lines were dropped, whole, and counted"
+    ts = [o["t"] for o in objs if "st" in o]
+    assert ts == sorted(ts) and len(ts) > 50
+    gaps = [b - a for a, b in itertools.pairwise(ts) if b - a > 100]
+    assert gaps, "the dropped lines are a gap in the telemetry on screen (the burst before it is whole)"
+
+
+# ====================================================================== wrong baud
+@pytest.mark.parametrize("client", sorted(CLIENTS))
+def test_wrong_baud(rboard: Daemon, client: str) -> None:
+    read_stderr(rboard.proc)
+    term = terminal(rboard, client, 9600)
+    try:
+        rboard.wait_state(lambda s: s["serial"]["client_baud"] == 9600, timeout=30)
         for _ in range(5):
             type_line(term, "H")
             type_line(term, "A")
@@ -75,12 +187,14 @@ def test_terminal_at_the_wrong_baud_is_named_and_the_board_stays_safe(rboard: Da
         s = rboard.state()
         assert s["st"] == "DISARMED" and s["jet"] == 0
         assert s["serial"]["baud_mismatch"] is True
-        assert '"st":' not in term.capture()  # garbage on screen, no telemetry
-        deadline = time.monotonic() + 5
+        screen = term.capture()
+        assert '"st":' not in screen and screen.strip(), "garbage on screen, no telemetry"
+        deadline = time.monotonic() + 10
         err = ""
         while "9600" not in err and time.monotonic() < deadline:
             err += read_stderr(rboard.proc)
             time.sleep(0.05)
-        assert any("9600" in line and "115200" in line for line in err.splitlines()), err
+        notes = [line for line in err.splitlines() if "9600" in line]
+        assert len(notes) == 1 and "115200" in notes[0], err
     finally:
         term.kill()

@@ -56,6 +56,10 @@ class Tmux:
     def capture(self) -> str:
         return self.run("capture-pane", "-p", "-t", "t")
 
+    def history(self) -> str:
+        """Everything the pane shows and has scrolled away (a full-screen program keeps no history)."""
+        return self.run("capture-pane", "-p", "-t", "t", "-S", "-", "-E", "-")
+
     def capture_escapes(self) -> str:
         """The screen with colour escapes (to see what is highlighted)."""
         return self.run("capture-pane", "-p", "-e", "-t", "t")
