@@ -284,6 +284,22 @@ def _raw_read(fd: int, seconds: float) -> bytes:
     return got
 
 
+def _wait_recorded(tap: TapProcess, text: str, count: int, timeout: float = 30.0) -> None:
+    """The tap has recorded ``text`` ``count`` times (control records are written as they happen)."""
+    deadline = time.monotonic() + timeout
+    while Path(tap.record).read_text().count(text) < count:  # type: ignore[arg-type]
+        assert time.monotonic() < deadline, f"the tap never recorded {text} x{count}"
+        time.sleep(0.02)
+
+
+def _raw_read_until(fd: int, want: bytes, timeout: float = 30.0) -> bytes:
+    got = b""
+    deadline = time.monotonic() + timeout
+    while not got.endswith(want) and time.monotonic() < deadline:
+        got += _raw_read(fd, 0.1)
+    return got
+
+
 def _tap_summary(tap: TapProcess) -> dict[str, int]:
     recs = [r.data for r in read_recording(tap.record) if r.stream == "control"]  # type: ignore[arg-type]
     stopped = [c for c in recs if c.get("action") == "tap" and c.get("state") == "stopped"]
@@ -296,16 +312,17 @@ def test_a_raw_client_reopening_gets_no_stale_line(tmp_path: Path, echo: Echo) -
     tap = TapProcess(tmp_path, echo.path)
     try:
         fd = os.open(tap.link, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)  # like a C program: no tcflush
-        time.sleep(0.5)  # the tap has seen the open
+        _wait_recorded(tap, '"state":"open"', 1)
         echo.say(b'{"ev":"estop","why":"jetson"}\n')  # the reply this client leaves unread
-        time.sleep(0.5)
+        _wait_recorded(tap, "estop", 1)  # it went to the client (the recording follows the write)
         os.close(fd)
-        time.sleep(0.5)
+        _wait_recorded(tap, '"state":"closed"', 1)
         fd = os.open(tap.link, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
         try:
             stale = _raw_read(fd, 0.5)  # reads at once, before anything new is said
+            _wait_recorded(tap, '"state":"open"', 2)
             echo.say(b"fresh\n")
-            fresh = _raw_read(fd, 1.0)
+            fresh = _raw_read_until(fd, b"fresh\n")
         finally:
             os.close(fd)
     finally:
@@ -325,7 +342,7 @@ def test_a_stalled_client_then_reading_sees_only_whole_lines_dropped_ones_counte
     try:
         fd = os.open(tap.link, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
         try:
-            time.sleep(0.5)
+            _wait_recorded(tap, '"state":"open"', 1)
             blob = b"".join(lines)
             for i in range(0, len(blob), 997):  # chunks cut mid-line, as a UART delivers them
                 echo.say(blob[i : i + 997])
@@ -333,7 +350,7 @@ def test_a_stalled_client_then_reading_sees_only_whole_lines_dropped_ones_counte
             time.sleep(1.0)
             got = _raw_read(fd, 2.0)  # the stall is over
             echo.say(b'{"t":99999,"st":"DISARMED"}\n')
-            got += _raw_read(fd, 1.0)
+            got += _raw_read_until(fd, b'{"t":99999,"st":"DISARMED"}\n')
         finally:
             os.close(fd)
     finally:

@@ -157,18 +157,21 @@ def test_stall_then_read_whole_lines(rboard: Daemon, client: str) -> None:
         signal_all(pids, signal.SIGSTOP)
         time.sleep(STALL_S)  # ~40 KB of telemetry against a ~20 KB pty
         signal_all(pids, signal.SIGCONT)
-        time.sleep(1.0)  # the queued burst and a little live telemetry, all on screen
-        screen = term.history()
         after = rboard.state()["serial"]
+        deadline = time.monotonic() + 30
+        while True:  # the queued burst, then live telemetry after the gap the drops left
+            objs, bad = screen_json(term.history())
+            ts = [o["t"] for o in objs if "st" in o]
+            gaps = [b - a for a, b in itertools.pairwise(ts) if b - a > 100]
+            if bad or (gaps and len(ts) > 50) or time.monotonic() > deadline:
+                break
+            time.sleep(0.2)
     finally:
         term.kill()
-    objs, bad = screen_json(screen)
     assert not bad, bad[:3]
     dropped = after["tx_stall_lines"] - before["tx_stall_lines"]
     assert dropped > 0, "the stall overflowed the pty: lines were dropped, whole, and counted"
-    ts = [o["t"] for o in objs if "st" in o]
     assert ts == sorted(ts) and len(ts) > 50
-    gaps = [b - a for a, b in itertools.pairwise(ts) if b - a > 100]
     assert gaps, "the dropped lines are a gap in the telemetry on screen (the burst before it is whole)"
 
 
