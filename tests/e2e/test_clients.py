@@ -286,12 +286,72 @@ def _reopen_pyserial(rboard: Daemon, request: pytest.FixtureRequest) -> None:
     _check_no_stale(objs, t_open)
 
 
-REOPENS = {"c": _reopen_c, "socat": _reopen_socat, "pyserial": _reopen_pyserial}
+def _reopen_asyncio(rboard: Daemon, request: pytest.FixtureRequest) -> None:
+    import serial_asyncio
+
+    async def one(write: bytes, read_s: float) -> bytes:
+        reader, writer = await serial_asyncio.open_serial_connection(url=rboard.link, baudrate=115200)
+        out = b""
+        try:
+            writer.write(write)
+            end = time.monotonic() + read_s
+            while read_s and (left := end - time.monotonic()) > 0:
+                try:
+                    out += await asyncio.wait_for(reader.read(4096), left)
+                except asyncio.TimeoutError:
+                    break
+            if not read_s:
+                await asyncio.sleep(0.3)  # replies pile up in the port, unread
+        finally:
+            writer.close()
+        return out
+
+    asyncio.run(one(b"H\nE\nZ\n", 0))
+    _left_unread(rboard)
+    time.sleep(1.0)
+    t_open = rboard.state()["t"]
+    objs, bad = json_lines(asyncio.run(one(b"", 0.3)))
+    assert not bad
+    _check_no_stale(objs, t_open)
+
+
+def _reopen_url(scheme: str) -> Callable[[Any, pytest.FixtureRequest], None]:
+    """A network client leaves E/Z replies unread in its socket, disconnects, and connects again."""
+
+    def reopen(rboard: None, request: pytest.FixtureRequest) -> None:
+        d, url = _url_daemon(request.getfixturevalue("tmp_path"), scheme)
+        try:
+            with serial.serial_for_url(url, baudrate=115200, timeout=0.05) as net:
+                net.write(b"H\nE\nZ\n")
+                time.sleep(0.5)
+            _left_unread(d)
+            time.sleep(1.0)
+            t_open = d.state()["t"]
+            with serial.serial_for_url(url, baudrate=115200, timeout=0.05) as net:
+                out = run_steps(net, ["r:300"])
+        finally:
+            d.stop()
+        objs, bad = json_lines(out)
+        assert not bad
+        _check_no_stale(objs, t_open)
+
+    return reopen
+
+
+REOPENS: dict[str, Callable[[Any, pytest.FixtureRequest], None]] = {
+    "c": _reopen_c,
+    "socat": _reopen_socat,
+    "pyserial": _reopen_pyserial,
+    "pyserial-asyncio": _reopen_asyncio,
+    "socket": _reopen_url("socket"),
+    "rfc2217": _reopen_url("rfc2217"),
+}
 
 
 @pytest.mark.parametrize("client", list(REOPENS))
-def test_reopen_no_stale_line(rboard: Daemon, client: str, request: pytest.FixtureRequest) -> None:
-    REOPENS[client](rboard, request)
+def test_reopen_no_stale_line(client: str, request: pytest.FixtureRequest) -> None:
+    board = None if client in OWN_DAEMON else request.getfixturevalue("rboard")
+    REOPENS[client](board, request)
 
 
 def test_raw_open_after_a_pyserial_session_sees_nothing_from_before(rboard: Daemon) -> None:
@@ -392,8 +452,10 @@ WRONG_STEPS = ["r:200"] + ["w:H", "w:A", "r:100"] * 5
 
 def check_wrong_baud(rboard: Daemon, out: bytes) -> None:
     """Garbage on the wire, a safe board, and one stderr line naming both rates."""
-    if out.startswith(b'{"t":'):  # a line sent between the client's open() and its tcsetattr(): old baud
-        out = out.split(b"\n", 1)[1] if b"\n" in out else b""
+    # lines sent before the client's baud took effect (between open() and tcsetattr(), or before
+    # an RFC 2217 client's SET-BAUDRATE) arrive whole, as on a real tty
+    while out.startswith(b'{"') and b"\n" in out:
+        out = out.split(b"\n", 1)[1]
     assert out and b'{"t":' not in out  # garbage, as on a real UART
     s = rboard.state()
     assert s["st"] == "DISARMED" and s["jet"] == 0  # nothing the garbage said was obeyed
@@ -426,11 +488,61 @@ def _baud_pyserial(rboard: Daemon, request: pytest.FixtureRequest) -> None:
     check_wrong_baud(rboard, out)
 
 
-BAUDS = {"c": _baud_c, "socat": _baud_socat, "pyserial": _baud_pyserial}
+def _baud_asyncio(rboard: Daemon, request: pytest.FixtureRequest) -> None:
+    import serial_asyncio
+
+    async def session() -> bytes:
+        reader, writer = await serial_asyncio.open_serial_connection(url=rboard.link, baudrate=9600)
+        out = b""
+        try:
+            for step in WRONG_STEPS:
+                kind, arg = step.split(":", 1)
+                if kind == "w":
+                    writer.write(arg.encode() + b"\n")
+                    continue
+                end = time.monotonic() + float(arg) / 1000
+                while (left := end - time.monotonic()) > 0:
+                    try:
+                        out += await asyncio.wait_for(reader.read(4096), left)
+                    except asyncio.TimeoutError:
+                        break
+        finally:
+            writer.close()
+        return out
+
+    check_wrong_baud(rboard, asyncio.run(session()))
+
+
+def _baud_rfc2217(rboard: Daemon, request: pytest.FixtureRequest) -> None:
+    """The baud an RFC 2217 client sets counts like a termios baud (``socket://`` has none: n/a)."""
+    d, url = _url_daemon(request.getfixturevalue("tmp_path"), "rfc2217")
+    try:
+        read_stderr(d.proc)
+        with serial.serial_for_url(url, baudrate=9600, timeout=0.05) as net:
+            out = run_steps(net, WRONG_STEPS)
+        check_wrong_baud(d, out)
+        with serial.serial_for_url(url, baudrate=115200, timeout=0.2) as net:  # the right baud fixes it
+            net.write(b"H\nA\n")
+            wait_line(net, ev("arming"))
+    finally:
+        d.stop()
+
+
+BAUDS: dict[str, Callable[[Any, pytest.FixtureRequest], None]] = {
+    "c": _baud_c,
+    "socat": _baud_socat,
+    "pyserial": _baud_pyserial,
+    "pyserial-asyncio": _baud_asyncio,
+    "rfc2217": _baud_rfc2217,
+}
 
 
 @pytest.mark.parametrize("client", list(BAUDS))
-def test_wrong_baud(rboard: Daemon, client: str, request: pytest.FixtureRequest) -> None:
+def test_wrong_baud(client: str, request: pytest.FixtureRequest) -> None:
+    if client in OWN_DAEMON:
+        BAUDS[client](None, request)
+        return
+    rboard: Daemon = request.getfixturevalue("rboard")
     read_stderr(rboard.proc)
     BAUDS[client](rboard, request)
     with rboard.open() as port:  # the right baud fixes it
