@@ -33,7 +33,7 @@ from typing import Any
 import pytest
 import serial
 
-from tests.e2e.clients import build_termios_client, json_lines, need, read_stderr, run_c
+from tests.e2e.clients import build_termios_client, json_lines, need, port_holders, read_stderr, run_c
 from tests.e2e.daemon import Daemon, ev, tel, wait_line
 
 pytestmark = pytest.mark.e2e
@@ -97,6 +97,12 @@ class SocatStdio:
         assert self.proc.stdout is not None
         os.set_blocking(self.proc.stdout.fileno(), False)
         self.out = b""
+        # started and set up (socat sets raw mode and the baud right after its open): a loaded
+        # machine may take a while to get there
+        deadline = time.monotonic() + 30
+        while self.proc.pid not in port_holders(link):
+            assert self.proc.poll() is None and time.monotonic() < deadline, "socat never opened the port"
+            time.sleep(0.02)
 
     def write(self, data: bytes) -> None:
         assert self.proc.stdin is not None
@@ -457,9 +463,10 @@ def check_wrong_baud(rboard: Daemon, out: bytes) -> None:
     while out.startswith(b'{"') and b"\n" in out:
         out = out.split(b"\n", 1)[1]
     assert out and b'{"t":' not in out  # garbage, as on a real UART
-    s = rboard.state()
+    # the daemon learns a client's baud from termios when its bytes arrive: patient on a loaded machine
+    s = rboard.wait_state(lambda s: s["serial"]["last_client_baud"] == 9600, timeout=30)
     assert s["st"] == "DISARMED" and s["jet"] == 0  # nothing the garbage said was obeyed
-    assert s["serial"]["last_client_baud"] == 9600 and s["serial"]["baud_mismatch"] is True
+    assert s["serial"]["baud_mismatch"] is True
     deadline = time.monotonic() + 10
     err = ""
     while "9600" not in err and time.monotonic() < deadline:
