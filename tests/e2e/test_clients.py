@@ -456,15 +456,24 @@ def test_slow_reader_loses_whole_lines_counted_exactly(pace: bool) -> None:
 WRONG_STEPS = ["r:200"] + ["w:H", "w:A", "r:100"] * 5
 
 
-def check_wrong_baud(rboard: Daemon, out: bytes) -> None:
-    """Garbage on the wire, a safe board, and one stderr line naming both rates."""
+def while_at_9600(rboard: Daemon) -> dict[str, Any]:
+    """The state once the daemon has seen the client's 9600 (from termios, when its bytes arrive)."""
+    return rboard.wait_state(lambda s: s["serial"]["client_baud"] == 9600, timeout=30)
+
+
+def check_wrong_baud(rboard: Daemon, out: bytes, seen: dict[str, Any] | None = None) -> None:
+    """Garbage on the wire, a safe board, and one stderr line naming both rates.
+
+    ``seen``: the state taken while the client was still open, for a client that puts the
+    tty's settings back before it closes (socat restores the baud it found).
+    """
     # lines sent before the client's baud took effect (between open() and tcsetattr(), or before
     # an RFC 2217 client's SET-BAUDRATE) arrive whole, as on a real tty
     while out.startswith(b'{"') and b"\n" in out:
         out = out.split(b"\n", 1)[1]
     assert out and b'{"t":' not in out  # garbage, as on a real UART
     # the daemon learns a client's baud from termios when its bytes arrive: patient on a loaded machine
-    s = rboard.wait_state(lambda s: s["serial"]["last_client_baud"] == 9600, timeout=30)
+    s = seen or rboard.wait_state(lambda s: s["serial"]["last_client_baud"] == 9600, timeout=30)
     assert s["st"] == "DISARMED" and s["jet"] == 0  # nothing the garbage said was obeyed
     assert s["serial"]["baud_mismatch"] is True
     deadline = time.monotonic() + 10
@@ -483,10 +492,11 @@ def _baud_c(rboard: Daemon, request: pytest.FixtureRequest) -> None:
 def _baud_socat(rboard: Daemon, request: pytest.FixtureRequest) -> None:
     socat = SocatStdio(rboard.link, 9600)
     try:
-        out = run_steps(socat, WRONG_STEPS)
+        out = run_steps(socat, [*WRONG_STEPS, "r:200"])
+        seen = while_at_9600(rboard)  # socat is still open: taken before it restores the old baud
     finally:
         out += socat.close()
-    check_wrong_baud(rboard, out)
+    check_wrong_baud(rboard, out, seen)
 
 
 def _baud_pyserial(rboard: Daemon, request: pytest.FixtureRequest) -> None:
