@@ -33,7 +33,7 @@ CHECKS = {
     "test_wrong_baud": "wrong baud: garbage, board safe, stderr names it",
 }
 #: Row order (clients found in the results but not listed here follow, sorted).
-CLIENTS = ("c", "socat", "picocom", "screen", "pyserial", "pyserial-asyncio", "socket", "rfc2217")
+CLIENTS = ("c", "socat", "picocom", "screen", "minicom", "pyserial", "pyserial-asyncio", "socket", "rfc2217")
 _CLIENT_NAMES = {"c": "C termios program", "socket": "pyserial socket://", "rfc2217": "pyserial rfc2217://"}
 
 _NAME = re.compile(r"^(test_[a-z_]+)\[([^\]]+)\]$")

@@ -1,7 +1,7 @@
 """Real serial clients for the end-to-end tests: a C termios program, socat, tmux-driven terminals.
 
 The tests fail, never skip, when a tool is missing: ``.ci/run`` installs socat, picocom,
-screen and a C compiler.
+screen, minicom and a C compiler.
 """
 
 from __future__ import annotations

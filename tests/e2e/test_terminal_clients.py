@@ -1,8 +1,9 @@
-"""picocom and screen, typed at in a real terminal (tmux): the same four checks as every client.
+"""picocom, screen and minicom, typed at in a real terminal (tmux): the same four checks as every client.
 
 The README tells people to try the board with ``picocom -b 115200 /tmp/esp32``; this drives
-exactly that (and ``screen``) with tmux send-keys (Enter sends CR), and reads what the
-terminal shows. The test names match test_clients.py (``test_session[picocom]``), so the
+exactly that (and ``screen``, and ``minicom -o -w``: no modem init, wrap long lines) with tmux
+send-keys (Enter sends CR), and reads what the terminal shows (minicom's welcome banner and
+status line left out). The test names match test_clients.py (``test_session[picocom]``), so the
 results read as one client x check table:
 
 - ``test_session``: H, A -> armed about 500 ms later, C, E, Z, D, typed; the events and the
@@ -37,7 +38,17 @@ pytestmark = pytest.mark.e2e
 CLIENTS = {
     "picocom": lambda link, baud: f"{need('picocom')} -q -b {baud} {link}",
     "screen": lambda link, baud: f"{need('screen')} {link} {baud}",
+    "minicom": lambda link, baud: f"{need('minicom')} -o -w -b {baud} -D {link}",
 }
+#: Rows a terminal program draws itself (minicom's banner and status line), not the board's.
+CHROME = ("Welcome to minicom", "OPTIONS:", "Port /", "Press CTRL-A Z", "CTRL-A Z for help")
+
+
+def board_text(screen: str) -> str:
+    """What the board said, as the terminal shows it: the program's own rows left out."""
+    return "\n".join(row for row in screen.splitlines() if not any(mark in row for mark in CHROME))
+
+
 #: Rows enough to keep every line of a check on screen (screen keeps no tmux history).
 ROWS = 400
 
@@ -97,7 +108,7 @@ def test_session(rboard: Daemon, client: str) -> None:
         type_line(term, "D")
         rboard.wait_state(lambda s: s["st"] == "DISARMED", timeout=10)
         time.sleep(0.3)
-        objs, bad = screen_json(term.history())
+        objs, bad = screen_json(board_text(term.history()))
         assert not bad, bad[:3]
         check_session(objs)  # what the person saw: the events, the 500 ms hold, the drive
         assert rboard.state()["serial"]["err_suppressed"] == 0
@@ -124,7 +135,7 @@ def test_reopen_no_stale_line(rboard: Daemon, client: str) -> None:
         # the replies went into the program's queue (not dropped): the check below can fail
         assert after["tx_stall_lines"] == before["tx_stall_lines"] and after["connected"] is True
         assert after["tx_lines"] > before["tx_lines"]
-        shown, _ = screen_json(first.history())
+        shown, _ = screen_json(board_text(first.history()))
         assert not [o for o in shown if "ev" in o], "the frozen program read nothing of it"
         signal_all(pids, signal.SIGKILL)  # quits without reading what waits for it
         rboard.wait_state(lambda s: not s["serial"]["connected"], timeout=15)
@@ -136,7 +147,7 @@ def test_reopen_no_stale_line(rboard: Daemon, client: str) -> None:
     try:
         second.wait_for(r'"st":"DISARMED"', timeout=30)
         time.sleep(0.5)
-        screen = second.history()
+        screen = board_text(second.history())
     finally:
         second.kill()
     objs, bad = screen_json(screen)  # a line may wrap anywhere: look at the parsed lines, not the text
@@ -160,7 +171,7 @@ def test_stall_then_read_whole_lines(rboard: Daemon, client: str) -> None:
         after = rboard.state()["serial"]
         deadline = time.monotonic() + 30
         while True:  # the queued burst, then live telemetry after the gap the drops left
-            objs, bad = screen_json(term.history())
+            objs, bad = screen_json(board_text(term.history()))
             ts = [o["t"] for o in objs if "st" in o]
             gaps = [b - a for a, b in itertools.pairwise(ts) if b - a > 100]
             if bad or (gaps and len(ts) > 50) or time.monotonic() > deadline:
@@ -190,7 +201,7 @@ def test_wrong_baud(rboard: Daemon, client: str) -> None:
         s = rboard.state()
         assert s["st"] == "DISARMED" and s["jet"] == 0
         assert s["serial"]["baud_mismatch"] is True
-        screen = term.capture()
+        screen = board_text(term.capture())
         assert '"st":' not in screen and screen.strip(), "garbage on screen, no telemetry"
         deadline = time.monotonic() + 10
         err = ""
