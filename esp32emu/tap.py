@@ -1,7 +1,13 @@
 """``esp32emu tap --port /dev/esp32 --pty --record FILE``: sit between the Jetson and a real board.
 
 The Jetson side gets a pty exactly as from ``esp32emu --pty`` (first stdout line is its path,
-``--link`` keeps a symlink to it); the board side is any serial port pyserial opens (a real
+``--link`` keeps a symlink to it), with the same client semantics: the tap holds the slave open
+itself (the master never hangs up), learns of every Jetson ``open``/``close`` from inotify
+(:class:`~esp32emu.transports.tty_watch.OpenWatch`), flushes what the Jetson left unread the
+moment it closes and again when it reopens (a client that does not flush on open, such as a
+plain termios program or socat, gets no stale lines), and hands board output to the Jetson by
+whole lines (:class:`~esp32emu.line_gate.LineGate`): a Jetson that stops reading loses whole
+lines, counted, never half of one. The board side is any serial port pyserial opens (a real
 ``/dev/ttyUSB0``/``/dev/ttyACM0``, or another program's pty). Every chunk read from one side is
 written to the other at once — one thread, one ``poll``, no buffering in between — and only
 then recorded, so the recording never sits on the forwarding path.
@@ -18,7 +24,9 @@ What passes through, and how:
   when a client opens) is set on the board port with pyserial.
 - **Modem lines**: a pty has none (Linux rejects TIOCMSET on it), so the tap does what the
   kernel does to a real tty: raise DTR and RTS together when the Jetson opens the port and drop
-  them when it closes (HUPCL). Whether the board port took them is recorded.
+  them when it closes (HUPCL). Whether the board port took them is recorded. ``--rfc2217``
+  serves the Jetson side as an ``rfc2217://`` URL too, which carries the Jetson's own baud,
+  DTR and RTS to the board port (:mod:`esp32emu.tap_rfc2217`).
 - **Unplug**: a board port that fails (EIO, POLLHUP/POLLERR, gone from ``/dev``) is closed,
   recorded as ``port lost``, and reopened by path every ``reconnect_s`` until it is back
   (``port back``; a symlink such as ``/dev/serial/by-id/...`` or an emulator's ``--link`` is
@@ -27,6 +35,7 @@ What passes through, and how:
 
 from __future__ import annotations
 
+import array
 import contextlib
 import errno
 import fcntl
@@ -44,16 +53,16 @@ from dataclasses import dataclass
 from typing import Any, TextIO
 
 from esp32emu.errors import TransportError
+from esp32emu.line_gate import LineGate
 from esp32emu.owned_paths import OwnedSymlink
 from esp32emu.record import FORMAT_VERSION, Record, open_sink
 from esp32emu.transports.pty import baud_from_termios
+from esp32emu.transports.tty_watch import OpenWatch
 
 __all__ = ["Tap", "TapOptions", "main"]
 
 #: Largest single read from either side.
 _CHUNK = 65536
-#: How often a disconnected Jetson pty is checked for a new opener (as the daemon does).
-CLIENT_POLL_S = 0.02
 #: How often a piped stdout is checked for a reader that went away.
 _STDOUT_CHECK_S = 0.25
 
@@ -69,6 +78,8 @@ class TapOptions:
     reconnect_s: float = 0.2
     modem: bool = True
     foreground: bool = False
+    #: ``HOST:PORT`` to serve the Jetson side over RFC 2217 too (baud, DTR and RTS pass).
+    rfc2217: str | None = None
 
 
 class _Clock:
@@ -146,22 +157,29 @@ class Tap:
         self.clock = _Clock()
         self.master: int | None = None
         self.path = ""
+        self._held: int | None = None  # our own slave fd: the master never hangs up between clients
+        self._watch: OpenWatch | None = None
         self.client = False
+        #: Board output to the Jetson's pty, by whole lines.
+        self.gate = LineGate(self._write_master)
         self.board: Any = None  # pyserial Serial while the port is present
         self.board_fd: int | None = None
         self.baud = opts.baud
+        self._pty_baud = opts.baud  # the termios baud last seen on the pty (the Jetson's, there)
+        self.net: Any = None  # the RFC 2217 server (esp32emu.tap_rfc2217), with --rfc2217
         self.sink: Any = None
         self._decoder = _LineDecoder()
         self._board_t: tuple[float, int] | None = None  # (host ms, board t) of the last telemetry
         self._link: OwnedSymlink | None = None  # the --link symlink, only ever one we made
         self._stop_r, self._stop_w = os.pipe()
-        self._next_client_check = 0.0
         self._next_reconnect = 0.0
         #: Set (from the stdout watcher) when a piped stdout's reader went away: serve on detached.
         self.detach_requested = False
         #: Chunks forwarded but not yet recorded: encoding waits until the line is quiet.
         self._backlog: list[tuple[str, bytes, float]] = []
         self.counters = {"in_bytes": 0, "out_bytes": 0, "out_dropped_no_client": 0, "in_dropped_no_board": 0}
+        #: Bytes the Jetson left unread in the pty, discarded when it closed or reopened.
+        self.stale_flushed = 0
 
     # ------------------------------------------------------------------ setup
     def start(self) -> str:
@@ -172,18 +190,24 @@ class Tap:
         master, slave = os.openpty()
         _set_raw(slave, self.opts.baud)
         self.path = os.ttyname(slave)
-        os.close(slave)
         os.set_blocking(master, False)
         self.master = master
+        self._held = slave
+        self._watch = OpenWatch(self.path)  # after our own open, so it does not count
         if self.opts.link:
             self._link = OwnedSymlink(self.opts.link)
             self._link.point_at(self.path)
+        if self.opts.rfc2217 is not None:
+            from esp32emu.tap_rfc2217 import TapRfc2217Server
+
+            self.net = TapRfc2217Server(self, self.opts.rfc2217)
         meta = {
             "format": "esp32emu-recording",
             "version": FORMAT_VERSION,
             "source": "tap",
             "port": self.opts.port,
             "baud": self.opts.baud,
+            **({"rfc2217": self.net.url} if self.net is not None else {}),
             "profile": "",
             "seed": 0,
             "wall_start": time.time(),
@@ -258,52 +282,111 @@ class Tap:
             self._record(Record(ts, stream, self._board_time(now), payload))
 
     # ------------------------------------------------------------------ the Jetson side
-    def _check_client(self) -> None:
-        assert self.master is not None
-        poller = select.poll()
-        poller.register(self.master, select.POLLIN)
-        if any(mask & select.POLLHUP for _, mask in poller.poll(0)):
+    def _opens_changed(self) -> None:
+        """inotify: the Jetson opened or closed the pty; the first open arrives, the last close leaves."""
+        if self._watch is None:
             return
+        for count in self._watch.read_changes():
+            if count == 0 and self.client:
+                self._client_left()
+            elif count > 0 and not self.client:
+                self._client_arrived()
+
+    def _client_arrived(self) -> None:
         self.client = True
         self._flush_stale()
+        self.gate.attach()
         self._control({"action": "client", "state": "open"})
         self._follow_baud()
         if self.opts.modem and self.board_fd is not None:
             self._control({"action": "modem", "dtr": True, "rts": True, "applied": _modem_lines(self.board_fd, True)})
 
-    def _flush_stale(self) -> None:
-        """Bytes a previous client left unread in the slave's input queue are not for this one."""
+    def _unread(self) -> int:
+        """Bytes in the pty's input queue the Jetson has not read."""
+        if self._held is None:
+            return 0
+        buf = array.array("i", [0])
         try:
-            fd = os.open(self.path, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+            fcntl.ioctl(self._held, termios.FIONREAD, buf)
         except OSError:
+            return 0
+        return buf[0]
+
+    def _flush_stale(self) -> None:
+        """Board output the Jetson left unread is not for the next opener (a serial driver drops it)."""
+        if self._held is None:
             return
-        try:
-            termios.tcflush(fd, termios.TCIFLUSH)
-        finally:
-            os.close(fd)
+        self.stale_flushed += self._unread()
+        with contextlib.suppress(termios.error, OSError):
+            termios.tcflush(self._held, termios.TCIFLUSH)
 
     def _client_left(self) -> None:
+        self._from_jetson()  # what it wrote before closing still reaches the board
         self.client = False
+        self.gate.detach()
+        self._flush_stale()
         self._control({"action": "client", "state": "closed"})
         if self.opts.modem and self.board_fd is not None:
             self._control(
                 {"action": "modem", "dtr": False, "rts": False, "applied": _modem_lines(self.board_fd, False)}
             )
-        self._next_client_check = self.clock.ms() + CLIENT_POLL_S * 1000
+
+    def _write_master(self, data: bytes) -> int:
+        """What the pty takes of ``data`` without blocking (0 when the Jetson's queue is full)."""
+        if self.master is None:
+            return 0
+        try:
+            return os.write(self.master, data)
+        except OSError:
+            return 0
 
     def _follow_baud(self) -> None:
+        """The pty's termios baud moved (the Jetson set it): the board port follows."""
         assert self.master is not None
         baud = baud_from_termios(self.master)
-        if baud is None or baud == self.baud:
+        if baud is None or baud == self._pty_baud:
             return
-        self.baud = baud
+        self._pty_baud = baud
+        self.jetson_baud(baud, "pty")
+
+    def jetson_baud(self, baud: int, source: str) -> bool:
+        """Set the board port to the baud a Jetson client asked for; recorded. False if the port refused."""
+        if baud == self.baud:
+            return True
         applied = True
         if self.board is not None:
             try:
                 self.board.baudrate = baud
             except (ValueError, OSError, Exception):
                 applied = False
-        self._control({"action": "baud", "baud": baud, "applied": applied})
+        if applied:
+            self.baud = baud
+        record: dict[str, Any] = {"action": "baud", "baud": baud, "applied": applied}
+        if source != "pty":
+            record["source"] = source
+        self._control(record)
+        return applied
+
+    def jetson_modem(self, dtr: bool | None, rts: bool | None, source: str) -> None:
+        """DTR and/or RTS as a Jetson client set them, applied to the board port (pyserial); recorded."""
+        applied = self.board is not None
+        for name, value in (("dtr", dtr), ("rts", rts)):
+            if value is None or self.board is None:
+                continue
+            try:
+                setattr(self.board, name, value)
+            except (OSError, ValueError, Exception):
+                applied = False
+        record: dict[str, Any] = {"action": "modem"}
+        if dtr is not None:
+            record["dtr"] = dtr
+        if rts is not None:
+            record["rts"] = rts
+        self._control({**record, "applied": applied, "source": source})
+
+    def net_client(self, state: str, **info: Any) -> None:
+        """The RFC 2217 client connected or went: recorded like the pty's opens and closes."""
+        self._control({"action": "client", "state": state, "via": "rfc2217", **info})
 
     def _from_jetson(self) -> None:
         assert self.master is not None
@@ -316,9 +399,12 @@ class Tap:
                 raise
             data = b""
         if not data:
-            self._client_left()
             return
         self._follow_baud()
+        self.to_board(data)
+
+    def to_board(self, data: bytes) -> None:
+        """Jetson bytes (from the pty or the network client), forwarded at once, then recorded."""
         now = self.clock.ms()
         self.counters["in_bytes"] += len(data)
         if self.board_fd is not None and self._write_all(self.board_fd, data):
@@ -358,15 +444,12 @@ class Tap:
                 self._board_lost("hangup")
             return
         now = self.clock.ms()
-        if self.client and self.master is not None:
-            try:
-                n = os.write(self.master, data)
-            except OSError:
-                n = 0
-            if n < len(data):
-                self.counters["out_dropped_no_client"] += len(data) - n
-        else:
+        self._opens_changed()  # a close not seen yet: nothing more may wait in the pty for the next opener
+        if not self.client:
             self.counters["out_dropped_no_client"] += len(data)
+        self.gate.feed(data)
+        if self.net is not None:
+            self.net.feed(data)
         self.counters["out_bytes"] += len(data)
         self._record_serial("out", data, now)
 
@@ -378,22 +461,17 @@ class Tap:
 
     def serve(self) -> None:
         """Forward until :meth:`stop`."""
-        assert self.master is not None
+        assert self.master is not None and self._watch is not None
         while True:
             now = self.clock.ms()
             poller = select.poll()
             poller.register(self._stop_r, select.POLLIN)
+            poller.register(self._watch.fd, select.POLLIN)
             timeout = 1000.0
             if self.client:
-                poller.register(self.master, select.POLLIN)
-            else:
-                if now >= self._next_client_check:
-                    self._check_client()
-                    self._next_client_check = now + CLIENT_POLL_S * 1000
-                if self.client:
-                    poller.register(self.master, select.POLLIN)
-                else:
-                    timeout = min(timeout, CLIENT_POLL_S * 1000)
+                poller.register(self.master, select.POLLIN | (select.POLLOUT if self.gate.pending else 0))
+            if self.net is not None:
+                self.net.register(poller)
             if self.board_fd is not None:
                 poller.register(self.board_fd, select.POLLIN)
             else:
@@ -410,32 +488,70 @@ class Tap:
             if not ready:
                 self._flush_backlog()
                 continue
+            # opens and closes first: input and output that follow them belong to the new state
+            watch_fd = self._watch.fd
+            ready.sort(key=lambda item: item[0] != watch_fd)
             for fd, mask in ready:
                 if fd == self._stop_r:
                     with contextlib.suppress(OSError):
                         os.read(self._stop_r, 64)
                     return
-                if fd == self.master and self.client:
-                    self._from_jetson()
+                if fd == watch_fd:
+                    self._opens_changed()
+                elif fd == self.master and self.client:
+                    if mask & select.POLLOUT:
+                        self.gate.finish()
+                    if mask & select.POLLIN:
+                        self._from_jetson()
                 elif fd == self.board_fd:
                     self._from_board(mask)
+                elif self.net is not None:
+                    self.net.handle(fd, mask)
+
+    def summary(self) -> str:
+        """One line for stderr at exit: what crossed and what was dropped."""
+        c = self.counters
+        return (
+            f"esp32emu tap: stopped; {c['in_bytes']} B Jetson->board, {c['out_bytes']} B board->Jetson; "
+            f"dropped {self.gate.dropped_lines} whole lines ({self.gate.dropped_bytes} B) the Jetson was not "
+            f"reading, {c['out_dropped_no_client']} B while no client had the port open, "
+            f"{self.stale_flushed} B left unread at a close; {c['in_dropped_no_board']} B Jetson->board "
+            "while the board port was away"
+        )
 
     def close(self) -> None:
         """Release the pty, the link, the board port and finish the recording. Idempotent."""
+        if self.net is not None:
+            self.net.close()
         if self.board is not None:
             with contextlib.suppress(Exception):
                 self.board.close()
             self.board = None
             self.board_fd = None
+        if self._watch is not None:
+            self._watch.close()
+            self._watch = None
         if self.master is not None:
             os.close(self.master)
             self.master = None
+        if self._held is not None:
+            os.close(self._held)
+            self._held = None
         if self._link is not None:
             with contextlib.suppress(OSError):
                 self._link.remove()
             self._link = None
         if self.sink is not None:
-            self._control({"action": "tap", "state": "stopped", **self.counters})  # flushes the backlog
+            counts = {
+                **self.counters,
+                "out_stall_lines": self.gate.dropped_lines,
+                "out_stall_bytes": self.gate.dropped_bytes,
+                "stale_flushed_bytes": self.stale_flushed,
+            }
+            if self.net is not None:
+                counts["net_stall_lines"] = self.net.gate.dropped_lines
+                counts["net_bad_sequences"] = self.net.bad_sequences
+            self._control({"action": "tap", "state": "stopped", **counts})  # flushes the backlog
             self.sink.close()
             self.sink = None
         for fd in (self._stop_r, self._stop_w):
@@ -494,8 +610,13 @@ examples:
     )
     p.add_argument("--port", required=True, metavar="DEVICE", help="the board's serial port (e.g. /dev/esp32)")
     p.add_argument("--baud", type=int, default=115200, metavar="N", help="initial baud (default: %(default)s)")
-    p.add_argument("--pty", action="store_true", help="serve the Jetson side on a pty (the only transport)")
+    p.add_argument("--pty", action="store_true", help="serve the Jetson side on a pty (always served)")
     p.add_argument("--link", metavar="PATH", help="keep a symlink PATH pointing at the pty")
+    p.add_argument(
+        "--rfc2217",
+        metavar="HOST:PORT",
+        help="also serve the Jetson side as rfc2217://HOST:PORT (carries baud, DTR and RTS; port 0 picks one)",
+    )
     p.add_argument("--record", metavar="FILE", help="record both directions (.jsonl, or .mcap)")
     p.add_argument("--reconnect-ms", type=float, default=200.0, metavar="MS", help="retry period for a vanished port")
     p.add_argument("--no-modem", action="store_true", help="leave DTR/RTS alone when the Jetson opens/closes")
@@ -517,6 +638,7 @@ def main(argv: list[str]) -> int:
         reconnect_s=args.reconnect_ms / 1000,
         modem=not args.no_modem,
         foreground=args.foreground,
+        rfc2217=args.rfc2217,
     )
     from esp32emu.errors import EmuError
 
@@ -543,13 +665,16 @@ def _run_detaching(tap: Tap) -> int:
         try:
             try:
                 print(tap.path, file=tap.out, flush=True)
+                if tap.net is not None:
+                    print(tap.net.url, file=tap.out, flush=True)
             except BrokenPipeError:
                 if not tap.opts.foreground:
                     _detach(tap.out)
             else:
                 if not tap.opts.foreground:
                     _watch_stdout(tap)
-            print(f"esp32emu tap: {tap.opts.port} <-> {tap.path}", file=sys.stderr, flush=True)
+            also = f" and {tap.net.url}" if tap.net is not None else ""
+            print(f"esp32emu tap: {tap.opts.port} <-> {tap.path}{also}", file=sys.stderr, flush=True)
             while True:
                 tap.serve()
                 if not tap.detach_requested:
@@ -558,6 +683,8 @@ def _run_detaching(tap: Tap) -> int:
                 _detach(tap.out)
         finally:
             tap.close()
+            with contextlib.suppress(OSError, ValueError):
+                print(tap.summary(), file=sys.stderr, flush=True)
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
