@@ -15,7 +15,7 @@ from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING
 
 from esp32emu.control.client import ControlClient, default_control_path
-from esp32emu.errors import ControlError, EmuError, ProfileError, did_you_mean
+from esp32emu.errors import ControlError, EmuError, ProfileError
 
 if TYPE_CHECKING:
     from esp32emu.profile import Profile
@@ -164,27 +164,13 @@ def _run_daemon(argv: Sequence[str]) -> int:
 
 # ====================================================================== ctl
 def _ctl_parser() -> argparse.ArgumentParser:
+    from esp32emu.control.actions import ctl_help
+
     p = argparse.ArgumentParser(
         prog="esp32emu ctl",
         description="Control a running esp32emu board through its control socket.",
         formatter_class=argparse.RawDescriptionHelpFormatter,
-        epilog="""\
-actions:
-  state                         print the board snapshot as JSON
-  faults                        list the fault catalogue and active faults
-  fault NAME [key=value ...]    inject a fault, e.g. 'fault serial_drop direction=rx rate=1'
-  clear NAME                    clear a fault
-  rc up | rc down               RC link up or down
-  rc ch5=2000 ch6=1000 ...      set RC channels in microseconds (988..2012)
-  push NS                       horizontal impulse at the body's centre of mass, N*s
-  hold DEG                      pick the robot up and hold it at DEG pitch
-  stand                         set the robot upright on its stand (held at 0 deg, wheels stopped)
-  release                       let go of the robot
-  reset [software|poweron|usb]  reset the board
-  send LINE                     send LINE to the board as the Jetson would
-  shutdown                      stop the daemon (as SIGTERM: link and socket removed)
-  watch [STREAM ...]            print the live stream (telemetry event motor serial control)
-""",
+        epilog=ctl_help(),
     )
     p.add_argument("--control", metavar="PATH", default=None, help=f"socket (default: {default_control_path()})")
     p.add_argument("action", help="what to do (see below)")
@@ -192,78 +178,11 @@ actions:
     return p
 
 
-#: The words ``esp32emu ctl`` understands.
-CTL_ACTIONS = (
-    "state", "faults", "fault", "clear", "rc", "push", "hold", "stand", "release", "reset", "send", "shutdown", "watch",
-)  # fmt: skip
-
-
-def _kv(items: Sequence[str], what: str) -> dict[str, str]:
-    out: dict[str, str] = {}
-    for item in items:
-        key, sep, value = item.partition("=")
-        if not sep or not key:
-            raise ControlError(f"{what}: expected key=value, got {item!r}")
-        out[key] = value
-    return out
-
-
-def _float(text: str, what: str) -> float:
-    try:
-        return float(text)
-    except ValueError:
-        raise ControlError(f"{what}: expected a number, got {text!r}") from None
-
-
 def _ctl_request(action: str, args: list[str]) -> tuple[str, dict[str, object]]:
     """Map ``ctl`` words to a control request (validated locally where possible)."""
+    from esp32emu.control.actions import ctl_request
 
-    def need(n: int, usage: str) -> None:
-        if len(args) != n:
-            raise ControlError(f"usage: esp32emu ctl {usage}")
-
-    if action in ("state", "faults", "stand", "release", "ping", "profile", "shutdown"):
-        need(0, action)
-        return action, {}
-    if action == "fault":
-        if not args:
-            raise ControlError("usage: esp32emu ctl fault NAME [key=value ...]")
-        return "fault", {"name": args[0], "params": _kv(args[1:], f"fault {args[0]}")}
-    if action == "clear":
-        need(1, "clear NAME")
-        return "clear", {"name": args[0]}
-    if action == "rc":
-        if not args:
-            raise ControlError("usage: esp32emu ctl rc up|down | rc chN=US ...")
-        fields: dict[str, object] = {}
-        rest = list(args)
-        if rest[0] in ("up", "down"):
-            fields["up"] = rest.pop(0) == "up"
-        channels: dict[str, int] = {}
-        for key, value in _kv(rest, "rc").items():
-            try:
-                channels[key] = int(value)
-            except ValueError:
-                raise ControlError(f"rc {key}={value!r}: expected whole microseconds") from None
-        if channels:
-            fields["channels"] = channels
-        return "rc", fields
-    if action == "push":
-        need(1, "push NS")
-        return "push", {"ns": _float(args[0], "push")}
-    if action == "hold":
-        need(1, "hold DEG")
-        return "hold", {"deg": _float(args[0], "hold")}
-    if action == "reset":
-        if len(args) > 1:
-            raise ControlError("usage: esp32emu ctl reset [software|poweron|usb]")
-        return "reset", {"kind": args[0]} if args else {}
-    if action == "send":
-        if not args:
-            raise ControlError("usage: esp32emu ctl send LINE")
-        return "send", {"line": " ".join(args)}
-    hint = did_you_mean(action, CTL_ACTIONS)
-    raise ControlError(f"unknown action {action!r}{hint} (actions: {' '.join(CTL_ACTIONS)})")
+    return ctl_request(action, args)
 
 
 def _run_ctl(argv: Sequence[str]) -> int:

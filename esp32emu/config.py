@@ -11,6 +11,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
+from esp32emu.firmware.crsf import RC_MAX_US, RC_MIN_US
+
 __all__ = [
     "BootConfig",
     "BalanceConfig",
@@ -136,7 +138,7 @@ class RcConfig:
 
     frame_hz: int = _num(150, 1, 1000, "CRSF frame rate while the link is up")
     failsafe_ms: int = _num(500, 1, 60_000, "RC lost after this long without a frame")
-    ch5_on_us: int = _num(1500, 988, 2012, "CH5 is ON above this")
+    ch5_on_us: int = _num(1500, RC_MIN_US, RC_MAX_US, "CH5 is ON above this")
     ch5_off_action: str = _choice("kill", ("kill", "disarm"), "what a CH5 falling edge does")
     failsafe_action: str = _choice("disarm", ("disarm", "ignore_if_jetson_armed"), "what an RC failsafe does")
 
@@ -145,8 +147,8 @@ class RcConfig:
 class ModeConfig:
     """RC / Jetson blend (SPEC §5)."""
 
-    rc_below_us: int = _num(1300, 988, 2012, "CH6 below this selects RC mode")
-    auto_above_us: int = _num(1700, 988, 2012, "CH6 above this selects AUTO mode")
+    rc_below_us: int = _num(1300, RC_MIN_US, RC_MAX_US, "CH6 below this selects RC mode")
+    auto_above_us: int = _num(1700, RC_MIN_US, RC_MAX_US, "CH6 above this selects AUTO mode")
     assist_steer_rc_weight: float = _num(0.5, 0.0, 1.0, "ASSIST: share of steer from the RC stick")
 
 

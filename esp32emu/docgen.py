@@ -19,10 +19,11 @@ from typing import Any
 
 from esp32emu import reference as ref
 from esp32emu.config import SECTIONS
-from esp32emu.control.protocol import COMMANDS, STREAMS
+from esp32emu.control.actions import ACTIONS
 from esp32emu.faults import FAULTS
 from esp32emu.firmware.dialect import EVENT_FIELDS, TELEMETRY_FIELDS
 from esp32emu.firmware.protocol import ERR_REASONS
+from esp32emu.streams import SUBSCRIBABLE
 
 __all__ = ["BLOCKS", "DOCS_DIR", "code_why_values", "main", "problems", "render", "update_text"]
 
@@ -130,7 +131,10 @@ def _strip_spec(text: str) -> str:
 
 
 def _control() -> str:
-    rows = [(f"`{c}`", *ref.CONTROL_DOCS.get(c, ("", "", "UNDOCUMENTED"))) for c in COMMANDS]
+    rows = [
+        (f"`{a.name}`", ", ".join(arg.describe() for arg in a.args), a.reply, a.help or "UNDOCUMENTED")
+        for a in ACTIONS.values()
+    ]
     return _table(["cmd", "request fields", "reply fields (besides `ok`)", "what it does"], rows)
 
 
@@ -142,7 +146,7 @@ def _streams() -> str:
         "serial": '`{"type":"serial","t":MS,"dir":"rx"|"tx","data":"..."}` (latin-1 text of the bytes)',
         "control": '`{"type":"control","t":MS,"data":{"action":...}}`: faults, RC, supports, resets',
     }
-    return _table(["stream", "message"], [(f"`{s}`", shapes.get(s, "UNDOCUMENTED")) for s in STREAMS])
+    return _table(["stream", "message"], [(f"`{s}`", shapes.get(s, "UNDOCUMENTED")) for s in SUBSCRIBABLE])
 
 
 def _tui_keys() -> str:
@@ -213,7 +217,10 @@ def problems() -> list[str]:
 
     compare("telemetry field", TELEMETRY_FIELDS, ref.TELEMETRY_DOCS)
     compare("event", list(EVENT_FIELDS), ref.EVENT_DOCS)
-    compare("control request", COMMANDS, ref.CONTROL_DOCS)
+    for action in ACTIONS.values():
+        if not action.help:
+            out.append(f"control request {action.name!r} has no help (esp32emu/control/actions.py)")
+        out += [f"control request {action.name} field {arg.name!r} has no help" for arg in action.args if not arg.help]
     for event, values in code_why_values().items():
         compare(f"{event} why", values, ref.WHY_DOCS.get(event, {}))
     for f in FAULTS.values():

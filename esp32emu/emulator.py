@@ -14,8 +14,8 @@ from collections.abc import Callable
 from typing import Any
 
 from esp32emu.clock import Clock, VirtualClock
-from esp32emu.errors import ControlError, did_you_mean
-from esp32emu.faults import FAULTS, validate_fault
+from esp32emu.control.actions import ACTIONS, check_channel
+from esp32emu.faults import FAULTS, fault_spec, validate_fault
 from esp32emu.firmware.board import Board, Emission
 from esp32emu.plant.imu import Imu
 from esp32emu.plant.robot import Robot
@@ -38,7 +38,7 @@ class Emulator:
     """
 
     def __init__(self, profile: Profile | None = None, *, clock: Clock | None = None, seed: int = 0) -> None:
-        self.profile = profile or load_profile()
+        self.profile: Profile = profile or load_profile()
         self.clock: Clock = clock if clock is not None else VirtualClock()
         self.seed = seed
         self._rng_imu = random.Random(f"imu:{seed}")
@@ -299,8 +299,7 @@ class Emulator:
 
     def clear_fault(self, name: str) -> bool:
         """Deactivate a fault; returns whether it was active."""
-        if name not in FAULTS:
-            raise ControlError(f"unknown fault {name!r}{did_you_mean(name, FAULTS)} (known: {', '.join(FAULTS)})")
+        fault_spec(name)  # unknown: FaultError with a suggestion
         params = self.faults.pop(name, None)
         self.control_emission({"action": "fault", "fault": name, "set": False})
         if params is not None:
@@ -339,10 +338,7 @@ class Emulator:
         """Bring the RC link up/down and/or set channels (1-based number -> µs)."""
         channels = dict(channels or {})
         for number, us in channels.items():  # check every channel before changing any
-            try:
-                RcLink.check_channel(number, us)
-            except ValueError as exc:
-                raise ControlError(str(exc)) from None
+            check_channel(number, us)
         for number, us in channels.items():
             self.rc.set_channel(number, us)
         if up is not None:
@@ -351,8 +347,7 @@ class Emulator:
 
     def hold(self, angle_deg: float) -> None:
         """Pick the robot up and hold it still at ``angle_deg`` pitch."""
-        if not -90.0 <= angle_deg <= 90.0:
-            raise ControlError(f"hold {angle_deg}: allowed -90 to 90 degrees")
+        angle_deg = ACTIONS["hold"].arg("deg").check("hold", angle_deg)
         self.robot.hold(angle_deg)
         self.control_emission({"action": "hold", "deg": angle_deg})
 
@@ -371,8 +366,7 @@ class Emulator:
 
     def push(self, impulse_ns: float) -> None:
         """Horizontal impulse at the body's centre of mass (N·s, + forward)."""
-        if not -1000.0 <= impulse_ns <= 1000.0:
-            raise ControlError(f"push {impulse_ns}: allowed -1000 to 1000 N·s")
+        impulse_ns = ACTIONS["push"].arg("ns").check("push", impulse_ns)
         self.robot.push(impulse_ns)
         self.control_emission({"action": "push", "ns": impulse_ns})
 

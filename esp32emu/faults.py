@@ -13,7 +13,7 @@ from typing import Any
 
 from esp32emu.errors import FaultError, did_you_mean
 
-__all__ = ["FAULTS", "FaultSpec", "Param", "describe_faults", "validate_fault"]
+__all__ = ["FAULTS", "FaultSpec", "Param", "describe_faults", "fault_spec", "validate_fault"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -127,11 +127,17 @@ FAULTS: dict[str, FaultSpec] = {
 }
 
 
-def validate_fault(name: str, params: dict[str, Any]) -> dict[str, Any]:
-    """Check a fault name and its parameters; returns the full parameter dict with defaults."""
+def fault_spec(name: str) -> FaultSpec:
+    """The catalogue entry of ``name`` (FaultError with a suggestion when there is none)."""
     spec = FAULTS.get(name)
     if spec is None:
         raise FaultError(f"unknown fault {name!r}{did_you_mean(name, FAULTS)} (known: {', '.join(FAULTS)})")
+    return spec
+
+
+def validate_fault(name: str, params: dict[str, Any]) -> dict[str, Any]:
+    """Check a fault name and its parameters; returns the full parameter dict with defaults."""
+    spec = fault_spec(name)
     out: dict[str, Any] = {}
     for key, raw in params.items():
         param = spec.param(key)

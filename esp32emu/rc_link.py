@@ -6,16 +6,15 @@ own failsafe timer notices. Channels are in microseconds (988..2012, centre 1500
 
 from __future__ import annotations
 
-from esp32emu.firmware.board import RC_CHANNELS
+from esp32emu.firmware.crsf import RC_CENTRE_US, RC_CHANNELS, RC_MAX_US, RC_MIN_US
 
 __all__ = ["RcLink", "RC_MIN_US", "RC_MAX_US", "DEFAULT_CHANNELS"]
 
-RC_MIN_US = 988
-RC_MAX_US = 2012
-
 #: Sticks centred, throttle low, CH5 (arm) OFF, CH6 (mode) high = AUTO: with RC up and nothing
 #: else touched, the transmitter is a pure kill switch and the Jetson keeps driving.
-DEFAULT_CHANNELS = (1500, 1500, 988, 1500, 988, 2012, *([1500] * (RC_CHANNELS - 6)))
+DEFAULT_CHANNELS = (
+    RC_CENTRE_US, RC_CENTRE_US, RC_MIN_US, RC_CENTRE_US, RC_MIN_US, RC_MAX_US, *([RC_CENTRE_US] * (RC_CHANNELS - 6)),
+)  # fmt: skip
 
 
 class RcLink:

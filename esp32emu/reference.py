@@ -11,7 +11,6 @@ from __future__ import annotations
 
 __all__ = [
     "COMMAND_DOCS",
-    "CONTROL_DOCS",
     "EVENT_DOCS",
     "SRC_DOCS",
     "STATE_DOCS",
@@ -125,23 +124,4 @@ STATE_DOCS: dict[str, str] = {
     "DISARMED": "motors off, ready to arm",
     "ARMING": "the arming hold (500 ms): every condition is checked on every tick",
     "ARMED": "motors enabled unless `es` or `kill` is 1",
-}
-
-#: Control socket request -> (request fields, reply fields, what it does).
-CONTROL_DOCS: dict[str, tuple[str, str, str]] = {
-    "ping": ("", '`"pong": true`', "is the daemon there"),
-    "state": ("", "`state`: the snapshot", "telemetry plus timers, inputs, faults and the physical robot"),
-    "profile": ("", "`profile`: the resolved profile", "what `esp32emu profile show` prints"),
-    "faults": ("", "`faults`: the catalogue, `active`: name -> params", "the fault catalogue"),
-    "fault": ("`name`, `params` (object)", "`fault`, `params` with defaults", "inject a fault"),
-    "clear": ("`name`", "`fault`, `was_active`", "clear a fault"),
-    "rc": ('`up` (bool), `channels` (`{"5": 2000}`)', "`up`, `channels` (16 values)", "RC link and channels"),
-    "hold": ("`deg` (-90 to 90)", "", "pick the robot up and hold it still at a pitch"),
-    "stand": ("", "", "set the robot upright on its stand: held at 0 deg, wheels stopped"),
-    "release": ("", "", "let go of the robot"),
-    "push": ("`ns` (-1000 to 1000)", "", "horizontal impulse at the centre of mass, N*s, + forward"),
-    "reset": ("`kind`: software, poweron, usb", "", "reset the board"),
-    "send": ("`line` (string)", "", "a line to the board as if the Jetson sent it"),
-    "subscribe": ("`streams` (list)", "`streams`, `state`", "turn the connection into a stream"),
-    "shutdown": ("", '`"shutdown": true`', "stop the daemon as SIGTERM does"),
 }

@@ -40,7 +40,8 @@ import stat
 import sys
 from typing import Any
 
-from esp32emu.control.protocol import STREAMS, handle_request, parse_request
+from esp32emu.control.actions import ACTIONS
+from esp32emu.control.protocol import handle_request, parse_request
 from esp32emu.emulator import Emission, Emulator
 from esp32emu.errors import ControlError
 from esp32emu.owned_paths import OwnedSocket, claim_socket_path
@@ -314,13 +315,9 @@ class ControlServer:
 
     def _subscribe(self, client: _Client, req: dict[str, Any]) -> tuple[dict[str, Any], list[bytes]]:
         """Subscribe ``client``; returns the reply and the history messages to send after it."""
-        streams = req.get("streams", list(STREAMS))
-        if not isinstance(streams, list) or not all(s in STREAMS for s in streams):
-            raise ControlError(f"subscribe: 'streams' must be a list drawn from {', '.join(STREAMS)}")
-        history = req.get("history", False)
-        if not isinstance(history, bool):
-            raise ControlError(f"subscribe: 'history' must be true or false, got {history!r}")
-        client.streams = set(streams)
+        fields = ACTIONS["subscribe"].validate(req)
+        history = fields["history"]
+        client.streams = {str(s) for s in fields["streams"]}
         self._update_serial_tap()
         reply: dict[str, Any] = {"ok": True, "streams": sorted(client.streams), "state": self.emu.state()}
         replay: list[bytes] = []

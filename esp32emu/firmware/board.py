@@ -17,6 +17,7 @@ from esp32emu.firmware.attitude import make_attitude_filter
 from esp32emu.firmware.balance import BalanceController
 from esp32emu.firmware.banner import boot_banner
 from esp32emu.firmware.calibration import GyroCalibrator
+from esp32emu.firmware.crsf import RC_CENTRE_US, RC_CHANNELS
 from esp32emu.firmware.dialect import Dialect, make_dialect
 from esp32emu.firmware.err_limit import ErrLimiter
 from esp32emu.firmware.mode import blend_drive, select_mode, stick_to_drive
@@ -29,8 +30,7 @@ if TYPE_CHECKING:
 
 __all__ = ["Board", "Emission", "RC_CHANNELS"]
 
-RC_CHANNELS = 16
-_RC_DEFAULT_US = 1500
+_RC_DEFAULT_US = RC_CENTRE_US
 _CH1_STEER, _CH2_SPEED, _CH5_ARM, _CH6_MODE = 0, 1, 4, 5
 
 

@@ -3,11 +3,9 @@
 from __future__ import annotations
 
 from esp32emu.config import ModeConfig
+from esp32emu.firmware.crsf import RC_CENTRE_US, RC_HALF_SPAN_US
 
 __all__ = ["RC_CENTRE_US", "RC_HALF_SPAN_US", "select_mode", "stick_to_drive", "blend_drive"]
-
-RC_CENTRE_US = 1500
-RC_HALF_SPAN_US = 512  # 988..2012 around 1500
 
 
 def select_mode(rc_live: bool, ch6_us: int, cfg: ModeConfig) -> str:

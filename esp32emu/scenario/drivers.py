@@ -16,8 +16,10 @@ from __future__ import annotations
 
 import abc
 import time
+from collections.abc import Sequence
 from typing import Any
 
+from esp32emu.control.actions import Request
 from esp32emu.errors import ControlError
 from esp32emu.testing.handle import BoardHandle, format_event
 
@@ -41,13 +43,14 @@ class Driver(abc.ABC):
     def advance_to(self, ms: float) -> None:
         """Let scenario time reach ``ms`` (sleep, or step the emulator)."""
 
-    def act(self, action: str, value: Any, params: dict[str, Any]) -> None:
-        """Apply one action (``send``, ``fault``, ``clear``, ``rc``, ``push``, ...).
+    def act(self, requests: Sequence[Request]) -> None:
+        """Send a step's control requests (``send``, ``fault``, ``clear``, ``rc``, ``push``, ...).
 
-        Every action is a control-socket request, so both drivers share the socket's own
-        validation and dispatch (:func:`esp32emu.control.protocol.handle_request`).
+        The requests were built and checked by the action catalogue when the scenario was
+        loaded, and both drivers apply them through the control socket's own dispatch
+        (:func:`esp32emu.control.protocol.handle_request`).
         """
-        for cmd, fields in _requests(action, value, params):
+        for cmd, fields in requests:
             self.request(cmd, fields)
 
     @abc.abstractmethod
@@ -65,30 +68,6 @@ class Driver(abc.ABC):
     @abc.abstractmethod
     def close(self) -> None:
         """Stop the board."""
-
-
-def _requests(action: str, value: Any, params: dict[str, Any]) -> list[tuple[str, dict[str, Any]]]:
-    """A scenario action as control requests (``send`` may carry several lines)."""
-    if action == "send":
-        return [("send", {"line": line}) for line in value]
-    if action == "fault":
-        return [("fault", {"name": value, "params": params})]
-    if action == "clear":
-        return [("clear", {"name": value})]
-    if action == "rc":
-        fields: dict[str, Any] = {"channels": {k: v for k, v in value.items() if k != "up"}}
-        if value.get("up") is not None:
-            fields["up"] = value["up"]
-        return [("rc", fields)]
-    if action == "push":
-        return [("push", {"ns": value})]
-    if action == "hold":
-        return [("hold", {"deg": value})]
-    if action in ("release", "stand"):
-        return [(action, {})]
-    if action == "reset":
-        return [("reset", {"kind": value})]
-    raise ValueError(f"not a board action: {action}")  # pragma: no cover - the runner handles the rest
 
 
 class RealtimeDriver(Driver):

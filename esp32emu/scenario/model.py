@@ -16,23 +16,28 @@ from pathlib import Path
 from typing import Any
 
 from esp32emu._toml import tomllib
+from esp32emu.control import actions as catalogue
+from esp32emu.control.actions import Request
 from esp32emu.errors import EmuError
-from esp32emu.faults import validate_fault
 from esp32emu.scenario.conditions import Condition, parse_condition
 from esp32emu.tomlfile import TomlFileError, decode_text, parse_text
 
-__all__ = ["ACTIONS", "Client", "Scenario", "ScenarioError", "Step", "load_scenario", "parse_scenario"]
+__all__ = ["ACTIONS", "Client", "Scenario", "ScenarioError", "Step", "load_scenario", "parse_scenario", "step_actions"]
+
+_RUNNER_ACTIONS = ("wait", "heartbeat", "expect", "expect_not")
+_TIMING_KEYS = {"at", "after", "name", "params", "within", "every", "for"}
+
+
+def step_actions() -> tuple[str, ...]:
+    """What a step can do: a control verb of the action catalogue, or one of the runner's own."""
+    return (*catalogue.scenario_verbs(), *_RUNNER_ACTIONS)
+
 
 #: Step actions; a step has exactly one.
-ACTIONS = (
-    "send", "fault", "clear", "rc", "push", "hold", "stand", "release", "reset", "wait", "heartbeat",
-    "expect", "expect_not",
-)  # fmt: skip
-_STEP_KEYS = {"at", "after", "name", "params", "within", "every", "for", *ACTIONS}
+ACTIONS = step_actions()
 _SCENARIO_KEYS = {"name", "description", "profile", "seed", "timeout_s", "heartbeat_ms"}
 _CLIENT_KEYS = {"command", "cwd", "env", "expect_exit"}
 _TOP_KEYS = {"scenario", "client", "step"}
-_RESETS = ("software", "poweron", "usb")
 
 
 class ScenarioError(EmuError):
@@ -59,6 +64,7 @@ class Step:
         within: window of ``expect``/``expect_not`` in ms.
         every / duration: a repeated ``send`` (every ``every`` ms for ``duration`` ms).
         name: label for the report.
+        requests: the control requests a board action makes (checked by the action catalogue).
     """
 
     index: int
@@ -72,6 +78,7 @@ class Step:
     every: float | None = None
     duration: float | None = None
     name: str = ""
+    requests: tuple[Request, ...] = ()
 
     def describe(self) -> str:
         """``send 'A'``, ``expect event armed src=jetson within 1000 ms`` ..."""
@@ -284,14 +291,15 @@ def _parse_step(index: int, raw: Any, span: tuple[int, int], fail: Any) -> Step:
     label = f"[[step]] #{index}"
     if not isinstance(raw, dict):
         raise fail(f"{label}: a step is a table", "", span)
+    known = step_actions()
     for key in raw:
-        if key not in _STEP_KEYS:
-            raise fail(f"{label}: unknown key {key!r} (actions: {', '.join(ACTIONS)}; timing: at, after)", key, span)
-    actions = [k for k in ACTIONS if k in raw]
+        if key not in _TIMING_KEYS and key not in known:
+            raise fail(f"{label}: unknown key {key!r} (actions: {', '.join(known)}; timing: at, after)", key, span)
+    actions = [k for k in known if k in raw]
     if len(actions) != 1:
         what = "no action" if not actions else f"several actions ({', '.join(actions)})"
         raise fail(
-            f"{label}: {what}; a step has exactly one of {', '.join(ACTIONS)}",
+            f"{label}: {what}; a step has exactly one of {', '.join(known)}",
             actions[-1] if actions else "",
             span,
         )
@@ -319,11 +327,8 @@ def _parse_step(index: int, raw: Any, span: tuple[int, int], fail: Any) -> Step:
             raise bad(key, f"only applies to {' / '.join(allowed)}")
     if "for" in raw and "every" not in raw:
         raise bad("for", "only applies to a repeated send (with 'every')")
-    value: Any = raw[action]
-    params: dict[str, Any] = {}
-    every = duration = None
     try:
-        value, params, every, duration = _action_value(action, value, raw)
+        value, params, every, duration, requests = _action_value(action, raw[action], raw)
     except ValueError as exc:
         key = action
         msg = str(exc)
@@ -334,76 +339,34 @@ def _parse_step(index: int, raw: Any, span: tuple[int, int], fail: Any) -> Step:
     name = raw.get("name", "")
     if not isinstance(name, str):
         raise bad("name", "expected a string")
-    return Step(index, span[0], action, value, at, after, params, within, every, duration, name)
+    return Step(index, span[0], action, value, at, after, params, within, every, duration, name, requests)
 
 
-def _action_value(action: str, value: Any, raw: dict[str, Any]) -> tuple[Any, dict[str, Any], Any, Any]:
+def _action_value(
+    action: str, value: Any, raw: dict[str, Any]
+) -> tuple[Any, dict[str, Any], Any, Any, tuple[Request, ...]]:
+    """The step's value, fault params, repeat timing and the control requests it makes."""
     params: dict[str, Any] = {}
     every = duration = None
+    spec = catalogue.ACTIONS.get(action)
+    if spec is None or not spec.scenario:  # the runner's own: wait, heartbeat, expect, expect_not
+        if action in ("wait", "heartbeat"):
+            return _num(value, action), params, every, duration, ()
+        cond: Condition = parse_condition(value)
+        return cond, params, every, duration, ()
+    fields = spec.step_requests(value, raw)
+    requests = tuple((action, f) for f in fields)
     if action == "send":
-        lines = [value] if isinstance(value, str) else value
-        if not isinstance(lines, list) or not lines or not all(isinstance(x, str) for x in lines):
-            raise ValueError('expected a line or a list of lines, e.g. send = "C200,0"')
-        if any("\n" in x for x in lines):
-            raise ValueError("give lines without '\\n' (a list sends several)")
         if "every" in raw:
             every = _num(raw["every"], "every", lo=1)
             if "for" not in raw:
                 raise ValueError("every: a repeated send needs 'for' (ms)")
             duration = _num(raw["for"], "for")
-        return lines, params, every, duration
+        return [f["line"] for f in fields], params, every, duration, requests
     if action == "fault":
-        name = _string(value, "fault")
-        raw_params = raw.get("params", {})
-        if not isinstance(raw_params, dict):
-            raise ValueError('params: expected a table, e.g. params = { direction = "rx", rate = 1.0 }')
-        try:
-            validate_fault(name, {})
-        except EmuError as exc:
-            raise ValueError(str(exc)) from None
-        try:
-            params = validate_fault(name, raw_params)
-        except EmuError as exc:
-            raise ValueError(f"params: {exc}") from None
-        return name, params, every, duration
-    if action == "clear":
-        name = _string(value, "clear")
-        try:
-            validate_fault(name, {})
-        except EmuError as exc:
-            raise ValueError(str(exc)) from None
-        return name, params, every, duration
-    if action == "rc":
-        if not isinstance(value, dict) or not value:
-            raise ValueError("expected a table like { up = true, ch5 = 2000 }")
-        out: dict[str, Any] = {}
-        for k, v in value.items():
-            if k == "up":
-                if not isinstance(v, bool):
-                    raise ValueError(f"up: expected true or false, got {v!r}")
-            elif re.fullmatch(r"ch([1-9]|1[0-6])", k):
-                if isinstance(v, bool) or not isinstance(v, int) or not 988 <= v <= 2012:
-                    raise ValueError(f"{k}={v!r}: expected whole microseconds 988..2012")
-            else:
-                raise ValueError(f"unknown key {k!r} (up, ch1..ch16)")
-            out[k] = v
-        return out, params, every, duration
-    if action in ("push", "hold"):
-        lo, hi = (-1000.0, 1000.0) if action == "push" else (-90.0, 90.0)
-        x = _num(value, action, lo=lo)
-        if x > hi:
-            raise ValueError(f"{x:g} out of range {lo:g}..{hi:g}")
-        return x, params, every, duration
-    if action in ("release", "stand"):
-        if value is not True:
-            raise ValueError(f"write {action} = true")
-        return True, params, every, duration
-    if action == "reset":
-        if value not in _RESETS:
-            raise ValueError(f"{value!r}: allowed {', '.join(_RESETS)}")
-        return value, params, every, duration
-    if action in ("wait", "heartbeat"):
-        return _num(value, action), params, every, duration
-    # expect / expect_not
-    cond: Condition = parse_condition(value)
-    return cond, params, every, duration
+        return fields[0]["name"], fields[0]["params"], every, duration, requests
+    if not spec.args:
+        return True, params, every, duration, requests
+    if len(spec.args) == 1:
+        return fields[0][spec.args[0].name], params, every, duration, requests
+    return value, params, every, duration, requests

@@ -29,6 +29,7 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import Any, TextIO
 
+from esp32emu.control.actions import ACTIONS, Request
 from esp32emu.errors import EmuError
 from esp32emu.scenario.drivers import Driver
 from esp32emu.scenario.model import Scenario, Step
@@ -126,10 +127,16 @@ class _Abort(Exception):
 
 @dataclass
 class _Repeat:
+    """A repeated send (``every``/``for``, or the scenario's heartbeat): its requests and schedule."""
+
     lines: list[str]
     every: float
     next_ms: float
     end_ms: float
+    requests: tuple[Request, ...] = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.requests = tuple(("send", f) for f in ACTIONS["send"].step_requests(self.lines, {}))
 
 
 class _Run:
@@ -207,7 +214,7 @@ class _Run:
         nxt = math.inf
         for rep in [*self.repeats, *([self.heartbeat] if self.heartbeat else [])]:
             while rep.next_ms <= now and rep.next_ms <= rep.end_ms:
-                self.d.act("send", rep.lines, {})
+                self.d.act(rep.requests)
                 rep.next_ms += rep.every
                 if rep.next_ms < now - rep.every:  # fell behind (loaded machine): don't burst
                     rep.next_ms = now + rep.every
@@ -254,7 +261,7 @@ class _Run:
             self._repeat_due(t)
             return StepResult(step, "ok", self.rel(t))
         try:
-            self.d.act(a, v, step.params)
+            self.d.act(step.requests)
         except EmuError as exc:
             return StepResult(step, "fail", self.rel(t), 0, f"refused by the board: {exc}")
         return StepResult(step, "ok", self.rel(t))

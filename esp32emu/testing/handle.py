@@ -32,6 +32,7 @@ import time
 from collections.abc import Callable
 from typing import Any, NamedTuple
 
+from esp32emu.control.actions import build_request
 from esp32emu.control.client import ControlClient
 from esp32emu.errors import ControlError, EmuError
 
@@ -420,14 +421,20 @@ class BoardHandle:
         snap: dict[str, Any] = self.request("state")["state"]
         return snap
 
+    def _act(self, cmd: str, **fields: Any) -> dict[str, Any]:
+        """One control action, checked here by the action catalogue first (a bad value raises
+        ControlError with the daemon's own message, without a round trip), then sent."""
+        cmd, checked = build_request(cmd, **fields)
+        return self.request(cmd, **checked)
+
     def fault(self, name: str, **params: Any) -> dict[str, Any]:
         """Inject a fault by catalogue name; returns its full parameters."""
-        full: dict[str, Any] = self.request("fault", name=name, params=params)["params"]
+        full: dict[str, Any] = self._act("fault", name=name, params=params)["params"]
         return full
 
     def clear(self, name: str) -> bool:
         """Clear a fault; returns whether it was active."""
-        return bool(self.request("clear", name=name)["was_active"])
+        return bool(self._act("clear", name=name)["was_active"])
 
     def rc(self, up: bool | None = None, **channels: int) -> dict[str, Any]:
         """RC link up/down and channels in µs: ``rc(up=True, ch5=2000, ch6=1000)``."""
@@ -436,31 +443,31 @@ class BoardHandle:
             fields["up"] = up
         if channels:
             fields["channels"] = dict(channels)
-        return self.request("rc", **fields)
+        return self._act("rc", **fields)
 
     def push(self, ns: float) -> None:
         """Shove the robot: horizontal impulse in N·s (+ forward)."""
-        self.request("push", ns=ns)
+        self._act("push", ns=ns)
 
     def hold(self, deg: float = 0.0) -> None:
         """Pick the robot up and hold it at ``deg`` pitch."""
-        self.request("hold", deg=deg)
+        self._act("hold", deg=deg)
 
     def stand(self) -> None:
         """Set the robot upright on its stand (held at 0 deg, wheels stopped), e.g. after it fell."""
-        self.request("stand")
+        self._act("stand")
 
     def release(self) -> None:
         """Let go of the robot."""
-        self.request("release")
+        self._act("release")
 
     def reset(self, kind: str = "software") -> None:
         """Reset the board (``software``, ``poweron`` or ``usb``)."""
-        self.request("reset", kind=kind)
+        self._act("reset", kind=kind)
 
     def send(self, line: str) -> None:
         """Inject a line on the serial input as if the Jetson sent it (no pty needed)."""
-        self.request("send", line=line)
+        self._act("send", line=line)
 
     # ================================================================== time
     def uptime_ms(self) -> int:

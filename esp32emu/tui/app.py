@@ -35,7 +35,7 @@ from rich.live import Live
 
 from esp32emu.control.client import ControlClient, default_control_path
 from esp32emu.errors import ControlError
-from esp32emu.tui.keys import QUIT, Request, decode_keys, request_for
+from esp32emu.tui.keys import QUIT, RcThresholds, Request, decode_keys, request_for
 from esp32emu.tui.model import Model
 from esp32emu.tui.panels import render
 from esp32emu.tui.terminal import RawTerminal, restore_all
@@ -129,6 +129,7 @@ class TuiApp:
         at once: a second press of a toggle sees the first one's effect, not a stale poll.
         """
         client: ControlClient | None = None
+        rc = RcThresholds()  # the board's own, once connected
         period = 1.0 / POLL_HZ
         next_poll = 0.0
         while not self.stopping.is_set():
@@ -140,12 +141,13 @@ class TuiApp:
             try:
                 if client is None:
                     client = ControlClient(self.control_path, timeout=2.0)
+                    rc = RcThresholds.from_profile(client.request("profile")["profile"])
                 if isinstance(key, tuple):  # a line from the serial console
                     req = key
                     self._perform(client, req)
                 elif key is not None:
                     snap = self.model.snapshot()
-                    action = request_for(key, snap.state, snap.faults)
+                    action = request_for(key, snap.state, snap.faults, rc)
                     if isinstance(action, tuple):
                         req = action
                         self._perform(client, req)

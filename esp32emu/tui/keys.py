@@ -12,15 +12,15 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
+from esp32emu.config import ModeConfig, RcConfig
+from esp32emu.control.actions import Request, build_request
 from esp32emu.faults import FAULTS
-from esp32emu.rc_link import RC_MAX_US, RC_MIN_US
+from esp32emu.firmware.crsf import RC_CENTRE_US, RC_CHANNELS, RC_MAX_US, RC_MIN_US
 
 __all__ = [
-    "BINDINGS", "MOTOR_DEAD_CYCLE", "QUIT", "STICK_STEP_US", "Binding", "Request", "decode_keys", "request_for",
+    "BINDINGS", "MOTOR_DEAD_CYCLE", "QUIT", "STICK_STEP_US", "Binding", "RcThresholds", "Request", "decode_keys",
+    "request_for",
 ]  # fmt: skip
-
-#: A control request: ``(cmd, fields)`` as sent by :class:`~esp32emu.control.client.ControlClient`.
-Request = tuple[str, dict[str, Any]]
 
 QUIT = "quit"
 STICK_STEP_US = 100
@@ -29,6 +29,28 @@ PUSH_NS = 2.0
 _ARROWS = {b"A": "up", b"B": "down", b"C": "right", b"D": "left"}
 #: Control bytes that are keys: Tab opens the console, Enter sends a line, DEL/BS edit it.
 _CONTROL_KEYS = {b"\t": "tab", b"\r": "enter", b"\n": "enter", b"\x7f": "backspace", b"\x08": "backspace"}
+
+
+_PROFILE_RC, _PROFILE_MODE = RcConfig(), ModeConfig()
+
+
+@dataclass(frozen=True, slots=True)
+class RcThresholds:
+    """Where the board reads CH5 as ON and CH6 as RC / ASSIST / AUTO: the profile's, so the keys agree."""
+
+    ch5_on_us: int = _PROFILE_RC.ch5_on_us
+    rc_below_us: int = _PROFILE_MODE.rc_below_us
+    auto_above_us: int = _PROFILE_MODE.auto_above_us
+
+    @classmethod
+    def from_profile(cls, profile: Mapping[str, Any]) -> RcThresholds:
+        """From a profile as the ``profile`` request returns it (missing keys keep the defaults)."""
+        rc, mode, default = profile.get("rc") or {}, profile.get("mode") or {}, cls()
+        return cls(
+            int(rc.get("ch5_on_us", default.ch5_on_us)),
+            int(mode.get("rc_below_us", default.rc_below_us)),
+            int(mode.get("auto_above_us", default.auto_above_us)),
+        )
 
 
 @dataclass(frozen=True, slots=True)
@@ -130,8 +152,8 @@ def _motor_dead_request(faults: Mapping[str, Mapping[str, Any]]) -> Request:
         else None
     )
     if nxt is None:
-        return ("clear", {"name": "motor_dead"})
-    return ("fault", {"name": "motor_dead", "params": {"side": nxt}})
+        return build_request("clear", name="motor_dead")
+    return build_request("fault", name="motor_dead", params={"side": nxt})
 
 
 def _fault_request(b: Binding, faults: Mapping[str, Mapping[str, Any]]) -> Request:
@@ -144,43 +166,55 @@ def _fault_request(b: Binding, faults: Mapping[str, Mapping[str, Any]]) -> Reque
     if active is not None and not spec.momentary:
         same = all(active.get(k) == v for k, v in params.items() if k in ("direction", "side"))
         if same:
-            return ("clear", {"name": b.fault})
-    return ("fault", {"name": b.fault, "params": params})
+            return build_request("clear", name=b.fault)
+    return build_request("fault", name=b.fault, params=params)
 
 
-def _rc_request(key: str, state: Mapping[str, Any]) -> Request | None:
-    tx = list(state.get("rc_tx_channels") or [1500] * 16)
+def _channels(**channels: int) -> Request:
+    return build_request("rc", channels={k.removeprefix("ch"): v for k, v in channels.items()})
+
+
+def _rc_request(key: str, state: Mapping[str, Any], rc: RcThresholds) -> Request | None:
+    tx = list(state.get("rc_tx_channels") or [RC_CENTRE_US] * RC_CHANNELS)
     if key == "r":
-        return ("rc", {"up": not bool(state.get("rc_up"))})
+        return build_request("rc", up=not bool(state.get("rc_up")))
     if key == "5":
-        return ("rc", {"channels": {"5": RC_MIN_US if tx[4] > 1500 else RC_MAX_US}})
-    if key == "6":
+        return _channels(ch5=RC_MIN_US if tx[4] > rc.ch5_on_us else RC_MAX_US)
+    if key == "6":  # RC -> ASSIST -> AUTO -> RC
         ch6 = tx[5]
-        nxt = 1500 if ch6 < 1300 else (RC_MAX_US if ch6 <= 1700 else RC_MIN_US)
-        return ("rc", {"channels": {"6": nxt}})
+        nxt = RC_CENTRE_US if ch6 < rc.rc_below_us else (RC_MAX_US if ch6 <= rc.auto_above_us else RC_MIN_US)
+        return _channels(ch6=nxt)
     if key in ("up", "down"):
         step = STICK_STEP_US if key == "up" else -STICK_STEP_US
-        return ("rc", {"channels": {"2": _clamp(tx[1] + step)}})
+        return _channels(ch2=_clamp(tx[1] + step))
     if key in ("left", "right"):
         step = -STICK_STEP_US if key == "left" else STICK_STEP_US
-        return ("rc", {"channels": {"1": _clamp(tx[0] + step)}})
+        return _channels(ch1=_clamp(tx[0] + step))
     if key == " ":
-        return ("rc", {"channels": {"1": 1500, "2": 1500}})
+        return _channels(ch1=RC_CENTRE_US, ch2=RC_CENTRE_US)
     return None
 
 
 _ROBOT: dict[str, Callable[[], Request]] = {
-    "p": lambda: ("push", {"ns": PUSH_NS}),
-    "P": lambda: ("push", {"ns": -PUSH_NS}),
-    "S": lambda: ("stand", {}),
-    "H": lambda: ("hold", {"deg": 0.0}),
-    "R": lambda: ("release", {}),
-    "!": lambda: ("reset", {"kind": "software"}),
+    "p": lambda: build_request("push", ns=PUSH_NS),
+    "P": lambda: build_request("push", ns=-PUSH_NS),
+    "S": lambda: build_request("stand"),
+    "H": lambda: build_request("hold", deg=0.0),
+    "R": lambda: build_request("release"),
+    "!": lambda: build_request("reset", kind="software"),
 }
 
 
-def request_for(key: str, state: Mapping[str, Any], faults: Mapping[str, Mapping[str, Any]]) -> Request | str | None:
-    """What pressing ``key`` does: a control request, :data:`QUIT`, or None (unbound)."""
+def request_for(
+    key: str,
+    state: Mapping[str, Any],
+    faults: Mapping[str, Mapping[str, Any]],
+    rc: RcThresholds | None = None,
+) -> Request | str | None:
+    """What pressing ``key`` does: a control request, :data:`QUIT`, or None (unbound).
+
+    ``rc``: the board profile's CH5/CH6 thresholds (default: the shipped profile's).
+    """
     if key in ("q", QUIT):
         return QUIT
     binding = _BY_KEY.get(key)
@@ -188,4 +222,4 @@ def request_for(key: str, state: Mapping[str, Any], faults: Mapping[str, Mapping
         return _fault_request(binding, faults)
     if key in _ROBOT:
         return _ROBOT[key]()
-    return _rc_request(key, state)
+    return _rc_request(key, state, rc or RcThresholds())

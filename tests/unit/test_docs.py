@@ -92,8 +92,13 @@ def test_the_why_scan_sees_the_firmware() -> None:
 
 
 def test_a_new_control_request_fails(monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr(docgen, "COMMANDS", (*docgen.COMMANDS, "teleport"))
-    assert "control request 'teleport' is not documented (esp32emu/reference.py)" in docgen.problems()
+    from esp32emu.control.actions import ActionSpec, Arg
+
+    teleport = ActionSpec("teleport", "", (Arg("where", "text", ""),))
+    monkeypatch.setattr(docgen, "ACTIONS", {**docgen.ACTIONS, "teleport": teleport})
+    found = docgen.problems()
+    assert "control request 'teleport' has no help (esp32emu/control/actions.py)" in found
+    assert "control request teleport field 'where' has no help" in found
 
 
 def test_docgen_check_exits_1_on_stale_docs(tmp_path: Path) -> None:

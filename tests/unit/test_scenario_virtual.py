@@ -109,7 +109,7 @@ def test_refused_action_is_a_failure() -> None:
     # a fault parameter the catalogue accepts but the board refuses is impossible by design
     # (validation is shared), so use a bad reset on a step that bypasses it: an RC channel
     # out of range is caught at parse time instead.
-    with pytest.raises(Exception, match=r"988\.\.2012"):
+    with pytest.raises(Exception, match=r"allowed 988 to 2012"):
         parse_scenario("[[step]]\nrc = { ch5 = 5 }\n", path="r.toml")
 
 
