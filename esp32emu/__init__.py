@@ -21,7 +21,16 @@ from typing import TYPE_CHECKING, Any
 if TYPE_CHECKING:
     from esp32emu.clock import Clock, MonotonicClock, VirtualClock
     from esp32emu.emulator import Emulator
-    from esp32emu.errors import ControlError, EmuError, FaultError, ProfileError, TransportError
+    from esp32emu.errors import (
+        ControlError,
+        ControlRefused,
+        ControlTimeout,
+        ControlUnreachable,
+        EmuError,
+        FaultError,
+        ProfileError,
+        TransportError,
+    )
     from esp32emu.profile import Profile, load_profile
 
 __version__ = "0.1.0"
@@ -33,6 +42,9 @@ _LAZY = {
     "VirtualClock": "esp32emu.clock",
     "Emulator": "esp32emu.emulator",
     "ControlError": "esp32emu.errors",
+    "ControlRefused": "esp32emu.errors",
+    "ControlTimeout": "esp32emu.errors",
+    "ControlUnreachable": "esp32emu.errors",
     "EmuError": "esp32emu.errors",
     "FaultError": "esp32emu.errors",
     "ProfileError": "esp32emu.errors",
@@ -44,6 +56,9 @@ _LAZY = {
 __all__ = [
     "Clock",
     "ControlError",
+    "ControlRefused",
+    "ControlTimeout",
+    "ControlUnreachable",
     "EmuError",
     "Emulator",
     "FaultError",

@@ -60,6 +60,8 @@ class Emulator:
         self.imu = Imu(self.profile.imu, self._rng_imu)
         self.rc = RcLink(self.profile.rc.frame_hz)
         self.faults: dict[str, dict[str, Any]] = {}
+        #: The ``rc_loss`` fault: RC frames fall due but never reach the board.
+        self.rc_frames_lost = False
         #: What clients open (set by the daemon: link, pty, network endpoints), for dashboards.
         self.ports: list[str] = []
         self._listeners: list[Listener] = []
@@ -68,7 +70,7 @@ class Emulator:
         self.board = self._new_board("poweron")
         self.boots = 1
         self.outputs: list[Emission] = []
-        self.keep_outputs = isinstance(self.clock, VirtualClock)
+        self.keep_outputs = self.clock.stepped
         self._board_boot_us = 0
         #: What the first boot emitted here, before anyone could listen (the control server's
         #: history starts with it, so a late subscriber still sees the ``boot`` event).
@@ -103,7 +105,7 @@ class Emulator:
         t = (us - self._board_boot_us) // 1000
         if self.rc.up:
             frames = self.rc.frames_due(us)
-            if "rc_loss" not in self.faults:
+            if not self.rc_frames_lost:
                 for _ in range(frames):
                     board.rc_frame(t, self.rc.channels)
         board.tick(t, self.imu.sample(robot, self.dt), robot.wheel_speeds(), robot.battery_v)
@@ -118,8 +120,7 @@ class Emulator:
     def run_for(self, seconds: float) -> None:
         """Step the emulator ``seconds`` of board time (advancing a virtual clock to match)."""
         steps = round(seconds * self.control_hz)
-        if isinstance(self.clock, VirtualClock):
-            self.clock.advance(steps * self.dt)
+        self.clock.advance(steps * self.dt)
         for _ in range(steps):
             self.step()
 
@@ -128,8 +129,7 @@ class Emulator:
         for _ in range(round(timeout * self.control_hz)):
             if predicate(self):
                 return True
-            if isinstance(self.clock, VirtualClock):
-                self.clock.advance(self.dt)
+            self.clock.advance(self.dt)
             self.step()
         return predicate(self)
 
@@ -201,6 +201,10 @@ class Emulator:
     def remove_listener(self, listener: Listener) -> None:
         if listener in self._listeners:
             self._listeners.remove(listener)
+
+    def dispatch(self) -> None:
+        """Send what the board has emitted so far (wire, listeners) now, not at the next step."""
+        self._dispatch()
 
     def _dispatch(self) -> None:
         if not self.board.pending:
@@ -294,45 +298,17 @@ class Emulator:
         # Announced before it acts, so a stream shows the cause before its effects (a brownout's
         # boot, a remote e-stop's estop event) and with the board time it happened at.
         self.control_emission({"action": "fault", "fault": name, "set": True, "params": full})
-        self._apply_fault(name, full, active=True)
+        spec.effect(self, full, True)
         return full
 
     def clear_fault(self, name: str) -> bool:
         """Deactivate a fault; returns whether it was active."""
-        fault_spec(name)  # unknown: FaultError with a suggestion
+        spec = fault_spec(name)  # unknown: FaultError with a suggestion
         params = self.faults.pop(name, None)
         self.control_emission({"action": "fault", "fault": name, "set": False})
         if params is not None:
-            self._apply_fault(name, params, active=False)
+            spec.effect(self, params, False)
         return params is not None
-
-    def _apply_fault(self, name: str, p: dict[str, Any], *, active: bool) -> None:
-        board, imu, robot = self.board, self.imu, self.robot
-        t = self.board_ms
-        if name == "remote_estop":
-            board.set_remote_estop(active, t)
-            self._dispatch()
-        elif name == "imu_uncal":
-            board.set_imu_uncal(active, t)
-        elif name == "imu_stuck":
-            imu.stuck = active
-        elif name == "imu_nan":
-            imu.nan = active
-        elif name == "imu_noise":
-            imu.noise_factor = p["factor"] if active else 1.0
-        elif name == "gyro_bias":
-            imu.extra_gyro_bias_dps = p["dps"] if active else 0.0
-        elif name == "battery_sag":
-            robot.battery_sag_v = p["volts"] if active else 0.0
-        elif name == "motor_dead":
-            sides = {"left", "right"} if p["side"] == "both" else {p["side"]}
-            robot.motor_dead = sides if active else set()
-        elif name == "brownout" and active:
-            self.brownout(p["ms"])
-        elif name == "hangup" and active:
-            ms = p["ms"] if p["ms"] >= 0 else self.profile.serial.hangup_ms
-            self.serial.hangup(ms)
-        # rc_loss and serial_* are consulted where they act (step(), SerialLink).
 
     def set_rc(self, *, up: bool | None = None, channels: dict[int, int] | None = None) -> None:
         """Bring the RC link up/down and/or set channels (1-based number -> µs)."""

@@ -9,7 +9,10 @@ from __future__ import annotations
 import difflib
 from collections.abc import Iterable
 
-__all__ = ["EmuError", "ProfileError", "TransportError", "ControlError", "FaultError", "did_you_mean"]
+__all__ = [
+    "EmuError", "ProfileError", "TransportError", "ControlError", "ControlUnreachable", "ControlTimeout",
+    "ControlRefused", "FaultError", "did_you_mean",
+]  # fmt: skip
 
 
 def did_you_mean(name: str, known: Iterable[str]) -> str:
@@ -41,8 +44,23 @@ class TransportError(EmuError):
 
 
 class ControlError(EmuError):
-    """A control request was refused (unknown name, bad value, daemon unreachable)."""
+    """A control request failed: the base of the three ways it can (catch this for any of them)."""
 
 
-class FaultError(ControlError):
+class ControlUnreachable(ControlError):
+    """No daemon to talk to: nothing listens at the socket, or the connection went away."""
+
+
+class ControlTimeout(ControlError):
+    """The daemon did not answer in time (it may still be there: a starved machine)."""
+
+
+class ControlRefused(ControlError):
+    """The request was refused: unknown verb or name, a bad value, or the board said no.
+
+    The connection is fine; the same request will be refused again.
+    """
+
+
+class FaultError(ControlRefused):
     """A fault name or parameter is invalid."""

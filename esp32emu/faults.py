@@ -2,18 +2,27 @@
 scenarios, the TUI and the pytest plugin.
 
 A fault has a name, typed parameters with allowed ranges and defaults, and the effect it has
-while active. Parsing and validation happen here, before anything changes, so a bad value is
-refused with the allowed range and the board is left untouched.
+on the emulator when set and when cleared, written next to it: adding a fault is one entry
+here (plus a test). Parsing and validation happen here, before anything changes, so a bad
+value is refused with the allowed range and the board is left untouched.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from esp32emu.errors import FaultError, did_you_mean
 
-__all__ = ["FAULTS", "FaultSpec", "Param", "describe_faults", "fault_spec", "validate_fault"]
+if TYPE_CHECKING:
+    from esp32emu.emulator import Emulator
+
+#: What a fault does: called with the emulator, the fault's full parameters and whether it is
+#: being set (True) or cleared (False; the parameters are those it was set with).
+Effect = Callable[["Emulator", dict[str, Any], bool], None]
+
+__all__ = ["FAULTS", "Effect", "FaultSpec", "Param", "describe_faults", "fault_spec", "validate_fault"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -51,17 +60,80 @@ class Param:
         return value
 
 
+def _no_effect(emu: Emulator, params: dict[str, Any], active: bool) -> None:
+    """A fault that only marks itself active (another part of the board reads it)."""
+
+
 @dataclass(frozen=True, slots=True)
 class FaultSpec:
-    """A fault: its parameters and what it does."""
+    """A fault: its parameters and what it does (``effect``, applied on set and on clear)."""
 
     name: str
     doc: str
     params: tuple[Param, ...] = field(default=())
     momentary: bool = False  # happens once (a reset); ``clear`` is a harmless no-op
+    effect: Effect = _no_effect
 
     def param(self, name: str) -> Param | None:
         return next((p for p in self.params if p.name == name), None)
+
+
+# ---------------------------------------------------------------------- effects
+def _rc_loss(emu: Emulator, p: dict[str, Any], active: bool) -> None:
+    emu.rc_frames_lost = active  # frames stay due but never reach the board
+
+
+def _remote_estop(emu: Emulator, p: dict[str, Any], active: bool) -> None:
+    emu.board.set_remote_estop(active, emu.board_ms)
+    emu.dispatch()  # the estop event goes out now, after the control message announcing its cause
+
+
+def _imu_uncal(emu: Emulator, p: dict[str, Any], active: bool) -> None:
+    emu.board.set_imu_uncal(active, emu.board_ms)
+
+
+def _imu_stuck(emu: Emulator, p: dict[str, Any], active: bool) -> None:
+    emu.imu.stuck = active
+
+
+def _imu_nan(emu: Emulator, p: dict[str, Any], active: bool) -> None:
+    emu.imu.nan = active
+
+
+def _imu_noise(emu: Emulator, p: dict[str, Any], active: bool) -> None:
+    emu.imu.noise_factor = p["factor"] if active else 1.0
+
+
+def _gyro_bias(emu: Emulator, p: dict[str, Any], active: bool) -> None:
+    emu.imu.extra_gyro_bias_dps = p["dps"] if active else 0.0
+
+
+def _battery_sag(emu: Emulator, p: dict[str, Any], active: bool) -> None:
+    emu.robot.battery_sag_v = p["volts"] if active else 0.0
+
+
+def _motor_dead(emu: Emulator, p: dict[str, Any], active: bool) -> None:
+    sides = {"left", "right"} if p["side"] == "both" else {p["side"]}
+    emu.robot.motor_dead = sides if active else set()
+
+
+def _brownout(emu: Emulator, p: dict[str, Any], active: bool) -> None:
+    if active:
+        emu.brownout(p["ms"])
+
+
+def _hangup(emu: Emulator, p: dict[str, Any], active: bool) -> None:
+    if active:
+        emu.serial.hangup(p["ms"] if p["ms"] >= 0 else emu.profile.serial.hangup_ms)
+
+
+def _line_fault(what: str, key: str) -> Effect:
+    """A ``serial_*`` fault: pushed to the serial link as the state of each direction."""
+
+    def effect(emu: Emulator, p: dict[str, Any], active: bool) -> None:
+        emu.serial.set_line_fault(what, p["direction"] if active else None, p[key] if active else 0.0)
+
+    return effect
 
 
 def _direction(default: str = "rx") -> Param:
@@ -71,57 +143,70 @@ def _direction(default: str = "rx") -> Param:
 FAULTS: dict[str, FaultSpec] = {
     f.name: f
     for f in (
-        FaultSpec("rc_loss", "RC frames stop (transmitter out of range); the board's failsafe follows"),
-        FaultSpec("remote_estop", "remote e-stop input active: e-stop, arming blocked, Z refused"),
-        FaultSpec("imu_uncal", "gyro calibration lost; clearing it recalibrates"),
-        FaultSpec("imu_stuck", "IMU repeats its last sample (detected: disarms with imu_fault)"),
-        FaultSpec("imu_nan", "IMU returns NaN (detected: disarms with imu_fault)"),
+        FaultSpec(
+            "rc_loss", "RC frames stop (transmitter out of range); the board's failsafe follows", effect=_rc_loss
+        ),
+        FaultSpec(
+            "remote_estop", "remote e-stop input active: e-stop, arming blocked, Z refused", effect=_remote_estop
+        ),
+        FaultSpec("imu_uncal", "gyro calibration lost; clearing it recalibrates", effect=_imu_uncal),
+        FaultSpec("imu_stuck", "IMU repeats its last sample (detected: disarms with imu_fault)", effect=_imu_stuck),
+        FaultSpec("imu_nan", "IMU returns NaN (detected: disarms with imu_fault)", effect=_imu_nan),
         FaultSpec(
             "imu_noise",
             "IMU noise multiplied by a factor",
             (Param("factor", float, 5.0, 0.0, 1000.0, doc="noise multiplier"),),
+            effect=_imu_noise,
         ),
         FaultSpec(
             "gyro_bias",
             "gyro bias step after calibration",
             (Param("dps", float, 2.0, -500.0, 500.0, doc="bias in deg/s"),),
+            effect=_gyro_bias,
         ),
         FaultSpec(
             "serial_drop",
             "bytes lost on the serial line",
             (_direction(), Param("rate", float, 1.0, 0.0, 1.0, doc="probability a byte is lost")),
+            effect=_line_fault("drop", "rate"),
         ),
         FaultSpec(
             "serial_corrupt",
             "bit errors on the serial line",
             (_direction(), Param("rate", float, 0.01, 0.0, 1.0, doc="probability a byte gets a bit flipped")),
+            effect=_line_fault("corrupt", "rate"),
         ),
         FaultSpec(
             "serial_latency",
             "serial bytes delayed",
             (_direction(), Param("ms", float, 100.0, 0.0, 10_000.0, doc="added delay in ms")),
+            effect=_line_fault("latency_ms", "ms"),
         ),
         FaultSpec(
             "hangup",
             "cable pull: the port goes away and comes back after a delay",
             (Param("ms", float, -1.0, -1.0, 600_000.0, doc="time away in ms (-1: profile serial.hangup_ms)"),),
             momentary=True,
+            effect=_hangup,
         ),
         FaultSpec(
             "brownout",
             "supply dip: the board resets (banner, boot, recalibration, state lost)",
             (Param("ms", float, 0.0, 0.0, 60_000.0, doc="time the board stays off before it boots"),),
             momentary=True,
+            effect=_brownout,
         ),
         FaultSpec(
             "battery_sag",
             "battery voltage drops",
             (Param("volts", float, 3.0, 0.0, 100.0, doc="extra drop in volts"),),
+            effect=_battery_sag,
         ),
         FaultSpec(
             "motor_dead",
             "a wheel motor produces no torque",
             (Param("side", str, "left", choices=("left", "right", "both"), doc="which wheel"),),
+            effect=_motor_dead,
         ),
     )
 }

@@ -32,11 +32,12 @@ from typing import IO, Any, Protocol
 
 from esp32emu.emulator import Emission, Emulator
 from esp32emu.errors import EmuError
+from esp32emu.streams import RECORDED
 
 __all__ = ["FORMAT_VERSION", "Record", "RecordError", "Recorder", "open_recorder", "open_sink", "read_recording"]
 
 FORMAT_VERSION = 1
-STREAMS = ("meta", "telemetry", "event", "text", "motor", "control", "serial", "truth")
+STREAMS = RECORDED
 
 
 class RecordError(EmuError):

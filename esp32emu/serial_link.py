@@ -40,7 +40,7 @@ from __future__ import annotations
 
 import heapq
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Any
 
 from esp32emu.uart import resample
@@ -48,7 +48,7 @@ from esp32emu.uart import resample
 if TYPE_CHECKING:
     from esp32emu.emulator import Emulator
 
-__all__ = ["RX_WINDOW", "SerialLink"]
+__all__ = ["RX_WINDOW", "LineFaults", "SerialLink"]
 
 Sink = Callable[[bytes], None]
 
@@ -61,6 +61,19 @@ class _Client:
     baud: int | None = None
     probe: Callable[[], int | None] | None = None
     warned: bool = False  # its current baud has been announced as wrong
+
+
+@dataclass(frozen=True, slots=True)
+class LineFaults:
+    """What the ``serial_*`` faults do to one direction of the line now (zero: nothing).
+
+    The fault catalogue pushes this state on every set and clear (see :mod:`esp32emu.faults`),
+    so the per-byte path reads three numbers instead of looking faults up by name.
+    """
+
+    drop: float = 0.0  # probability a byte is lost
+    corrupt: float = 0.0  # probability a byte gets one bit flipped
+    latency_ms: float = 0.0  # added delay
 
 
 #: Bytes a paced CH343 accepts from the host ahead of its UART before it applies back-pressure.
@@ -92,6 +105,8 @@ class SerialLink:
         self.taps: list[Callable[[str, bytes], None]] = []
         #: Called with the bytes exactly as the firmware receives them (after faults and pacing).
         self.board_taps: list[Callable[[bytes], None]] = []
+        #: The serial_* faults' effect on each direction (set by :meth:`set_line_fault`).
+        self.line_faults = {"rx": LineFaults(), "tx": LineFaults()}
         self._queue: list[tuple[float, int, str, bytes]] = []
         self._seq = 0
         self._wire_free = {"rx": 0.0, "tx": 0.0}  # emulator us at which each wire is idle
@@ -284,7 +299,7 @@ class SerialLink:
             self._wire_free[direction] = due
         if not data:
             return
-        delay_ms = self._param(direction, "serial_latency", "ms")
+        delay_ms = self.line_faults[direction].latency_ms
         if delay_ms:
             due += delay_ms * 1000.0
         due = max(due, self._last_due[direction])
@@ -379,15 +394,16 @@ class SerialLink:
         self._wire_free[direction] = self._last_due[direction] = float(self.emu.us)
 
     # ------------------------------------------------------------------ faults
-    def _param(self, direction: str, fault: str, key: str) -> Any:
-        p = self.emu.faults.get(fault)
-        if p is None or p["direction"] not in (direction, "both"):
-            return None
-        return p[key]
+    def set_line_fault(self, what: str, direction: str | None, value: float) -> None:
+        """Set one ``serial_*`` effect (``drop``, ``corrupt`` or ``latency_ms``) on ``direction``
+        (``rx``, ``tx`` or ``both``) and zero it on the other; ``None`` zeroes it both ways."""
+        for way in ("rx", "tx"):
+            on = direction in (way, "both")
+            self.line_faults[way] = replace(self.line_faults[way], **{what: value if on else 0.0})
 
     def _faults(self, direction: str, data: bytes) -> bytes:
-        drop = self._param(direction, "serial_drop", "rate")
-        corrupt = self._param(direction, "serial_corrupt", "rate")
+        faults = self.line_faults[direction]
+        drop, corrupt = faults.drop, faults.corrupt
         if not drop and not corrupt:
             return data
         rng = self.emu.rng_serial

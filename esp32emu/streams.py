@@ -9,6 +9,7 @@ keeps the text users script against.
 from __future__ import annotations
 
 from enum import Enum
+from typing import Literal
 
 __all__ = ["EmissionKind", "RECORDED", "SUBSCRIBABLE", "Stream"]
 
@@ -40,14 +41,9 @@ class Stream(_WireStr):
     TRUTH = "truth"
 
 
-class EmissionKind(_WireStr):
-    """What the board (or the control plane) emitted: the ``kind`` of an ``Emission``."""
-
-    TELEMETRY = "telemetry"
-    EVENT = "event"
-    MOTOR = "motor"
-    TEXT = "text"
-    CONTROL = "control"
+#: What the board (or the control plane) emitted: the ``kind`` of an ``Emission``. A Literal, not
+#: an enum: the firmware builds thousands a second and its outputs are hashed byte for byte.
+EmissionKind = Literal["telemetry", "event", "motor", "text", "control"]
 
 
 #: What a control-socket subscriber can ask for, in the order the docs list them.

@@ -19,7 +19,7 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Literal
 
-from esp32emu.errors import ControlError, did_you_mean
+from esp32emu.errors import ControlRefused, did_you_mean
 from esp32emu.faults import describe_faults, fault_spec, validate_fault
 from esp32emu.firmware.crsf import RC_CHANNELS, RC_MAX_US, RC_MIN_US
 from esp32emu.rc_link import RcLink
@@ -47,23 +47,23 @@ ArgKind = Literal["number", "text", "flag", "choice", "fault", "object", "channe
 
 
 def check_channel(number: int, us: int) -> None:
-    """Raise ControlError naming the allowed range unless ``ch<number>=<us>`` is a valid channel value."""
+    """Raise ControlRefused naming the allowed range unless ``ch<number>=<us>`` is a valid channel value."""
     try:
         RcLink.check_channel(number, us)
     except ValueError as exc:
-        raise ControlError(str(exc)) from None
+        raise ControlRefused(str(exc)) from None
 
 
 def _channels(verb: str, raw: Any) -> dict[int, int]:
     if not isinstance(raw, dict):
-        raise ControlError(f"{verb}: 'channels' must be an object like {{\"5\": 2000}}")
+        raise ControlRefused(f"{verb}: 'channels' must be an object like {{\"5\": 2000}}")
     out: dict[int, int] = {}
     for key, value in raw.items():
         name = str(key).lower().removeprefix("ch")
         if not (name.isascii() and name.isdigit() and len(name) <= 4):
-            raise ControlError(f"{verb}: channel {key!r}: expected a channel number like 5 or ch5")
+            raise ControlRefused(f"{verb}: channel {key!r}: expected a channel number like 5 or ch5")
         if isinstance(value, bool) or not isinstance(value, int):
-            raise ControlError(f"{verb}: ch{name}={value!r}: expected whole microseconds")
+            raise ControlRefused(f"{verb}: ch{name}={value!r}: expected whole microseconds")
         out[int(name)] = value
     for number, us in out.items():  # every channel is checked before any is set
         check_channel(number, us)
@@ -98,41 +98,41 @@ class Arg:
         return ""
 
     def check(self, verb: str, value: Any) -> Any:
-        """``value`` (a JSON value) checked and normalised; ControlError says what was wrong."""
+        """``value`` (a JSON value) checked and normalised; ControlRefused says what was wrong."""
         kind = self.kind
         if kind == "number":
             if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise ControlError(f"{verb}: {self.name!r} must be a number, got {value!r}")
+                raise ControlRefused(f"{verb}: {self.name!r} must be a number, got {value!r}")
             x = float(value)
             if self.lo is not None and self.hi is not None and not self.lo <= x <= self.hi:  # NaN included
-                raise ControlError(f"{verb} {self.name}={x:g}: out of range, allowed {self.allowed()}")
+                raise ControlRefused(f"{verb} {self.name}={x:g}: out of range, allowed {self.allowed()}")
             return x
         if kind == "flag":
             if not isinstance(value, bool):
-                raise ControlError(f"{verb}: {self.name!r} must be true or false, got {value!r}")
+                raise ControlRefused(f"{verb}: {self.name!r} must be true or false, got {value!r}")
             return value
         if kind == "text":
             if not isinstance(value, str):
-                raise ControlError(f"{verb}: {self.name!r} must be a string, got {value!r}")
+                raise ControlRefused(f"{verb}: {self.name!r} must be a string, got {value!r}")
             return value
         if kind == "choice":
             if not isinstance(value, str) or value not in self.choices:
-                raise ControlError(f"{verb}: {self.name} {value!r}: allowed {self.allowed()}")
+                raise ControlRefused(f"{verb}: {self.name} {value!r}: allowed {self.allowed()}")
             return value
         if kind == "fault":
             if not isinstance(value, str):
-                raise ControlError(f"{verb}: {self.name!r} must be a fault name (string), got {value!r}")
+                raise ControlRefused(f"{verb}: {self.name!r} must be a fault name (string), got {value!r}")
             fault_spec(value)  # unknown: FaultError with a suggestion
             return value
         if kind == "object":
             if not isinstance(value, dict):
-                raise ControlError(f"{verb}: {self.name!r} must be an object")
+                raise ControlRefused(f"{verb}: {self.name!r} must be an object")
             return value
         if kind == "channels":
             return _channels(verb, value)
         # streams
         if not isinstance(value, list) or not all(s in SUBSCRIBABLE for s in value):
-            raise ControlError(f"{verb}: {self.name!r} must be a list drawn from {', '.join(SUBSCRIBABLE)}")
+            raise ControlRefused(f"{verb}: {self.name!r} must be a list drawn from {', '.join(SUBSCRIBABLE)}")
         return list(value)
 
     def from_word(self, verb: str, word: str) -> Any:
@@ -141,7 +141,7 @@ class Arg:
             try:
                 return float(word)
             except ValueError:
-                raise ControlError(f"{verb}: expected a number, got {word!r}") from None
+                raise ControlRefused(f"{verb}: expected a number, got {word!r}") from None
         return word
 
     def describe(self) -> str:
@@ -200,7 +200,7 @@ class ActionSpec:
 
     # ------------------------------------------------------------------ validation
     def validate(self, req: Mapping[str, Any]) -> Fields:
-        """The request's fields checked and normalised (raises ControlError; fields not named are ignored)."""
+        """The request's fields checked and normalised (raises ControlRefused; fields not named are ignored)."""
         out: Fields = {}
         for a in self.args:
             value = req.get(a.name)
@@ -216,7 +216,7 @@ class ActionSpec:
     def run(self, emu: Emulator, fields: Fields) -> Fields:
         """Apply validated fields; returns the reply (``ok`` included). EmuError if the board refuses."""
         if self.apply is None:
-            raise ControlError(f"cmd {self.name!r} is not handled here")
+            raise ControlRefused(f"cmd {self.name!r} is not handled here")
         return {"ok": True, **self.apply(emu, fields)}
 
     # ------------------------------------------------------------------ ctl
@@ -227,8 +227,8 @@ class ActionSpec:
         parts = [a.metavar if a.required else f"[{a.metavar}]" for a in self.args]
         return " ".join([self.name, *parts])
 
-    def usage_error(self) -> ControlError:
-        return ControlError(f"usage: esp32emu ctl {self.cli_usage()}")
+    def usage_error(self) -> ControlRefused:
+        return ControlRefused(f"usage: esp32emu ctl {self.cli_usage()}")
 
     def from_words(self, words: list[str]) -> Fields:
         """``ctl`` words as request fields (checked where the words alone can be: numbers)."""
@@ -254,7 +254,7 @@ class ActionSpec:
                     raise ValueError(f"write {self.name} = true")
                 return [{}]
             return [self.validate({self.args[0].name: value})]
-        except ControlError as exc:
+        except ControlRefused as exc:
             prefix = f"{self.name}: "
             text = str(exc)
             raise ValueError(text.removeprefix(prefix)) from None
@@ -272,7 +272,7 @@ def _kv(items: Sequence[str], what: str) -> dict[str, str]:
     for item in items:
         key, sep, value = item.partition("=")
         if not sep or not key:
-            raise ControlError(f"{what}: expected key=value, got {item!r}")
+            raise ControlRefused(f"{what}: expected key=value, got {item!r}")
         out[key] = value
     return out
 
@@ -290,7 +290,7 @@ def _fault_step(spec: ActionSpec, value: Any, step: Mapping[str, Any]) -> list[F
         raise ValueError('params: expected a table, e.g. params = { direction = "rx", rate = 1.0 }')
     try:
         full = validate_fault(value, params)
-    except ControlError as exc:
+    except ControlRefused as exc:
         raise ValueError(f"params: {exc}") from None
     return [{"name": value, "params": full}]
 
@@ -307,7 +307,7 @@ def _rc_words(spec: ActionSpec, words: list[str]) -> Fields:
         try:
             channels[key] = int(value)
         except ValueError:
-            raise ControlError(f"rc {key}={value!r}: expected whole microseconds") from None
+            raise ControlRefused(f"rc {key}={value!r}: expected whole microseconds") from None
     if channels:
         fields["channels"] = channels
     return fields
@@ -483,10 +483,10 @@ CTL_EXTRA = (("watch [STREAM ...]", f"print the live stream ({' '.join(SUBSCRIBA
 
 
 def spec_for(cmd: str) -> ActionSpec:
-    """The catalogue entry of ``cmd`` (ControlError listing the known verbs when there is none)."""
+    """The catalogue entry of ``cmd`` (ControlRefused listing the known verbs when there is none)."""
     spec = ACTIONS.get(cmd)
     if spec is None:
-        raise ControlError(f"unknown cmd {cmd!r} (known: {', '.join(ACTIONS)})")
+        raise ControlRefused(f"unknown cmd {cmd!r} (known: {', '.join(ACTIONS)})")
     return spec
 
 
@@ -512,7 +512,7 @@ def ctl_request(action: str, words: list[str]) -> Request:
     spec = ACTIONS.get(action)
     if spec is None or not spec.ctl:
         verbs = ctl_verbs()
-        raise ControlError(f"unknown action {action!r}{did_you_mean(action, verbs)} (actions: {' '.join(verbs)})")
+        raise ControlRefused(f"unknown action {action!r}{did_you_mean(action, verbs)} (actions: {' '.join(verbs)})")
     return action, spec.from_words(words)
 
 

@@ -6,10 +6,10 @@ from __future__ import annotations
 import json
 import os
 import socket
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from typing import Any
 
-from esp32emu.errors import ControlError
+from esp32emu.errors import ControlRefused, ControlTimeout, ControlUnreachable
 
 __all__ = ["ControlClient", "default_control_path"]
 
@@ -36,7 +36,7 @@ class ControlClient:
             self.sock.connect(self.path)
         except OSError as exc:
             self.sock.close()
-            raise ControlError(f"cannot reach esp32emu at {self.path}: {exc.strerror or exc}") from None
+            raise ControlUnreachable(f"cannot reach esp32emu at {self.path}: {exc.strerror or exc}") from None
         self._buf = b""
 
     def close(self) -> None:
@@ -53,33 +53,40 @@ class ControlClient:
             try:
                 chunk = self.sock.recv(65536)
             except TimeoutError:
-                raise ControlError("esp32emu did not answer in time") from None
+                raise ControlTimeout("esp32emu did not answer in time") from None
+            except OSError as exc:  # ECONNRESET: the daemon went away mid-reply
+                raise ControlUnreachable(f"esp32emu closed the control connection: {exc.strerror or exc}") from None
             if not chunk:
-                raise ControlError("esp32emu closed the control connection")
+                raise ControlUnreachable("esp32emu closed the control connection")
             self._buf += chunk
         line, _, self._buf = self._buf.partition(b"\n")
         msg: dict[str, Any] = json.loads(line)
         return msg
 
     def request(self, cmd: str, **fields: Any) -> dict[str, Any]:
-        """Send one request and return its reply (raises ControlError on ``ok: false``)."""
+        """Send one request and return its reply (raises ControlRefused on ``ok: false``)."""
         payload = json.dumps({"cmd": cmd, **fields}).encode() + b"\n"
-        self.sock.sendall(payload)
+        try:
+            self.sock.sendall(payload)
+        except TimeoutError:
+            raise ControlTimeout("esp32emu did not take the request in time") from None
+        except OSError as exc:  # EPIPE: the daemon is gone
+            raise ControlUnreachable(f"esp32emu closed the control connection: {exc.strerror or exc}") from None
         while True:
             reply = self._readline()
             if "type" not in reply:  # skip stream messages if subscribed
                 break
         if not reply.get("ok"):
-            raise ControlError(str(reply.get("error", "request failed")))
+            raise ControlRefused(str(reply.get("error", "request failed")))
         return reply
 
-    def subscribe(self, streams: list[str] | None = None, *, history: bool = False) -> dict[str, Any]:
+    def subscribe(self, streams: Sequence[str] | None = None, *, history: bool = False) -> dict[str, Any]:
         """Turn this connection into a stream; read it with :meth:`messages`.
 
         ``history=True`` first replays every event and control message since the daemon
         started (marked ``"history": true``), then the live stream follows without a gap.
         """
-        fields: dict[str, Any] = {} if streams is None else {"streams": streams}
+        fields: dict[str, Any] = {} if streams is None else {"streams": list(streams)}
         if history:
             fields["history"] = True
         return self.request("subscribe", **fields)

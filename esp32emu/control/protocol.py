@@ -13,7 +13,7 @@ from typing import Any
 
 from esp32emu.control.actions import ACTIONS, spec_for
 from esp32emu.emulator import Emulator
-from esp32emu.errors import ControlError, EmuError
+from esp32emu.errors import ControlRefused, EmuError
 from esp32emu.streams import SUBSCRIBABLE
 
 __all__ = ["COMMANDS", "handle_request", "parse_request", "STREAMS"]
@@ -25,15 +25,15 @@ COMMANDS = tuple(ACTIONS)
 
 
 def parse_request(line: bytes) -> dict[str, Any]:
-    """Decode one request line (raises ControlError with a readable reason)."""
+    """Decode one request line (raises ControlRefused with a readable reason)."""
     try:
         req = json.loads(line)
     except (ValueError, UnicodeDecodeError) as exc:
-        raise ControlError(f"not a JSON object: {exc}") from None
+        raise ControlRefused(f"not a JSON object: {exc}") from None
     except RecursionError:
-        raise ControlError("not a JSON object: nested too deeply") from None
+        raise ControlRefused("not a JSON object: nested too deeply") from None
     if not isinstance(req, dict) or not isinstance(req.get("cmd"), str):
-        raise ControlError('a request is a JSON object with a "cmd" string')
+        raise ControlRefused('a request is a JSON object with a "cmd" string')
     spec_for(req["cmd"])  # unknown: the known verbs are listed
     return req
 

@@ -46,6 +46,7 @@ from esp32emu.emulator import Emission, Emulator
 from esp32emu.errors import ControlError
 from esp32emu.owned_paths import OwnedSocket, claim_socket_path
 from esp32emu.runtime import Loop
+from esp32emu.streams import Stream
 
 __all__ = ["HISTORY_LIMIT", "MAX_REQUEST", "PENDING_LIMIT", "QUEUE_LIMIT", "REQUESTS_PER_WAKE", "ControlServer"]
 
@@ -56,7 +57,7 @@ REQUESTS_PER_WAKE = 32
 #: Event-stream and control-stream messages kept since the daemon started, for late subscribers.
 HISTORY_LIMIT = 20_000
 #: The streams whose messages are kept in the history (telemetry and motor frames are not).
-HISTORY_STREAMS = ("event", "control")
+HISTORY_STREAMS = (Stream.EVENT, Stream.CONTROL)
 #: Bytes of received, not yet answered requests per client before it is no longer read from.
 PENDING_LIMIT = 8 << 20
 #: Longest request line; a longer one is answered once with "request too long" and skipped.
@@ -392,8 +393,8 @@ class ControlServer:
 
     def _on_emission(self, item: Emission) -> None:
         kind = item.kind
-        if kind in ("event", "text", "control"):
-            stream = "control" if kind == "control" else "event"
+        if kind in ("event", "text", "control"):  # kept in the history; a text line rides the event stream
+            stream = Stream.CONTROL if kind == "control" else Stream.EVENT
             msg = {"type": kind, "t": item.t, "data": item.data}
             self._remember(stream, msg)
             if self.clients:
@@ -402,13 +403,13 @@ class ControlServer:
         if not self.clients:
             return
         if kind == "motor":
-            self._broadcast("motor", {"type": "motor", **item.data})
+            self._broadcast(Stream.MOTOR, {"type": kind, **item.data})
         elif kind == "telemetry":
-            self._broadcast("telemetry", {"type": "telemetry", "t": item.t, "data": item.data})
+            self._broadcast(Stream.TELEMETRY, {"type": kind, "t": item.t, "data": item.data})
 
     def _on_serial(self, direction: str, data: bytes) -> None:
         self._broadcast(
-            "serial",
+            Stream.SERIAL,
             {"type": "serial", "t": self.emu.board_ms, "dir": direction, "data": data.decode("latin-1")},
         )
 

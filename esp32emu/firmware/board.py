@@ -27,6 +27,7 @@ from esp32emu.plant.imu import ImuSample
 
 if TYPE_CHECKING:
     from esp32emu.profile import Profile
+    from esp32emu.streams import EmissionKind
 
 __all__ = ["Board", "Emission", "RC_CHANNELS"]
 
@@ -45,7 +46,7 @@ class Emission:
         wire: the bytes sent to the Jetson, or None for what never reaches the serial port.
     """
 
-    kind: str
+    kind: EmissionKind
     t: int
     data: Any
     wire: bytes | None

@@ -20,7 +20,7 @@ from collections.abc import Sequence
 from typing import Any
 
 from esp32emu.control.actions import Request
-from esp32emu.errors import ControlError
+from esp32emu.errors import ControlRefused
 from esp32emu.testing.handle import BoardHandle, format_event
 
 __all__ = ["Driver", "RealtimeDriver", "VirtualDriver"]
@@ -55,7 +55,7 @@ class Driver(abc.ABC):
 
     @abc.abstractmethod
     def request(self, cmd: str, fields: dict[str, Any]) -> dict[str, Any]:
-        """One control request; raises ControlError with the board's reason."""
+        """One control request; raises ControlRefused with the board's reason (ControlError if the board is gone)."""
 
     @abc.abstractmethod
     def stream(self, kind: str) -> list[dict[str, Any]]:
@@ -162,7 +162,7 @@ class VirtualDriver(Driver):
 
         reply = handle_request(self.emu, {"cmd": cmd, **fields})
         if not reply.get("ok"):
-            raise ControlError(str(reply.get("error")))
+            raise ControlRefused(str(reply.get("error")))
         return reply
 
     def stream(self, kind: str) -> list[dict[str, Any]]:

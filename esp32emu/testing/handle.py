@@ -34,12 +34,13 @@ from typing import Any, NamedTuple
 
 from esp32emu.control.actions import build_request
 from esp32emu.control.client import ControlClient
-from esp32emu.errors import ControlError, EmuError
+from esp32emu.errors import ControlError, ControlUnreachable, EmuError
+from esp32emu.streams import Stream
 
 __all__ = ["BoardHandle", "MotorFrame", "StartError", "WaitTimeout", "format_event", "short_tmpdir"]
 
 #: Streams the background reader subscribes to (``serial`` is left out: it doubles the traffic).
-_STREAMS = ["event", "motor", "telemetry", "control"]
+_STREAMS = [Stream.EVENT, Stream.MOTOR, Stream.TELEMETRY, Stream.CONTROL]
 _EVENT_TAIL = 12
 #: Seconds a control request may take before the handle gives up on the daemon. Generous: a
 #: daemon starved of CPU (``pytest -n 8`` on two busy cores) answers late, not never.
@@ -334,18 +335,18 @@ class BoardHandle:
         kind = msg.get("type")
         with self._cond:
             self.dropped = max(self.dropped, int(msg.get("dropped", 0)))
-            if kind == "event":
+            if kind == Stream.EVENT:
                 self.events.append(msg["data"])
                 self.event_times.append(msg.get("t", 0))
-            elif kind == "motor":
+            elif kind == Stream.MOTOR:
                 self.motor_frames.append(MotorFrame(msg["t"], msg["l"], msg["r"]))
                 self._board_time(msg["t"])
-            elif kind == "telemetry":
+            elif kind == Stream.TELEMETRY:
                 self.telemetry.append(msg["data"])
                 self._board_time(msg.get("t", 0))
-            elif kind == "control":
+            elif kind == Stream.CONTROL:
                 self.control_log.append(msg["data"])
-            elif kind == "text":
+            elif kind == Stream.TEXT:
                 self.text.append(str(msg.get("data")))
             self._cond.notify_all()
 
@@ -412,7 +413,7 @@ class BoardHandle:
     def request(self, cmd: str, **fields: Any) -> dict[str, Any]:
         """One raw control request (raises ControlError with the daemon's reason)."""
         if self._req is None:
-            raise ControlError("esp32emu board is not running")
+            raise ControlUnreachable("esp32emu board is not running")
         with self._req_lock:
             return self._req.request(cmd, **fields)
 

@@ -18,7 +18,6 @@ from typing import TYPE_CHECKING, Any
 
 import serial
 
-from esp32emu.clock import VirtualClock
 from esp32emu.transports.base import Transport
 
 if TYPE_CHECKING:
@@ -145,7 +144,7 @@ class LoopPort:
         if ready():
             return
         emu = self._transport.line.emu
-        if not isinstance(emu.clock, VirtualClock):
+        if not emu.clock.stepped:  # real time: the daemon's loop runs the board
             return
         timeout = 60.0 if self.timeout is None else self.timeout
         emu.run_until(lambda _emu: bool(ready()), timeout)

@@ -34,7 +34,8 @@ from rich.console import Console, RenderableType
 from rich.live import Live
 
 from esp32emu.control.client import ControlClient, default_control_path
-from esp32emu.errors import ControlError
+from esp32emu.errors import ControlError, ControlRefused
+from esp32emu.streams import Stream
 from esp32emu.tui.keys import QUIT, RcThresholds, Request, decode_keys, request_for
 from esp32emu.tui.model import Model
 from esp32emu.tui.panels import render
@@ -52,7 +53,7 @@ REFRESH_HZ = 15.0
 COMBINED_REFRESH_HZ = 12.0
 #: ``state`` polls per second (hold progress, link ages, faults, RC transmitter).
 POLL_HZ = 10.0
-_STREAMS = ["telemetry", "event", "motor", "control"]
+_STREAMS = [Stream.TELEMETRY, Stream.EVENT, Stream.MOTOR, Stream.CONTROL]
 _RETRY_S = 0.5
 
 
@@ -171,9 +172,7 @@ class TuiApp:
         detail = _describe(fields)
         try:
             reply = client.request(cmd, **fields)
-        except ControlError as exc:  # (OSError: the connection broke; the caller reconnects)
-            if "closed" in str(exc) or "in time" in str(exc) or "cannot reach" in str(exc):
-                raise
+        except ControlRefused as exc:  # unreachable / timeout / OSError: the caller reconnects
             self.model.set_status(f"✗ {cmd} {detail}: {exc}")
             self.model.log(f"refused: {cmd} {detail}: {exc}", "bold red")
             return

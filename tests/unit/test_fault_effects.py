@@ -1,0 +1,72 @@
+"""Each fault carries its own effect: set does it, clear undoes it, and the serial line gets typed state."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import pytest
+
+from esp32emu import Emulator, VirtualClock
+from esp32emu.faults import FAULTS, _no_effect
+from esp32emu.serial_link import LineFaults
+
+
+def _emu() -> Emulator:
+    emu = Emulator(clock=VirtualClock(), seed=3)
+    emu.run_for(1.5)  # calibrated: imu_uncal has something to lose
+    return emu
+
+
+def _observable(emu: Emulator) -> dict[str, Any]:
+    """Everything a fault's effect may change, outside the fault table itself."""
+    imu, robot, board = emu.imu, emu.robot, emu.board
+    return {
+        "imu": (imu.stuck, imu.nan, imu.noise_factor, imu.extra_gyro_bias_dps),
+        "robot": (robot.battery_sag_v, set(robot.motor_dead)),
+        "rc_frames_lost": emu.rc_frames_lost,
+        "line": dict(emu.serial.line_faults),
+        "board": {k: board.snapshot()[k] for k in ("remote_estop", "cal")},
+    }
+
+
+def test_every_fault_has_an_effect_of_its_own() -> None:
+    assert all(spec.effect is not _no_effect for spec in FAULTS.values())
+
+
+@pytest.mark.parametrize("name", [n for n, f in FAULTS.items() if not f.momentary])
+def test_set_changes_the_board_and_clear_restores_it(name: str) -> None:
+    emu = _emu()
+    before = _observable(emu)
+    emu.set_fault(name)
+    emu.run_for(0.002)
+    assert _observable(emu) != before, f"{name} had no visible effect"
+    emu.clear_fault(name)
+    emu.run_for(0.002)
+    after = _observable(emu)
+    if name == "imu_uncal":  # clearing recalibrates: calibrated again once that completes
+        emu.run_for(1.5)
+        after = _observable(emu)
+    assert after == before
+
+
+def test_serial_faults_reach_the_link_as_state_per_direction() -> None:
+    emu = _emu()
+    emu.set_fault("serial_drop", direction="tx", rate=0.5)
+    assert emu.serial.line_faults == {"rx": LineFaults(), "tx": LineFaults(drop=0.5)}
+    emu.set_fault("serial_drop", direction="rx", rate=0.25)  # a new direction replaces the old one
+    emu.set_fault("serial_latency", direction="both", ms=20.0)
+    assert emu.serial.line_faults == {
+        "rx": LineFaults(drop=0.25, latency_ms=20.0),
+        "tx": LineFaults(latency_ms=20.0),
+    }
+    emu.clear_fault("serial_drop")
+    emu.clear_fault("serial_latency")
+    assert emu.serial.line_faults == {"rx": LineFaults(), "tx": LineFaults()}
+
+
+def test_momentary_faults_act_once_and_stay_out_of_the_table() -> None:
+    emu = _emu()
+    boots = emu.boots
+    emu.set_fault("brownout", ms=0.0)
+    assert emu.boots == boots + 1 and "brownout" not in emu.faults
+    assert emu.clear_fault("brownout") is False
