@@ -241,7 +241,7 @@ class Emulator:
     # ================================================================== inputs
     def feed(self, data: bytes) -> None:
         """Bytes from the Jetson, arriving now (through the serial line and its faults)."""
-        self.serial.client_rx(data)
+        self.serial.from_client(data)
 
     def deliver_to_board(self, data: bytes) -> None:
         """Bytes that made it across the serial line: the firmware decodes them now."""

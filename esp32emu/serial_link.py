@@ -257,7 +257,7 @@ class SerialLink:
         return baud / 10.0
 
     # ------------------------------------------------------------------ directions
-    def client_rx(self, data: bytes, sink: Sink | None = None) -> None:
+    def from_client(self, data: bytes, sink: Sink | None = None) -> None:
         """Bytes written by a client (``sink`` names it; default the newest), towards the firmware."""
         self.counters["rx_bytes"] += len(data)
         for tap in self.taps:
@@ -276,6 +276,9 @@ class SerialLink:
             segments = [(self._faults("rx", data), len(data))]
         for seg, wire_len in segments:
             self._send("rx", seg, wire_len, client)
+
+    #: The old name of :meth:`from_client`, kept for code written against it.
+    client_rx = from_client
 
     def board_tx(self, data: bytes) -> None:
         """Bytes the firmware prints (one line), towards every client."""

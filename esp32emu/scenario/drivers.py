@@ -17,11 +17,11 @@ from __future__ import annotations
 import abc
 import time
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, overload
 
 from esp32emu.control.actions import Request
 from esp32emu.errors import ControlRefused
-from esp32emu.testing.handle import BoardHandle, format_event
+from esp32emu.testing.handle import BoardHandle, MotorFrame, format_event
 
 __all__ = ["Driver", "RealtimeDriver", "VirtualDriver"]
 
@@ -58,7 +58,7 @@ class Driver(abc.ABC):
         """One control request; raises ControlRefused with the board's reason (ControlError if the board is gone)."""
 
     @abc.abstractmethod
-    def stream(self, kind: str) -> list[dict[str, Any]]:
+    def stream(self, kind: str) -> Sequence[dict[str, Any]]:
         """Append-only list of ``event``/``telemetry``/``motor`` items emitted so far."""
 
     @abc.abstractmethod
@@ -92,12 +92,12 @@ class RealtimeDriver(Driver):
     def request(self, cmd: str, fields: dict[str, Any]) -> dict[str, Any]:
         return self.board.request(cmd, **fields)
 
-    def stream(self, kind: str) -> list[dict[str, Any]]:
+    def stream(self, kind: str) -> Sequence[dict[str, Any]]:
         if kind == "event":
             return self.board.events
         if kind == "telemetry":
             return self.board.telemetry
-        return _MotorView(self.board.motor_frames)
+        return _MotorFramesAsDicts(self.board.motor_frames)
 
     def last_events(self, n: int = 10) -> str:
         return self.board.last_events(n)
@@ -106,19 +106,29 @@ class RealtimeDriver(Driver):
         self.board.close()
 
 
-class _MotorView(list):  # type: ignore[type-arg]
-    """Motor frames as dicts, read lazily from the handle's growing tuple list."""
+class _MotorFramesAsDicts(Sequence[dict[str, Any]]):
+    """The handle's growing list of motor frames, each read as a dict when asked for.
 
-    def __init__(self, frames: list[Any]) -> None:
-        super().__init__()
+    A read-only sequence (length, indexing, slicing and iteration all see the same frames), so
+    the runner scans it like the virtual driver's plain lists without copying every frame.
+    """
+
+    def __init__(self, frames: list[MotorFrame]) -> None:
         self._frames = frames
 
     def __len__(self) -> int:
         return len(self._frames)
 
-    def __getitem__(self, i: Any) -> Any:
-        got = self._frames[i]
-        return [f._asdict() for f in got] if isinstance(i, slice) else got._asdict()
+    @overload
+    def __getitem__(self, i: int) -> dict[str, Any]: ...
+
+    @overload
+    def __getitem__(self, i: slice) -> list[dict[str, Any]]: ...
+
+    def __getitem__(self, i: int | slice) -> dict[str, Any] | list[dict[str, Any]]:
+        if isinstance(i, slice):
+            return [f._asdict() for f in self._frames[i]]
+        return self._frames[i]._asdict()
 
 
 class VirtualDriver(Driver):
@@ -153,9 +163,9 @@ class VirtualDriver(Driver):
         return float(self.emu.now_ms)
 
     def advance_to(self, ms: float) -> None:
-        steps = round(ms - self.emu.now_ms)
-        if steps > 0:
-            self.emu.run_for(steps / 1000)
+        ahead_ms = round(ms - self.emu.now_ms)
+        if ahead_ms > 0:
+            self.emu.run_for(ahead_ms / 1000)
 
     def request(self, cmd: str, fields: dict[str, Any]) -> dict[str, Any]:
         from esp32emu.control.protocol import handle_request
@@ -165,7 +175,7 @@ class VirtualDriver(Driver):
             raise ControlRefused(str(reply.get("error")))
         return reply
 
-    def stream(self, kind: str) -> list[dict[str, Any]]:
+    def stream(self, kind: str) -> Sequence[dict[str, Any]]:
         return self._lists[kind]
 
     def last_events(self, n: int = 10) -> str:

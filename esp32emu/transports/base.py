@@ -75,7 +75,7 @@ class Transport(abc.ABC):
     def received(self, data: bytes) -> None:
         """Bytes from the client: catch the board up with the clock, then feed them."""
         self.line.emu.sync()
-        self.line.client_rx(data, self.write)
+        self.line.from_client(data, self.write)
 
     def read_budget(self) -> int:
         """How many bytes to read now; 0 means pause (the paced CH343 is NAKing the host)."""
