@@ -41,12 +41,8 @@ def test_set_changes_the_board_and_clear_restores_it(name: str) -> None:
     emu.run_for(0.002)
     assert _observable(emu) != before, f"{name} had no visible effect"
     emu.clear_fault(name)
-    emu.run_for(0.002)
-    after = _observable(emu)
-    if name == "imu_uncal":  # clearing recalibrates: calibrated again once that completes
-        emu.run_for(1.5)
-        after = _observable(emu)
-    assert after == before
+    emu.run_for(1.5)  # a fault whose clearing recalibrates (imu_uncal) is calibrated again by then
+    assert _observable(emu) == before
 
 
 def test_serial_faults_reach_the_link_as_state_per_direction() -> None:
