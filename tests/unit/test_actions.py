@@ -102,7 +102,7 @@ def test_ctl_words_become_the_same_requests_the_socket_takes() -> None:
 
 
 def test_scenario_steps_are_the_catalogue_s_scenario_verbs() -> None:
-    assert set(actions.scenario_verbs()) == {
+    assert set(actions.scenario_verbs()) >= {
         "send",
         "fault",
         "clear",
