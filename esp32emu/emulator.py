@@ -65,7 +65,15 @@ class Emulator:
         #: What clients open (set by the daemon: link, pty, network endpoints), for dashboards.
         self.ports: list[str] = []
         self._listeners: list[Listener] = []
-        self.serial = SerialLink(self)
+        self.serial = SerialLink(
+            self.profile.serial,
+            now_us=lambda: self.us,
+            rng=self.rng_serial,
+            deliver=self.deliver_to_board,
+            on_open=self.clear_partial_command,
+            err_suppressed=lambda: self.board.err_limit.total,
+            board=self,
+        )
         self.board_on_us: int | None = None  # board held in reset until then (brownout)
         self.board = self._new_board("poweron")
         self.boots = 1

@@ -41,16 +41,40 @@ from __future__ import annotations
 import heapq
 from collections.abc import Callable
 from dataclasses import dataclass, replace
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Protocol
 
 from esp32emu.uart import resample
 
 if TYPE_CHECKING:
-    from esp32emu.emulator import Emulator
+    import random
 
-__all__ = ["RX_WINDOW", "LineFaults", "SerialLink"]
+    from esp32emu.clock import Clock
+    from esp32emu.config import SerialConfig
+
+__all__ = ["RX_WINDOW", "BoardPort", "LineFaults", "SerialLink"]
 
 Sink = Callable[[bytes], None]
+
+
+class BoardPort(Protocol):
+    """What a transport may ask of the board behind its line, and nothing more.
+
+    The :class:`~esp32emu.emulator.Emulator` is one; a test of a transport can pass a fake.
+    """
+
+    clock: Clock
+
+    def sync(self) -> int:
+        """Catch the board up with its clock (before new input, a baud change, a reset)."""
+        ...
+
+    def reset(self, kind: str = "software") -> None:
+        """Reset the board (a port opened with auto-reset, DTR/RTS releasing EN)."""
+        ...
+
+    def run_until(self, predicate: Callable[[Any], bool], timeout: float) -> bool:
+        """Step a board on a stepped clock until ``predicate`` holds (a blocking in-memory read)."""
+        ...
 
 
 @dataclass(slots=True)
@@ -85,12 +109,37 @@ _COALESCE_S = 0.004
 class SerialLink:
     """Both directions of the board's USB serial port.
 
+    Built from its own parts, so it can be tested without an emulator:
+
     Args:
-        emu: the emulator whose firmware sits behind this port (its ``us`` is the line's time).
+        config: the profile's ``serial`` section.
+        now_us: the line's time in µs (the emulator's board-independent time).
+        rng: the random source of the ``serial_*`` faults.
+        deliver: where bytes that made it across go (the firmware's decoder).
+        on_open: called when a client connects and ``serial.clear_partial_on_open`` is set.
+        err_suppressed: the firmware's count of rate-limited ``err`` events, for :meth:`stats`.
+        board: what transports may ask of the board (:class:`BoardPort`).
     """
 
-    def __init__(self, emu: Emulator) -> None:
-        self.emu = emu
+    def __init__(
+        self,
+        config: SerialConfig,
+        *,
+        now_us: Callable[[], int],
+        rng: random.Random,
+        deliver: Sink,
+        on_open: Callable[[], None] | None = None,
+        err_suppressed: Callable[[], int] | None = None,
+        board: BoardPort | None = None,
+    ) -> None:
+        self.config = config
+        self._now_us = now_us
+        self._rng = rng
+        self._deliver = deliver
+        self._on_open = on_open
+        self._err_suppressed = err_suppressed
+        #: The board behind the line, as transports may use it (catch up, reset); None: no board.
+        self.board = board
         #: Connected clients in the order they arrived (the newest is the "current" one).
         self._clients: dict[Sink, _Client] = {}
         #: Called with a one-line human message when a client's baud turns wrong or right.
@@ -143,8 +192,8 @@ class SerialLink:
             return
         self._clients[sink] = _Client(sink, probe=probe)
         self.counters["clients_opened"] += 1
-        if self.emu.profile.serial.clear_partial_on_open:
-            self.emu.clear_partial_command()
+        if self.config.clear_partial_on_open and self._on_open is not None:
+            self._on_open()
 
     def detach(self, sink: Sink) -> None:
         """The client behind ``sink`` left; the others stay connected."""
@@ -211,7 +260,7 @@ class SerialLink:
         wrong = self._wrong(baud)
         if wrong or client.warned:  # every change to a wrong baud, and the fix
             client.warned = wrong
-            s = self.emu.profile.serial
+            s = self.config
             if wrong:
                 msg = (
                     f"esp32emu: serial client at {baud} baud, the board runs at {s.baud} baud: "
@@ -224,7 +273,7 @@ class SerialLink:
                 handler(msg)
 
     def _wrong(self, baud: int | None) -> bool:
-        s = self.emu.profile.serial
+        s = self.config
         return s.kind == "ch343" and s.enforce_baud and baud is not None and baud != s.baud
 
     def _probe(self, client: _Client) -> None:
@@ -245,12 +294,12 @@ class SerialLink:
     @property
     def paced(self) -> bool:
         """Whether the line runs at the UART's pace (CH343 with ``serial.pace``)."""
-        s = self.emu.profile.serial
+        s = self.config
         return s.kind == "ch343" and s.pace
 
     def _rate(self, direction: str, client: _Client | None = None) -> float:
         """Wire speed in bytes per second; RX is clocked by the host's (CH343's) baud."""
-        baud = self.emu.profile.serial.baud
+        baud = self.config.baud
         if direction == "rx" and client is not None and self._wrong(client.baud):
             assert client.baud is not None
             baud = client.baud
@@ -267,7 +316,7 @@ class SerialLink:
             self._probe(client)
         if client is not None and self._wrong(client.baud):
             assert client.baud is not None
-            wire = resample(data, client.baud, self.emu.profile.serial.baud)
+            wire = resample(data, client.baud, self.config.baud)
             segments = [(self._faults("rx", wire), len(data))]
         elif self.paced and data.count(b"\n") > 1:
             # each line arrives when its own last byte is through, not when the chunk is
@@ -285,7 +334,7 @@ class SerialLink:
         if not self._clients:
             self.counters["tx_dropped_no_client"] += len(data)
             return
-        if self.paced and self.tx_backlog() + len(data) > self.emu.profile.serial.tx_buffer:
+        if self.paced and self.tx_backlog() + len(data) > self.config.tx_buffer:
             self.counters["tx_overflow_lines"] += 1
             self.counters["tx_overflow_bytes"] += len(data)
             return
@@ -294,7 +343,7 @@ class SerialLink:
         self._send("tx", data, wire_len)
 
     def _send(self, direction: str, data: bytes, wire_len: int, client: _Client | None = None) -> None:
-        now = float(self.emu.us)
+        now = float(self._now_us())
         due = now
         if self.paced:
             start = max(now, self._wire_free[direction])
@@ -318,13 +367,13 @@ class SerialLink:
             self.counters["rx_delivered"] += len(data)
             for board_tap in self.board_taps:
                 board_tap(data)
-            self.emu.deliver_to_board(data)
+            self._deliver(data)
             return
         if not self._clients:
             self.counters["tx_dropped_no_client"] += len(data)
             return
         newest = self.sink
-        board_baud = self.emu.profile.serial.baud
+        board_baud = self.config.baud
         for sink, client in list(self._clients.items()):  # a sink may detach while we write
             self._probe(client)
             baud = client.baud
@@ -344,7 +393,7 @@ class SerialLink:
     def poll(self) -> None:
         """Release delayed bytes whose time has come (called every emulator step)."""
         q = self._queue
-        while q and q[0][0] <= self.emu.us:
+        while q and q[0][0] <= self._now_us():
             _, _, direction, data = heapq.heappop(q)
             self._release(direction, data)
 
@@ -356,7 +405,7 @@ class SerialLink:
         """
         if not self._queue:
             return 1.0
-        wait = max(0.0, (self._queue[0][0] - self.emu.us) / 1_000_000)
+        wait = max(0.0, (self._queue[0][0] - self._now_us()) / 1_000_000)
         if len(self._queue) > 1:
             wait = max(wait, _COALESCE_S)
         return wait
@@ -365,7 +414,7 @@ class SerialLink:
     def _backlog(self, direction: str) -> int:
         if not self.paced:
             return 0
-        busy_us = self._wire_free[direction] - self.emu.us
+        busy_us = self._wire_free[direction] - self._now_us()
         return max(0, int(busy_us * self._rate(direction, self._newest()) / 1e6 + 0.999))
 
     def tx_backlog(self) -> int:
@@ -394,7 +443,7 @@ class SerialLink:
         """Discard bytes in flight one way (``rx``: towards the firmware, ``tx``: to the client)."""
         self._queue = [item for item in self._queue if item[2] != direction]
         heapq.heapify(self._queue)
-        self._wire_free[direction] = self._last_due[direction] = float(self.emu.us)
+        self._wire_free[direction] = self._last_due[direction] = float(self._now_us())
 
     # ------------------------------------------------------------------ faults
     def set_line_fault(self, what: str, direction: str | None, value: float) -> None:
@@ -409,7 +458,7 @@ class SerialLink:
         drop, corrupt = faults.drop, faults.corrupt
         if not drop and not corrupt:
             return data
-        rng = self.emu.rng_serial
+        rng = self._rng
         out = bytearray()
         for byte in data:
             if drop and rng.random() < drop:
@@ -440,10 +489,10 @@ class SerialLink:
             **self.counters,
             "client_baud": self.client_baud,
             "last_client_baud": self.last_client_baud,
-            "board_baud": self.emu.profile.serial.baud,
+            "board_baud": self.config.baud,
             "baud_mismatch": self._wrong(self.client_baud if self._clients else self.last_client_baud),
             "clients": len(self._clients),
-            "err_suppressed": self.emu.board.err_limit.total,
+            "err_suppressed": self._err_suppressed() if self._err_suppressed is not None else 0,
             "connected": bool(self._clients),
             "paced": self.paced,
             "rx_backlog": self.rx_backlog(),

@@ -16,7 +16,7 @@ from esp32emu.errors import TransportError
 
 if TYPE_CHECKING:
     from esp32emu.runtime import Loop
-    from esp32emu.serial_link import SerialLink
+    from esp32emu.serial_link import BoardPort, SerialLink
 
 __all__ = ["BACKENDS", "DEFAULT_HOST", "READ_CHUNK", "Transport", "make_transport", "parse_address"]
 
@@ -68,13 +68,17 @@ class Transport(abc.ABC):
 
     def __init__(self, line: SerialLink, loop: Loop | None, **options: Any) -> None:
         self.line = line
+        if line.board is None:
+            raise TransportError("a transport needs a serial line with a board behind it")
+        #: The board behind the line, as narrow as a transport needs it (catch up, reset).
+        self.board: BoardPort = line.board
         # Only the in-memory loop transport runs without a selector loop, and it never uses one.
         self.loop = cast("Loop", loop)
         self.options = options
 
     def received(self, data: bytes) -> None:
         """Bytes from the client: catch the board up with the clock, then feed them."""
-        self.line.emu.sync()
+        self.board.sync()
         self.line.from_client(data, self.write)
 
     def read_budget(self) -> int:

@@ -50,13 +50,13 @@ class LoopTransport(Transport):
         """
         if self.client is not None:
             self.client.close()
-        port = LoopPort(self, baudrate or self.line.emu.profile.serial.baud, timeout)
+        port = LoopPort(self, baudrate or self.line.config.baud, timeout)
         self.client = port
         self.opens += 1
         self.line.attach(self.write)
         self.set_client_baud(port.baudrate)
-        if self.line.emu.profile.serial.reset_on_open:
-            self.line.emu.reset("poweron")
+        if self.line.config.reset_on_open:
+            self.board.reset("poweron")
         return port
 
     def write(self, data: bytes) -> None:
@@ -143,7 +143,7 @@ class LoopPort:
         self._check_open()
         if ready():
             return
-        emu = self._transport.line.emu
+        emu = self._transport.board
         if not emu.clock.stepped:  # real time: the daemon's loop runs the board
             return
         timeout = 60.0 if self.timeout is None else self.timeout

@@ -118,7 +118,7 @@ class PtyTransport(Transport):
 
     def _open_pair(self) -> None:
         master, slave = os.openpty()
-        _set_raw(slave, self.line.emu.profile.serial.baud)
+        _set_raw(slave, self.line.config.baud)
         self.path = os.ttyname(slave)
         os.set_blocking(master, False)
         self.master = master
@@ -218,10 +218,10 @@ class PtyTransport(Transport):
         self._attached = True
         self.line.attach(self.write, probe=self._termios_baud)
         self.set_client_baud(baud_from_termios(self.master))
-        if self.line.emu.profile.serial.reset_on_open:
+        if self.line.config.reset_on_open:
             # DTR/RTS auto-reset: the CH343 toggles EN when the port opens.
-            self.line.emu.sync()
-            self.line.emu.reset("poweron")
+            self.board.sync()
+            self.board.reset("poweron")
 
     def _unread(self) -> int:
         """Bytes in the slave's input queue the client has not read yet."""
@@ -366,5 +366,5 @@ class PtyTransport(Transport):
         A reset while the port is already away restarts the delay (the host sees one new
         device, ``enumeration_ms`` after the last reset).
         """
-        if self.line.emu.profile.serial.kind == "usb_cdc" and not self._closed:
-            self.hangup(self.line.emu.profile.serial.enumeration_ms)
+        if self.line.config.kind == "usb_cdc" and not self._closed:
+            self.hangup(self.line.config.enumeration_ms)

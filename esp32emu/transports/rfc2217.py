@@ -131,7 +131,7 @@ class Rfc2217Transport(TcpTransport):
         self.resets = 0
 
     def _client_started(self) -> None:
-        self.port_state = VirtualPort(self, self.line.emu.profile.serial.baud)
+        self.port_state = VirtualPort(self, self.line.config.baud)
         # PortManager sends its option requests from its constructor, over the new connection.
         self.manager = _rfc2217.PortManager(self.port_state, _Connection(self))
 
@@ -166,13 +166,13 @@ class Rfc2217Transport(TcpTransport):
     # ------------------------------------------------------------------ port events
     def baud_changed(self, baud: int) -> None:
         """The client set its baud over the network: it counts like a termios baud."""
-        self.line.emu.sync()
+        self.board.sync()
         self.set_client_baud(baud)
 
     def lines_changed(self, en_was_low: bool, en_low: bool) -> None:
         """DTR/RTS moved; EN released after being held low boots the board."""
         if en_was_low and not en_low:
             self.resets += 1
-            emu = self.line.emu
+            emu = self.board
             emu.sync()
             emu.reset("poweron")

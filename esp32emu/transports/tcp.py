@@ -116,8 +116,8 @@ class TcpTransport(Transport):
         self._listen()
 
     def _board_reset(self) -> None:
-        if self.line.emu.profile.serial.kind == "usb_cdc" and not self._closed:
-            self.hangup(self.line.emu.profile.serial.enumeration_ms)
+        if self.line.config.kind == "usb_cdc" and not self._closed:
+            self.hangup(self.line.config.enumeration_ms)
 
     # ------------------------------------------------------------------ clients
     def _accept(self) -> None:
