@@ -15,6 +15,7 @@ the value and what is allowed.
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Literal
@@ -206,7 +207,7 @@ class ActionSpec:
             value = req.get(a.name)
             if value is None and not a.required:
                 if a.default is not None:
-                    out[a.name] = a.default
+                    out[a.name] = copy.copy(a.default)  # a fresh {} or [] per request
                 continue
             out[a.name] = a.check(self.name, value)
         if self.check is not None:
