@@ -9,7 +9,7 @@ the allowed range without any section-specific code.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Literal, get_args
 
 from esp32emu.firmware.crsf import RC_MAX_US, RC_MIN_US
 
@@ -36,8 +36,22 @@ def _num(default: float | int, lo: float, hi: float, doc: str) -> Any:
     return field(default=default, metadata={"range": (lo, hi), "doc": doc})
 
 
-def _choice(default: str, choices: tuple[str, ...], doc: str) -> Any:
-    return field(default=default, metadata={"choices": choices, "doc": doc})
+def _choice(default: str, choices: Any, doc: str) -> Any:
+    """A string field whose allowed values are those of the ``Literal`` type ``choices``."""
+    allowed = get_args(choices)
+    assert default in allowed, (default, allowed)
+    return field(default=default, metadata={"choices": allowed, "doc": doc})
+
+
+#: The choice fields' vocabularies: the field's type and its allowed values, written once.
+SerialKind = Literal["ch343", "usb_cdc"]
+DialectName = Literal["json", "template"]
+TimeoutAction = Literal["zero_drive", "cut", "disarm"]
+Ch5OffAction = Literal["kill", "disarm"]
+FailsafeAction = Literal["disarm", "ignore_if_jetson_armed"]
+AttitudeFilter = Literal["complementary", "kalman"]
+Integrator = Literal["rk2", "rk4"]
+FlashMode = Literal["QIO", "QOUT", "DIO", "DOUT", "OPI"]
 
 
 def _flag(default: bool, doc: str) -> Any:
@@ -52,7 +66,7 @@ def _text(default: str, doc: str) -> Any:
 class SerialConfig:
     """The USB serial link to the Jetson (SPEC §2)."""
 
-    kind: str = _choice("ch343", ("ch343", "usb_cdc"), "USB-UART bridge or native USB CDC")
+    kind: SerialKind = _choice("ch343", SerialKind, "USB-UART bridge or native USB CDC")
     baud: int = _num(115200, 300, 4_000_000, "UART baud rate of the CH343 bridge")
     enforce_baud: bool = _flag(True, "a client at another termios baud reads and writes garbage")
     pace: bool = _flag(False, "CH343: limit throughput to baud/10 bytes/s each way (usb_cdc: never paced)")
@@ -99,8 +113,8 @@ class TelemetryConfig:
     """Telemetry stream (SPEC §4)."""
 
     hz: int = _num(50, 0, 1000, "telemetry lines per second (0: none)")
-    dialect: str = _choice(
-        "json", ("json", "template"), "wire format of board output (template: see the [dialect] table)"
+    dialect: DialectName = _choice(
+        "json", DialectName, "wire format of board output (template: see the [dialect] table)"
     )
 
 
@@ -111,7 +125,7 @@ class JetsonConfig:
     heartbeat_timeout_ms: int = _num(500, 1, 60_000, "link inactive after this long without H or C")
     drive_timeout_ms: int = _num(200, 1, 60_000, "a C older than this counts as zero drive")
     drive_max: int = _num(1000, 1, 100_000, "C arguments are clamped to +/- this")
-    timeout_action: str = _choice("zero_drive", ("zero_drive", "cut", "disarm"), "what a Jetson link timeout does")
+    timeout_action: TimeoutAction = _choice("zero_drive", TimeoutAction, "what a Jetson link timeout does")
     arm_allowed: bool = _flag(True, "false: 'A' is refused with why rc_required (legacy)")
 
 
@@ -139,8 +153,8 @@ class RcConfig:
     frame_hz: int = _num(150, 1, 1000, "CRSF frame rate while the link is up")
     failsafe_ms: int = _num(500, 1, 60_000, "RC lost after this long without a frame")
     ch5_on_us: int = _num(1500, RC_MIN_US, RC_MAX_US, "CH5 is ON above this")
-    ch5_off_action: str = _choice("kill", ("kill", "disarm"), "what a CH5 falling edge does")
-    failsafe_action: str = _choice("disarm", ("disarm", "ignore_if_jetson_armed"), "what an RC failsafe does")
+    ch5_off_action: Ch5OffAction = _choice("kill", Ch5OffAction, "what a CH5 falling edge does")
+    failsafe_action: FailsafeAction = _choice("disarm", FailsafeAction, "what an RC failsafe does")
 
 
 @dataclass(frozen=True, slots=True)
@@ -170,7 +184,7 @@ class ImuConfig:
     cal_ms: int = _num(1000, 0, 60_000, "boot gyro calibration needs this long of stillness")
     cal_motion_dps: float = _num(3.0, 0.01, 1000.0, "gyro rate that counts as motion during calibration")
     alpha: float = _num(0.9995, 0.0, 1.0, "complementary filter weight of the gyro")
-    filter: str = _choice("complementary", ("complementary", "kalman"), "attitude filter")
+    filter: AttitudeFilter = _choice("complementary", AttitudeFilter, "attitude filter")
     gyro_noise_dps: float = _num(0.05, 0.0, 100.0, "gyro white noise, 1 sigma, deg/s")
     accel_noise_mps2: float = _num(0.05, 0.0, 100.0, "accelerometer white noise, 1 sigma, m/s^2")
     gyro_bias_dps: float = _num(0.5, 0.0, 100.0, "per-boot gyro bias, 1 sigma, deg/s")
@@ -212,7 +226,7 @@ class RobotConfig:
     battery_v: float = _num(25.2, 1.0, 100.0, "battery open-circuit voltage")
     battery_r_ohm: float = _num(0.08, 0.0, 10.0, "battery internal resistance")
     imu_height_m: float = _num(0.15, -1.0, 5.0, "IMU height above the axle (it feels pitch accelerations)")
-    integrator: str = _choice("rk2", ("rk2", "rk4"), "fixed-step integrator: midpoint or classic RK4")
+    integrator: Integrator = _choice("rk2", Integrator, "fixed-step integrator: midpoint or classic RK4")
     substep_hz: int = _num(1000, 100, 100_000, "physics integration rate (at least control_hz)")
 
 
@@ -257,7 +271,7 @@ class BootConfig:
     idf_version: str = _text("v5.1.2", "ESP-IDF version the bootloader and app log lines name")
     chip_revision: str = _text("v0.2", "silicon revision the bootloader reports")
     flash_size: str = _text("8MB", "SPI flash size the bootloader reports")
-    flash_mode: str = _choice("DIO", ("QIO", "QOUT", "DIO", "DOUT", "OPI"), "SPI flash mode in the banner")
+    flash_mode: FlashMode = _choice("DIO", FlashMode, "SPI flash mode in the banner")
     compile_time: str = _text("Jan 12 2024 10:00:00", "build time printed by the bootloader and app")
 
 

@@ -175,6 +175,8 @@ def _coerce(key: str, value: Any, tp: Any, meta: typing.Mapping[str, Any]) -> An
         if not lo <= value <= hi:
             raise ProfileError(f"{key} = {value!r}: out of range, allowed {lo} to {hi}", key=key, value=value)
         return tp(value)
+    if typing.get_origin(tp) is typing.Literal:  # a choice field: its type names the allowed values
+        tp = str
     if tp is str:
         if not isinstance(value, str):
             raise ProfileError(f"{key} = {value!r}: expected a string", key=key, value=value)

@@ -72,3 +72,25 @@ def test_the_tui_reports_a_refusal_whatever_its_text_and_reconnects_on_the_rest(
     for exc in (ControlUnreachable("esp32emu closed the control connection"), ControlTimeout("no answer")):
         with pytest.raises(type(exc)):
             app._perform(Client(exc), ("state", {}))  # type: ignore[arg-type]
+
+
+def test_profile_choice_fields_are_typed_by_their_allowed_values() -> None:
+    import dataclasses
+    import typing
+
+    from esp32emu import config
+    from esp32emu.errors import ProfileError
+    from esp32emu.profile import build_section
+
+    choice_fields = 0
+    for cls in config.SECTIONS.values():
+        hints = typing.get_type_hints(cls)
+        for f in dataclasses.fields(cls):
+            if "choices" in f.metadata:
+                choice_fields += 1
+                assert typing.get_origin(hints[f.name]) is typing.Literal, f.name
+                assert typing.get_args(hints[f.name]) == f.metadata["choices"], f.name
+    assert choice_fields >= 8
+    assert build_section("serial", {"kind": "usb_cdc"}).kind == "usb_cdc"
+    with pytest.raises(ProfileError, match=r"serial.kind = 'usb': allowed values are ch343, usb_cdc"):
+        build_section("serial", {"kind": "usb"})
