@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import abc
 import importlib
-from typing import TYPE_CHECKING, Any, cast
+from typing import TYPE_CHECKING, Any
 
 from esp32emu.errors import TransportError
 
@@ -72,9 +72,15 @@ class Transport(abc.ABC):
             raise TransportError("a transport needs a serial line with a board behind it")
         #: The board behind the line, as narrow as a transport needs it (catch up, reset).
         self.board: BoardPort = line.board
-        # Only the in-memory loop transport runs without a selector loop, and it never uses one.
-        self.loop = cast("Loop", loop)
+        self._loop = loop  # None only for the in-memory loop transport, which never waits on fds
         self.options = options
+
+    @property
+    def loop(self) -> Loop:
+        """The daemon's selector loop (a TransportError for a transport made without one)."""
+        if self._loop is None:
+            raise TransportError(f"the {self.name} transport needs the daemon's selector loop")
+        return self._loop
 
     def received(self, data: bytes) -> None:
         """Bytes from the client: catch the board up with the clock, then feed them."""

@@ -67,3 +67,14 @@ def test_a_transport_talks_to_the_board_port_only() -> None:
     port.write(b"H\n")
     assert delivered == [b"H\n"] and board.calls[-1] == "sync"  # caught up before the input
     port.close()
+
+
+def test_a_transport_made_without_a_loop_says_it_needs_one() -> None:
+    import pytest
+
+    from esp32emu.errors import TransportError
+
+    link, _, _ = _link(FakeBoard())
+    pty = make_transport("pty", link, None)
+    with pytest.raises(TransportError, match="pty transport needs the daemon's selector loop"):
+        pty.loop  # noqa: B018 - the property is the test
