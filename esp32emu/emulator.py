@@ -14,8 +14,8 @@ from collections.abc import Callable
 from typing import Any
 
 from esp32emu.clock import Clock, VirtualClock
-from esp32emu.errors import ControlError, did_you_mean
-from esp32emu.faults import FAULTS, validate_fault
+from esp32emu.control.actions import ACTIONS, check_channel
+from esp32emu.faults import FAULTS, fault_spec, validate_fault
 from esp32emu.firmware.board import Board, Emission
 from esp32emu.plant.imu import Imu
 from esp32emu.plant.robot import Robot
@@ -38,7 +38,7 @@ class Emulator:
     """
 
     def __init__(self, profile: Profile | None = None, *, clock: Clock | None = None, seed: int = 0) -> None:
-        self.profile = profile or load_profile()
+        self.profile: Profile = profile or load_profile()
         self.clock: Clock = clock if clock is not None else VirtualClock()
         self.seed = seed
         self._rng_imu = random.Random(f"imu:{seed}")
@@ -60,15 +60,25 @@ class Emulator:
         self.imu = Imu(self.profile.imu, self._rng_imu)
         self.rc = RcLink(self.profile.rc.frame_hz)
         self.faults: dict[str, dict[str, Any]] = {}
+        #: The ``rc_loss`` fault: RC frames fall due but never reach the board.
+        self.rc_frames_lost = False
         #: What clients open (set by the daemon: link, pty, network endpoints), for dashboards.
         self.ports: list[str] = []
         self._listeners: list[Listener] = []
-        self.serial = SerialLink(self)
+        self.serial = SerialLink(
+            self.profile.serial,
+            now_us=lambda: self.us,
+            rng=self.rng_serial,
+            deliver=self.deliver_to_board,
+            on_open=self.clear_partial_command,
+            err_suppressed=lambda: self.board.err_limit.total,
+            board=self,
+        )
         self.board_on_us: int | None = None  # board held in reset until then (brownout)
         self.board = self._new_board("poweron")
         self.boots = 1
         self.outputs: list[Emission] = []
-        self.keep_outputs = isinstance(self.clock, VirtualClock)
+        self.keep_outputs = self.clock.stepped
         self._board_boot_us = 0
         #: What the first boot emitted here, before anyone could listen (the control server's
         #: history starts with it, so a late subscriber still sees the ``boot`` event).
@@ -103,7 +113,7 @@ class Emulator:
         t = (us - self._board_boot_us) // 1000
         if self.rc.up:
             frames = self.rc.frames_due(us)
-            if "rc_loss" not in self.faults:
+            if not self.rc_frames_lost:
                 for _ in range(frames):
                     board.rc_frame(t, self.rc.channels)
         board.tick(t, self.imu.sample(robot, self.dt), robot.wheel_speeds(), robot.battery_v)
@@ -118,8 +128,7 @@ class Emulator:
     def run_for(self, seconds: float) -> None:
         """Step the emulator ``seconds`` of board time (advancing a virtual clock to match)."""
         steps = round(seconds * self.control_hz)
-        if isinstance(self.clock, VirtualClock):
-            self.clock.advance(steps * self.dt)
+        self.clock.advance(steps * self.dt)
         for _ in range(steps):
             self.step()
 
@@ -128,8 +137,7 @@ class Emulator:
         for _ in range(round(timeout * self.control_hz)):
             if predicate(self):
                 return True
-            if isinstance(self.clock, VirtualClock):
-                self.clock.advance(self.dt)
+            self.clock.advance(self.dt)
             self.step()
         return predicate(self)
 
@@ -202,6 +210,10 @@ class Emulator:
         if listener in self._listeners:
             self._listeners.remove(listener)
 
+    def dispatch(self) -> None:
+        """Send what the board has emitted so far (wire, listeners) now, not at the next step."""
+        self._dispatch()
+
     def _dispatch(self) -> None:
         if not self.board.pending:
             return
@@ -237,7 +249,7 @@ class Emulator:
     # ================================================================== inputs
     def feed(self, data: bytes) -> None:
         """Bytes from the Jetson, arriving now (through the serial line and its faults)."""
-        self.serial.client_rx(data)
+        self.serial.from_client(data)
 
     def deliver_to_board(self, data: bytes) -> None:
         """Bytes that made it across the serial line: the firmware decodes them now."""
@@ -294,55 +306,23 @@ class Emulator:
         # Announced before it acts, so a stream shows the cause before its effects (a brownout's
         # boot, a remote e-stop's estop event) and with the board time it happened at.
         self.control_emission({"action": "fault", "fault": name, "set": True, "params": full})
-        self._apply_fault(name, full, active=True)
+        spec.effect(self, full, True)
         return full
 
     def clear_fault(self, name: str) -> bool:
         """Deactivate a fault; returns whether it was active."""
-        if name not in FAULTS:
-            raise ControlError(f"unknown fault {name!r}{did_you_mean(name, FAULTS)} (known: {', '.join(FAULTS)})")
+        spec = fault_spec(name)  # unknown: FaultError with a suggestion
         params = self.faults.pop(name, None)
         self.control_emission({"action": "fault", "fault": name, "set": False})
         if params is not None:
-            self._apply_fault(name, params, active=False)
+            spec.effect(self, params, False)
         return params is not None
-
-    def _apply_fault(self, name: str, p: dict[str, Any], *, active: bool) -> None:
-        board, imu, robot = self.board, self.imu, self.robot
-        t = self.board_ms
-        if name == "remote_estop":
-            board.set_remote_estop(active, t)
-            self._dispatch()
-        elif name == "imu_uncal":
-            board.set_imu_uncal(active, t)
-        elif name == "imu_stuck":
-            imu.stuck = active
-        elif name == "imu_nan":
-            imu.nan = active
-        elif name == "imu_noise":
-            imu.noise_factor = p["factor"] if active else 1.0
-        elif name == "gyro_bias":
-            imu.extra_gyro_bias_dps = p["dps"] if active else 0.0
-        elif name == "battery_sag":
-            robot.battery_sag_v = p["volts"] if active else 0.0
-        elif name == "motor_dead":
-            sides = {"left", "right"} if p["side"] == "both" else {p["side"]}
-            robot.motor_dead = sides if active else set()
-        elif name == "brownout" and active:
-            self.brownout(p["ms"])
-        elif name == "hangup" and active:
-            ms = p["ms"] if p["ms"] >= 0 else self.profile.serial.hangup_ms
-            self.serial.hangup(ms)
-        # rc_loss and serial_* are consulted where they act (step(), SerialLink).
 
     def set_rc(self, *, up: bool | None = None, channels: dict[int, int] | None = None) -> None:
         """Bring the RC link up/down and/or set channels (1-based number -> µs)."""
         channels = dict(channels or {})
         for number, us in channels.items():  # check every channel before changing any
-            try:
-                RcLink.check_channel(number, us)
-            except ValueError as exc:
-                raise ControlError(str(exc)) from None
+            check_channel(number, us)
         for number, us in channels.items():
             self.rc.set_channel(number, us)
         if up is not None:
@@ -351,8 +331,7 @@ class Emulator:
 
     def hold(self, angle_deg: float) -> None:
         """Pick the robot up and hold it still at ``angle_deg`` pitch."""
-        if not -90.0 <= angle_deg <= 90.0:
-            raise ControlError(f"hold {angle_deg}: allowed -90 to 90 degrees")
+        angle_deg = ACTIONS["hold"].arg("deg").check("hold", angle_deg)
         self.robot.hold(angle_deg)
         self.control_emission({"action": "hold", "deg": angle_deg})
 
@@ -371,8 +350,7 @@ class Emulator:
 
     def push(self, impulse_ns: float) -> None:
         """Horizontal impulse at the body's centre of mass (N·s, + forward)."""
-        if not -1000.0 <= impulse_ns <= 1000.0:
-            raise ControlError(f"push {impulse_ns}: allowed -1000 to 1000 N·s")
+        impulse_ns = ACTIONS["push"].arg("ns").check("push", impulse_ns)
         self.robot.push(impulse_ns)
         self.control_emission({"action": "push", "ns": impulse_ns})
 

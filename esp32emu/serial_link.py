@@ -40,17 +40,41 @@ from __future__ import annotations
 
 import heapq
 from collections.abc import Callable
-from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING, Any, Protocol
 
 from esp32emu.uart import resample
 
 if TYPE_CHECKING:
-    from esp32emu.emulator import Emulator
+    import random
 
-__all__ = ["RX_WINDOW", "SerialLink"]
+    from esp32emu.clock import Clock
+    from esp32emu.config import SerialConfig
+
+__all__ = ["RX_WINDOW", "BoardPort", "LineFaults", "SerialLink"]
 
 Sink = Callable[[bytes], None]
+
+
+class BoardPort(Protocol):
+    """What a transport may ask of the board behind its line, and nothing more.
+
+    The :class:`~esp32emu.emulator.Emulator` is one; a test of a transport can pass a fake.
+    """
+
+    clock: Clock
+
+    def sync(self) -> int:
+        """Catch the board up with its clock (before new input, a baud change, a reset)."""
+        ...
+
+    def reset(self, kind: str = "software") -> None:
+        """Reset the board (a port opened with auto-reset, DTR/RTS releasing EN)."""
+        ...
+
+    def run_until(self, predicate: Callable[[Any], bool], timeout: float) -> bool:
+        """Step a board on a stepped clock until ``predicate`` holds (a blocking in-memory read)."""
+        ...
 
 
 @dataclass(slots=True)
@@ -63,6 +87,19 @@ class _Client:
     warned: bool = False  # its current baud has been announced as wrong
 
 
+@dataclass(frozen=True, slots=True)
+class LineFaults:
+    """What the ``serial_*`` faults do to one direction of the line now (zero: nothing).
+
+    The fault catalogue pushes this state on every set and clear (see :mod:`esp32emu.faults`),
+    so the per-byte path reads three numbers instead of looking faults up by name.
+    """
+
+    drop: float = 0.0  # probability a byte is lost
+    corrupt: float = 0.0  # probability a byte gets one bit flipped
+    latency_ms: float = 0.0  # added delay
+
+
 #: Bytes a paced CH343 accepts from the host ahead of its UART before it applies back-pressure.
 RX_WINDOW = 2048
 #: While more than one paced release is pending, the loop wakes at most this often.
@@ -72,12 +109,37 @@ _COALESCE_S = 0.004
 class SerialLink:
     """Both directions of the board's USB serial port.
 
+    Built from its own parts, so it can be tested without an emulator:
+
     Args:
-        emu: the emulator whose firmware sits behind this port (its ``us`` is the line's time).
+        config: the profile's ``serial`` section.
+        now_us: the line's time in µs (the emulator's board-independent time).
+        rng: the random source of the ``serial_*`` faults.
+        deliver: where bytes that made it across go (the firmware's decoder).
+        on_open: called when a client connects and ``serial.clear_partial_on_open`` is set.
+        err_suppressed: the firmware's count of rate-limited ``err`` events, for :meth:`stats`.
+        board: what transports may ask of the board (:class:`BoardPort`).
     """
 
-    def __init__(self, emu: Emulator) -> None:
-        self.emu = emu
+    def __init__(
+        self,
+        config: SerialConfig,
+        *,
+        now_us: Callable[[], int],
+        rng: random.Random,
+        deliver: Sink,
+        on_open: Callable[[], None] | None = None,
+        err_suppressed: Callable[[], int] | None = None,
+        board: BoardPort | None = None,
+    ) -> None:
+        self.config = config
+        self._now_us = now_us
+        self._rng = rng
+        self._deliver = deliver
+        self._on_open = on_open
+        self._err_suppressed = err_suppressed
+        #: The board behind the line, as transports may use it (catch up, reset); None: no board.
+        self.board = board
         #: Connected clients in the order they arrived (the newest is the "current" one).
         self._clients: dict[Sink, _Client] = {}
         #: Called with a one-line human message when a client's baud turns wrong or right.
@@ -92,6 +154,8 @@ class SerialLink:
         self.taps: list[Callable[[str, bytes], None]] = []
         #: Called with the bytes exactly as the firmware receives them (after faults and pacing).
         self.board_taps: list[Callable[[bytes], None]] = []
+        #: The serial_* faults' effect on each direction (set by :meth:`set_line_fault`).
+        self.line_faults = {"rx": LineFaults(), "tx": LineFaults()}
         self._queue: list[tuple[float, int, str, bytes]] = []
         self._seq = 0
         self._wire_free = {"rx": 0.0, "tx": 0.0}  # emulator us at which each wire is idle
@@ -128,8 +192,8 @@ class SerialLink:
             return
         self._clients[sink] = _Client(sink, probe=probe)
         self.counters["clients_opened"] += 1
-        if self.emu.profile.serial.clear_partial_on_open:
-            self.emu.clear_partial_command()
+        if self.config.clear_partial_on_open and self._on_open is not None:
+            self._on_open()
 
     def detach(self, sink: Sink) -> None:
         """The client behind ``sink`` left; the others stay connected."""
@@ -196,7 +260,7 @@ class SerialLink:
         wrong = self._wrong(baud)
         if wrong or client.warned:  # every change to a wrong baud, and the fix
             client.warned = wrong
-            s = self.emu.profile.serial
+            s = self.config
             if wrong:
                 msg = (
                     f"esp32emu: serial client at {baud} baud, the board runs at {s.baud} baud: "
@@ -209,7 +273,7 @@ class SerialLink:
                 handler(msg)
 
     def _wrong(self, baud: int | None) -> bool:
-        s = self.emu.profile.serial
+        s = self.config
         return s.kind == "ch343" and s.enforce_baud and baud is not None and baud != s.baud
 
     def _probe(self, client: _Client) -> None:
@@ -230,19 +294,19 @@ class SerialLink:
     @property
     def paced(self) -> bool:
         """Whether the line runs at the UART's pace (CH343 with ``serial.pace``)."""
-        s = self.emu.profile.serial
+        s = self.config
         return s.kind == "ch343" and s.pace
 
     def _rate(self, direction: str, client: _Client | None = None) -> float:
         """Wire speed in bytes per second; RX is clocked by the host's (CH343's) baud."""
-        baud = self.emu.profile.serial.baud
+        baud = self.config.baud
         if direction == "rx" and client is not None and self._wrong(client.baud):
             assert client.baud is not None
             baud = client.baud
         return baud / 10.0
 
     # ------------------------------------------------------------------ directions
-    def client_rx(self, data: bytes, sink: Sink | None = None) -> None:
+    def from_client(self, data: bytes, sink: Sink | None = None) -> None:
         """Bytes written by a client (``sink`` names it; default the newest), towards the firmware."""
         self.counters["rx_bytes"] += len(data)
         for tap in self.taps:
@@ -252,7 +316,7 @@ class SerialLink:
             self._probe(client)
         if client is not None and self._wrong(client.baud):
             assert client.baud is not None
-            wire = resample(data, client.baud, self.emu.profile.serial.baud)
+            wire = resample(data, client.baud, self.config.baud)
             segments = [(self._faults("rx", wire), len(data))]
         elif self.paced and data.count(b"\n") > 1:
             # each line arrives when its own last byte is through, not when the chunk is
@@ -262,12 +326,15 @@ class SerialLink:
         for seg, wire_len in segments:
             self._send("rx", seg, wire_len, client)
 
+    #: The old name of :meth:`from_client`, kept for code written against it.
+    client_rx = from_client
+
     def board_tx(self, data: bytes) -> None:
         """Bytes the firmware prints (one line), towards every client."""
         if not self._clients:
             self.counters["tx_dropped_no_client"] += len(data)
             return
-        if self.paced and self.tx_backlog() + len(data) > self.emu.profile.serial.tx_buffer:
+        if self.paced and self.tx_backlog() + len(data) > self.config.tx_buffer:
             self.counters["tx_overflow_lines"] += 1
             self.counters["tx_overflow_bytes"] += len(data)
             return
@@ -276,7 +343,7 @@ class SerialLink:
         self._send("tx", data, wire_len)
 
     def _send(self, direction: str, data: bytes, wire_len: int, client: _Client | None = None) -> None:
-        now = float(self.emu.us)
+        now = float(self._now_us())
         due = now
         if self.paced:
             start = max(now, self._wire_free[direction])
@@ -284,7 +351,7 @@ class SerialLink:
             self._wire_free[direction] = due
         if not data:
             return
-        delay_ms = self._param(direction, "serial_latency", "ms")
+        delay_ms = self.line_faults[direction].latency_ms
         if delay_ms:
             due += delay_ms * 1000.0
         due = max(due, self._last_due[direction])
@@ -300,13 +367,13 @@ class SerialLink:
             self.counters["rx_delivered"] += len(data)
             for board_tap in self.board_taps:
                 board_tap(data)
-            self.emu.deliver_to_board(data)
+            self._deliver(data)
             return
         if not self._clients:
             self.counters["tx_dropped_no_client"] += len(data)
             return
         newest = self.sink
-        board_baud = self.emu.profile.serial.baud
+        board_baud = self.config.baud
         for sink, client in list(self._clients.items()):  # a sink may detach while we write
             self._probe(client)
             baud = client.baud
@@ -326,7 +393,7 @@ class SerialLink:
     def poll(self) -> None:
         """Release delayed bytes whose time has come (called every emulator step)."""
         q = self._queue
-        while q and q[0][0] <= self.emu.us:
+        while q and q[0][0] <= self._now_us():
             _, _, direction, data = heapq.heappop(q)
             self._release(direction, data)
 
@@ -338,7 +405,7 @@ class SerialLink:
         """
         if not self._queue:
             return 1.0
-        wait = max(0.0, (self._queue[0][0] - self.emu.us) / 1_000_000)
+        wait = max(0.0, (self._queue[0][0] - self._now_us()) / 1_000_000)
         if len(self._queue) > 1:
             wait = max(wait, _COALESCE_S)
         return wait
@@ -347,7 +414,7 @@ class SerialLink:
     def _backlog(self, direction: str) -> int:
         if not self.paced:
             return 0
-        busy_us = self._wire_free[direction] - self.emu.us
+        busy_us = self._wire_free[direction] - self._now_us()
         return max(0, int(busy_us * self._rate(direction, self._newest()) / 1e6 + 0.999))
 
     def tx_backlog(self) -> int:
@@ -376,21 +443,22 @@ class SerialLink:
         """Discard bytes in flight one way (``rx``: towards the firmware, ``tx``: to the client)."""
         self._queue = [item for item in self._queue if item[2] != direction]
         heapq.heapify(self._queue)
-        self._wire_free[direction] = self._last_due[direction] = float(self.emu.us)
+        self._wire_free[direction] = self._last_due[direction] = float(self._now_us())
 
     # ------------------------------------------------------------------ faults
-    def _param(self, direction: str, fault: str, key: str) -> Any:
-        p = self.emu.faults.get(fault)
-        if p is None or p["direction"] not in (direction, "both"):
-            return None
-        return p[key]
+    def set_line_fault(self, what: str, direction: str | None, value: float) -> None:
+        """Set one ``serial_*`` effect (``drop``, ``corrupt`` or ``latency_ms``) on ``direction``
+        (``rx``, ``tx`` or ``both``) and zero it on the other; ``None`` zeroes it both ways."""
+        for way in ("rx", "tx"):
+            on = direction in (way, "both")
+            self.line_faults[way] = replace(self.line_faults[way], **{what: value if on else 0.0})
 
     def _faults(self, direction: str, data: bytes) -> bytes:
-        drop = self._param(direction, "serial_drop", "rate")
-        corrupt = self._param(direction, "serial_corrupt", "rate")
+        faults = self.line_faults[direction]
+        drop, corrupt = faults.drop, faults.corrupt
         if not drop and not corrupt:
             return data
-        rng = self.emu.rng_serial
+        rng = self._rng
         out = bytearray()
         for byte in data:
             if drop and rng.random() < drop:
@@ -421,10 +489,10 @@ class SerialLink:
             **self.counters,
             "client_baud": self.client_baud,
             "last_client_baud": self.last_client_baud,
-            "board_baud": self.emu.profile.serial.baud,
+            "board_baud": self.config.baud,
             "baud_mismatch": self._wrong(self.client_baud if self._clients else self.last_client_baud),
             "clients": len(self._clients),
-            "err_suppressed": self.emu.board.err_limit.total,
+            "err_suppressed": self._err_suppressed() if self._err_suppressed is not None else 0,
             "connected": bool(self._clients),
             "paced": self.paced,
             "rx_backlog": self.rx_backlog(),

@@ -40,11 +40,13 @@ import stat
 import sys
 from typing import Any
 
-from esp32emu.control.protocol import STREAMS, handle_request, parse_request
+from esp32emu.control.actions import ACTIONS
+from esp32emu.control.protocol import handle_request, parse_request
 from esp32emu.emulator import Emission, Emulator
 from esp32emu.errors import ControlError
 from esp32emu.owned_paths import OwnedSocket, claim_socket_path
 from esp32emu.runtime import Loop
+from esp32emu.streams import Stream
 
 __all__ = ["HISTORY_LIMIT", "MAX_REQUEST", "PENDING_LIMIT", "QUEUE_LIMIT", "REQUESTS_PER_WAKE", "ControlServer"]
 
@@ -55,7 +57,7 @@ REQUESTS_PER_WAKE = 32
 #: Event-stream and control-stream messages kept since the daemon started, for late subscribers.
 HISTORY_LIMIT = 20_000
 #: The streams whose messages are kept in the history (telemetry and motor frames are not).
-HISTORY_STREAMS = ("event", "control")
+HISTORY_STREAMS = (Stream.EVENT, Stream.CONTROL)
 #: Bytes of received, not yet answered requests per client before it is no longer read from.
 PENDING_LIMIT = 8 << 20
 #: Longest request line; a longer one is answered once with "request too long" and skipped.
@@ -314,13 +316,9 @@ class ControlServer:
 
     def _subscribe(self, client: _Client, req: dict[str, Any]) -> tuple[dict[str, Any], list[bytes]]:
         """Subscribe ``client``; returns the reply and the history messages to send after it."""
-        streams = req.get("streams", list(STREAMS))
-        if not isinstance(streams, list) or not all(s in STREAMS for s in streams):
-            raise ControlError(f"subscribe: 'streams' must be a list drawn from {', '.join(STREAMS)}")
-        history = req.get("history", False)
-        if not isinstance(history, bool):
-            raise ControlError(f"subscribe: 'history' must be true or false, got {history!r}")
-        client.streams = set(streams)
+        fields = ACTIONS["subscribe"].validate(req)
+        history = fields["history"]
+        client.streams = {str(s) for s in fields["streams"]}
         self._update_serial_tap()
         reply: dict[str, Any] = {"ok": True, "streams": sorted(client.streams), "state": self.emu.state()}
         replay: list[bytes] = []
@@ -395,8 +393,8 @@ class ControlServer:
 
     def _on_emission(self, item: Emission) -> None:
         kind = item.kind
-        if kind in ("event", "text", "control"):
-            stream = "control" if kind == "control" else "event"
+        if kind in ("event", "text", "control"):  # kept in the history; a text line rides the event stream
+            stream = Stream.CONTROL if kind == "control" else Stream.EVENT
             msg = {"type": kind, "t": item.t, "data": item.data}
             self._remember(stream, msg)
             if self.clients:
@@ -405,13 +403,13 @@ class ControlServer:
         if not self.clients:
             return
         if kind == "motor":
-            self._broadcast("motor", {"type": "motor", **item.data})
+            self._broadcast(Stream.MOTOR, {"type": kind, **item.data})
         elif kind == "telemetry":
-            self._broadcast("telemetry", {"type": "telemetry", "t": item.t, "data": item.data})
+            self._broadcast(Stream.TELEMETRY, {"type": kind, "t": item.t, "data": item.data})
 
     def _on_serial(self, direction: str, data: bytes) -> None:
         self._broadcast(
-            "serial",
+            Stream.SERIAL,
             {"type": "serial", "t": self.emu.board_ms, "dir": direction, "data": data.decode("latin-1")},
         )
 

@@ -17,6 +17,7 @@ from esp32emu.firmware.attitude import make_attitude_filter
 from esp32emu.firmware.balance import BalanceController
 from esp32emu.firmware.banner import boot_banner
 from esp32emu.firmware.calibration import GyroCalibrator
+from esp32emu.firmware.crsf import RC_CENTRE_US, RC_CHANNELS
 from esp32emu.firmware.dialect import Dialect, make_dialect
 from esp32emu.firmware.err_limit import ErrLimiter
 from esp32emu.firmware.mode import blend_drive, select_mode, stick_to_drive
@@ -26,11 +27,11 @@ from esp32emu.plant.imu import ImuSample
 
 if TYPE_CHECKING:
     from esp32emu.profile import Profile
+    from esp32emu.streams import EmissionKind
 
 __all__ = ["Board", "Emission", "RC_CHANNELS"]
 
-RC_CHANNELS = 16
-_RC_DEFAULT_US = 1500
+_RC_DEFAULT_US = RC_CENTRE_US
 _CH1_STEER, _CH2_SPEED, _CH5_ARM, _CH6_MODE = 0, 1, 4, 5
 
 
@@ -45,7 +46,7 @@ class Emission:
         wire: the bytes sent to the Jetson, or None for what never reaches the serial port.
     """
 
-    kind: str
+    kind: EmissionKind
     t: int
     data: Any
     wire: bytes | None

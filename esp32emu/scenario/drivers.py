@@ -16,10 +16,12 @@ from __future__ import annotations
 
 import abc
 import time
-from typing import Any
+from collections.abc import Sequence
+from typing import Any, overload
 
-from esp32emu.errors import ControlError
-from esp32emu.testing.handle import BoardHandle, format_event
+from esp32emu.control.actions import Request
+from esp32emu.errors import ControlRefused
+from esp32emu.testing.handle import BoardHandle, MotorFrame, format_event
 
 __all__ = ["Driver", "RealtimeDriver", "VirtualDriver"]
 
@@ -41,21 +43,22 @@ class Driver(abc.ABC):
     def advance_to(self, ms: float) -> None:
         """Let scenario time reach ``ms`` (sleep, or step the emulator)."""
 
-    def act(self, action: str, value: Any, params: dict[str, Any]) -> None:
-        """Apply one action (``send``, ``fault``, ``clear``, ``rc``, ``push``, ...).
+    def act(self, requests: Sequence[Request]) -> None:
+        """Send a step's control requests (``send``, ``fault``, ``clear``, ``rc``, ``push``, ...).
 
-        Every action is a control-socket request, so both drivers share the socket's own
-        validation and dispatch (:func:`esp32emu.control.protocol.handle_request`).
+        The requests were built and checked by the action catalogue when the scenario was
+        loaded, and both drivers apply them through the control socket's own dispatch
+        (:func:`esp32emu.control.protocol.handle_request`).
         """
-        for cmd, fields in _requests(action, value, params):
+        for cmd, fields in requests:
             self.request(cmd, fields)
 
     @abc.abstractmethod
     def request(self, cmd: str, fields: dict[str, Any]) -> dict[str, Any]:
-        """One control request; raises ControlError with the board's reason."""
+        """One control request; raises ControlRefused with the board's reason (ControlError if the board is gone)."""
 
     @abc.abstractmethod
-    def stream(self, kind: str) -> list[dict[str, Any]]:
+    def stream(self, kind: str) -> Sequence[dict[str, Any]]:
         """Append-only list of ``event``/``telemetry``/``motor`` items emitted so far."""
 
     @abc.abstractmethod
@@ -65,30 +68,6 @@ class Driver(abc.ABC):
     @abc.abstractmethod
     def close(self) -> None:
         """Stop the board."""
-
-
-def _requests(action: str, value: Any, params: dict[str, Any]) -> list[tuple[str, dict[str, Any]]]:
-    """A scenario action as control requests (``send`` may carry several lines)."""
-    if action == "send":
-        return [("send", {"line": line}) for line in value]
-    if action == "fault":
-        return [("fault", {"name": value, "params": params})]
-    if action == "clear":
-        return [("clear", {"name": value})]
-    if action == "rc":
-        fields: dict[str, Any] = {"channels": {k: v for k, v in value.items() if k != "up"}}
-        if value.get("up") is not None:
-            fields["up"] = value["up"]
-        return [("rc", fields)]
-    if action == "push":
-        return [("push", {"ns": value})]
-    if action == "hold":
-        return [("hold", {"deg": value})]
-    if action in ("release", "stand"):
-        return [(action, {})]
-    if action == "reset":
-        return [("reset", {"kind": value})]
-    raise ValueError(f"not a board action: {action}")  # pragma: no cover - the runner handles the rest
 
 
 class RealtimeDriver(Driver):
@@ -113,12 +92,12 @@ class RealtimeDriver(Driver):
     def request(self, cmd: str, fields: dict[str, Any]) -> dict[str, Any]:
         return self.board.request(cmd, **fields)
 
-    def stream(self, kind: str) -> list[dict[str, Any]]:
+    def stream(self, kind: str) -> Sequence[dict[str, Any]]:
         if kind == "event":
             return self.board.events
         if kind == "telemetry":
             return self.board.telemetry
-        return _MotorView(self.board.motor_frames)
+        return _MotorFramesAsDicts(self.board.motor_frames)
 
     def last_events(self, n: int = 10) -> str:
         return self.board.last_events(n)
@@ -127,19 +106,29 @@ class RealtimeDriver(Driver):
         self.board.close()
 
 
-class _MotorView(list):  # type: ignore[type-arg]
-    """Motor frames as dicts, read lazily from the handle's growing tuple list."""
+class _MotorFramesAsDicts(Sequence[dict[str, Any]]):
+    """The handle's growing list of motor frames, each read as a dict when asked for.
 
-    def __init__(self, frames: list[Any]) -> None:
-        super().__init__()
+    A read-only sequence (length, indexing, slicing and iteration all see the same frames), so
+    the runner scans it like the virtual driver's plain lists without copying every frame.
+    """
+
+    def __init__(self, frames: list[MotorFrame]) -> None:
         self._frames = frames
 
     def __len__(self) -> int:
         return len(self._frames)
 
-    def __getitem__(self, i: Any) -> Any:
-        got = self._frames[i]
-        return [f._asdict() for f in got] if isinstance(i, slice) else got._asdict()
+    @overload
+    def __getitem__(self, i: int) -> dict[str, Any]: ...
+
+    @overload
+    def __getitem__(self, i: slice) -> list[dict[str, Any]]: ...
+
+    def __getitem__(self, i: int | slice) -> dict[str, Any] | list[dict[str, Any]]:
+        if isinstance(i, slice):
+            return [f._asdict() for f in self._frames[i]]
+        return self._frames[i]._asdict()
 
 
 class VirtualDriver(Driver):
@@ -174,19 +163,19 @@ class VirtualDriver(Driver):
         return float(self.emu.now_ms)
 
     def advance_to(self, ms: float) -> None:
-        steps = round(ms - self.emu.now_ms)
-        if steps > 0:
-            self.emu.run_for(steps / 1000)
+        ahead_ms = round(ms - self.emu.now_ms)
+        if ahead_ms > 0:
+            self.emu.run_for(ahead_ms / 1000)
 
     def request(self, cmd: str, fields: dict[str, Any]) -> dict[str, Any]:
         from esp32emu.control.protocol import handle_request
 
         reply = handle_request(self.emu, {"cmd": cmd, **fields})
         if not reply.get("ok"):
-            raise ControlError(str(reply.get("error")))
+            raise ControlRefused(str(reply.get("error")))
         return reply
 
-    def stream(self, kind: str) -> list[dict[str, Any]]:
+    def stream(self, kind: str) -> Sequence[dict[str, Any]]:
         return self._lists[kind]
 
     def last_events(self, n: int = 10) -> str:

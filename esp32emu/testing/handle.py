@@ -32,13 +32,15 @@ import time
 from collections.abc import Callable
 from typing import Any, NamedTuple
 
+from esp32emu.control.actions import build_request
 from esp32emu.control.client import ControlClient
-from esp32emu.errors import ControlError, EmuError
+from esp32emu.errors import ControlError, ControlUnreachable, EmuError
+from esp32emu.streams import Stream
 
 __all__ = ["BoardHandle", "MotorFrame", "StartError", "WaitTimeout", "format_event", "short_tmpdir"]
 
 #: Streams the background reader subscribes to (``serial`` is left out: it doubles the traffic).
-_STREAMS = ["event", "motor", "telemetry", "control"]
+_STREAMS = [Stream.EVENT, Stream.MOTOR, Stream.TELEMETRY, Stream.CONTROL]
 _EVENT_TAIL = 12
 #: Seconds a control request may take before the handle gives up on the daemon. Generous: a
 #: daemon starved of CPU (``pytest -n 8`` on two busy cores) answers late, not never.
@@ -333,18 +335,18 @@ class BoardHandle:
         kind = msg.get("type")
         with self._cond:
             self.dropped = max(self.dropped, int(msg.get("dropped", 0)))
-            if kind == "event":
+            if kind == Stream.EVENT:
                 self.events.append(msg["data"])
                 self.event_times.append(msg.get("t", 0))
-            elif kind == "motor":
+            elif kind == Stream.MOTOR:
                 self.motor_frames.append(MotorFrame(msg["t"], msg["l"], msg["r"]))
                 self._board_time(msg["t"])
-            elif kind == "telemetry":
+            elif kind == Stream.TELEMETRY:
                 self.telemetry.append(msg["data"])
                 self._board_time(msg.get("t", 0))
-            elif kind == "control":
+            elif kind == Stream.CONTROL:
                 self.control_log.append(msg["data"])
-            elif kind == "text":
+            elif kind == Stream.TEXT:
                 self.text.append(str(msg.get("data")))
             self._cond.notify_all()
 
@@ -411,7 +413,7 @@ class BoardHandle:
     def request(self, cmd: str, **fields: Any) -> dict[str, Any]:
         """One raw control request (raises ControlError with the daemon's reason)."""
         if self._req is None:
-            raise ControlError("esp32emu board is not running")
+            raise ControlUnreachable("esp32emu board is not running")
         with self._req_lock:
             return self._req.request(cmd, **fields)
 
@@ -420,14 +422,20 @@ class BoardHandle:
         snap: dict[str, Any] = self.request("state")["state"]
         return snap
 
+    def _act(self, cmd: str, **fields: Any) -> dict[str, Any]:
+        """One control action, checked here by the action catalogue first (a bad value raises
+        ControlError with the daemon's own message, without a round trip), then sent."""
+        cmd, checked = build_request(cmd, **fields)
+        return self.request(cmd, **checked)
+
     def fault(self, name: str, **params: Any) -> dict[str, Any]:
         """Inject a fault by catalogue name; returns its full parameters."""
-        full: dict[str, Any] = self.request("fault", name=name, params=params)["params"]
+        full: dict[str, Any] = self._act("fault", name=name, params=params)["params"]
         return full
 
     def clear(self, name: str) -> bool:
         """Clear a fault; returns whether it was active."""
-        return bool(self.request("clear", name=name)["was_active"])
+        return bool(self._act("clear", name=name)["was_active"])
 
     def rc(self, up: bool | None = None, **channels: int) -> dict[str, Any]:
         """RC link up/down and channels in µs: ``rc(up=True, ch5=2000, ch6=1000)``."""
@@ -436,31 +444,31 @@ class BoardHandle:
             fields["up"] = up
         if channels:
             fields["channels"] = dict(channels)
-        return self.request("rc", **fields)
+        return self._act("rc", **fields)
 
     def push(self, ns: float) -> None:
         """Shove the robot: horizontal impulse in N·s (+ forward)."""
-        self.request("push", ns=ns)
+        self._act("push", ns=ns)
 
     def hold(self, deg: float = 0.0) -> None:
         """Pick the robot up and hold it at ``deg`` pitch."""
-        self.request("hold", deg=deg)
+        self._act("hold", deg=deg)
 
     def stand(self) -> None:
         """Set the robot upright on its stand (held at 0 deg, wheels stopped), e.g. after it fell."""
-        self.request("stand")
+        self._act("stand")
 
     def release(self) -> None:
         """Let go of the robot."""
-        self.request("release")
+        self._act("release")
 
     def reset(self, kind: str = "software") -> None:
         """Reset the board (``software``, ``poweron`` or ``usb``)."""
-        self.request("reset", kind=kind)
+        self._act("reset", kind=kind)
 
     def send(self, line: str) -> None:
         """Inject a line on the serial input as if the Jetson sent it (no pty needed)."""
-        self.request("send", line=line)
+        self._act("send", line=line)
 
     # ================================================================== time
     def uptime_ms(self) -> int:

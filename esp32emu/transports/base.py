@@ -10,13 +10,13 @@ from __future__ import annotations
 
 import abc
 import importlib
-from typing import TYPE_CHECKING, Any, cast
+from typing import TYPE_CHECKING, Any
 
 from esp32emu.errors import TransportError
 
 if TYPE_CHECKING:
     from esp32emu.runtime import Loop
-    from esp32emu.serial_link import SerialLink
+    from esp32emu.serial_link import BoardPort, SerialLink
 
 __all__ = ["BACKENDS", "DEFAULT_HOST", "READ_CHUNK", "Transport", "make_transport", "parse_address"]
 
@@ -68,14 +68,24 @@ class Transport(abc.ABC):
 
     def __init__(self, line: SerialLink, loop: Loop | None, **options: Any) -> None:
         self.line = line
-        # Only the in-memory loop transport runs without a selector loop, and it never uses one.
-        self.loop = cast("Loop", loop)
+        if line.board is None:
+            raise TransportError("a transport needs a serial line with a board behind it")
+        #: The board behind the line, as narrow as a transport needs it (catch up, reset).
+        self.board: BoardPort = line.board
+        self._loop = loop  # None only for the in-memory loop transport, which never waits on fds
         self.options = options
+
+    @property
+    def loop(self) -> Loop:
+        """The daemon's selector loop (a TransportError for a transport made without one)."""
+        if self._loop is None:
+            raise TransportError(f"the {self.name} transport needs the daemon's selector loop")
+        return self._loop
 
     def received(self, data: bytes) -> None:
         """Bytes from the client: catch the board up with the clock, then feed them."""
-        self.line.emu.sync()
-        self.line.client_rx(data, self.write)
+        self.board.sync()
+        self.line.from_client(data, self.write)
 
     def read_budget(self) -> int:
         """How many bytes to read now; 0 means pause (the paced CH343 is NAKing the host)."""

@@ -34,8 +34,9 @@ from rich.console import Console, RenderableType
 from rich.live import Live
 
 from esp32emu.control.client import ControlClient, default_control_path
-from esp32emu.errors import ControlError
-from esp32emu.tui.keys import QUIT, Request, decode_keys, request_for
+from esp32emu.errors import ControlError, ControlRefused
+from esp32emu.streams import Stream
+from esp32emu.tui.keys import QUIT, RcThresholds, Request, decode_keys, request_for
 from esp32emu.tui.model import Model
 from esp32emu.tui.panels import render
 from esp32emu.tui.terminal import RawTerminal, restore_all
@@ -52,7 +53,7 @@ REFRESH_HZ = 15.0
 COMBINED_REFRESH_HZ = 12.0
 #: ``state`` polls per second (hold progress, link ages, faults, RC transmitter).
 POLL_HZ = 10.0
-_STREAMS = ["telemetry", "event", "motor", "control"]
+_STREAMS = [Stream.TELEMETRY, Stream.EVENT, Stream.MOTOR, Stream.CONTROL]
 _RETRY_S = 0.5
 
 
@@ -129,6 +130,7 @@ class TuiApp:
         at once: a second press of a toggle sees the first one's effect, not a stale poll.
         """
         client: ControlClient | None = None
+        rc = RcThresholds()  # the board's own, once connected
         period = 1.0 / POLL_HZ
         next_poll = 0.0
         while not self.stopping.is_set():
@@ -140,12 +142,13 @@ class TuiApp:
             try:
                 if client is None:
                     client = ControlClient(self.control_path, timeout=2.0)
+                    rc = RcThresholds.from_profile(client.request("profile")["profile"])
                 if isinstance(key, tuple):  # a line from the serial console
                     req = key
                     self._perform(client, req)
                 elif key is not None:
                     snap = self.model.snapshot()
-                    action = request_for(key, snap.state, snap.faults)
+                    action = request_for(key, snap.state, snap.faults, rc)
                     if isinstance(action, tuple):
                         req = action
                         self._perform(client, req)
@@ -169,9 +172,7 @@ class TuiApp:
         detail = _describe(fields)
         try:
             reply = client.request(cmd, **fields)
-        except ControlError as exc:  # (OSError: the connection broke; the caller reconnects)
-            if "closed" in str(exc) or "in time" in str(exc) or "cannot reach" in str(exc):
-                raise
+        except ControlRefused as exc:  # unreachable / timeout / OSError: the caller reconnects
             self.model.set_status(f"✗ {cmd} {detail}: {exc}")
             self.model.log(f"refused: {cmd} {detail}: {exc}", "bold red")
             return
