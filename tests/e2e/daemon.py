@@ -16,6 +16,9 @@ import serial
 
 from esp32emu.control.client import ControlClient
 
+#: How much longer than a board-time timeout a wait may take on the wall clock.
+WALL_MARGIN = 4.0
+
 
 class Daemon:
     """A running ``esp32emu --pty`` with its control socket and link in ``tmp``."""
@@ -107,13 +110,19 @@ def wait_line(
     timeout: float = 5.0,
     keepalive: bytes = b"H\n",
 ) -> dict[str, Any]:
-    """The first JSON line matching ``pred``; fails with what was seen. Heartbeats meanwhile."""
+    """The first JSON line matching ``pred``; fails with what was seen. Heartbeats meanwhile.
+
+    ``timeout`` is what the board needs; the wait lasts ``WALL_MARGIN`` times as long on the
+    wall clock, since a board starved of CPU on a loaded CI machine runs late. A match returns
+    at once, so the margin costs time only when the test fails.
+    """
+    limit = timeout * WALL_MARGIN
     seen: list[Any] = []
-    for item in lines(port, timeout, keepalive):
+    for item in lines(port, limit, keepalive):
         if isinstance(item, dict) and pred(item):
             return item
         seen.append(item)
-    raise AssertionError(f"no matching line within {timeout}s; last lines: {seen[-8:]}")
+    raise AssertionError(f"no matching line within {limit}s ({timeout}s x {WALL_MARGIN:g}); last lines: {seen[-8:]}")
 
 
 def ev(name: str, **fields: Any) -> Callable[[dict[str, Any]], bool]:

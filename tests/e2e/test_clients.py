@@ -337,6 +337,11 @@ def _reopen_url(scheme: str) -> Callable[[Any, pytest.FixtureRequest], None]:
                 out = run_steps(net, ["r:300"])
         finally:
             d.stop()
+        if scheme == "rfc2217" and not out.startswith(b"{"):
+            # pyserial's rfc2217 client ends open() by emptying its own queue, byte by byte,
+            # while its reader thread is still filling it: what it reads first can start in
+            # the middle of a line the board sent whole. The rest must be whole and fresh.
+            out = out.partition(b"\n")[2]
         objs, bad = json_lines(out)
         assert not bad
         _check_no_stale(objs, t_open)

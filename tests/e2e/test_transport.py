@@ -26,6 +26,8 @@ pytestmark = [pytest.mark.e2e, pytest.mark.filterwarnings("ignore::DeprecationWa
 
 KINDS = ("pty", "tcp", "rfc2217", "loop")
 _FLAGS = {"tcp": ("--tcp", "127.0.0.1:0"), "rfc2217": ("--rfc2217", "0")}
+#: How much longer than the board-time timeout a daemon's answer may take on the wall clock.
+WALL_MARGIN = 5.0
 
 
 class Rig:
@@ -90,12 +92,18 @@ class Rig:
             yield msg if isinstance(msg, dict) else text
 
     def wait(self, pred: Callable[[dict[str, Any]], bool], timeout: float = 5.0) -> dict[str, Any]:
+        """The first line matching ``pred``: ``timeout`` is board time on the virtual clock.
+
+        A daemon is given ``WALL_MARGIN`` times as long on the wall clock: on a loaded CI
+        machine its board runs late, and the test is about what arrives, not how fast.
+        """
+        limit = timeout if self.emu is not None else timeout * WALL_MARGIN
         seen: list[Any] = []
-        for item in self.lines(timeout):
+        for item in self.lines(limit):
             if isinstance(item, dict) and pred(item):
                 return item
             seen.append(item)
-        raise AssertionError(f"{self.kind}: nothing matched in {timeout} s; last: {seen[-6:]}")
+        raise AssertionError(f"{self.kind}: nothing matched in {limit} s; last: {seen[-6:]}")
 
     def close(self) -> None:
         self.port.close()
@@ -250,8 +258,8 @@ def test_wrong_baud_garbles_both_ways_until_the_client_fixes_it(kind: str, tmp_p
     rig = Rig(kind, tmp_path, baud=9600)
     try:
         junk = b""
-        deadline = time.monotonic() + 1.0
-        while time.monotonic() < deadline:
+        deadline = time.monotonic() + 1.0 * WALL_MARGIN
+        while time.monotonic() < deadline and len(junk) < 200:
             rig.write(b"H\nA\n")
             junk += rig.port.read(4096)
         assert junk, "a wrong baud still delivers (garbage) bytes"

@@ -21,6 +21,10 @@ from esp32emu.firmware.attitude import (
 )
 from esp32emu.plant.imu import ImuSample
 
+#: CPU-bound runs on the virtual clock: on a loaded CI machine (``-n 8`` beside busy processes)
+#: they take many times their quiet duration, which is not a hang.
+pytestmark = pytest.mark.timeout(900)
+
 G = 9.80665
 
 

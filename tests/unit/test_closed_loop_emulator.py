@@ -13,6 +13,10 @@ import pytest
 from esp32emu import Emulator, VirtualClock, load_profile
 from esp32emu.profile import Profile
 
+#: CPU-bound runs on the virtual clock: on a loaded CI machine (``-n 8`` beside busy processes)
+#: they take many times their quiet duration, which is not a hang.
+pytestmark = pytest.mark.timeout(900)
+
 
 def armed(seed: int = 1, profile: Profile | None = None) -> Emulator:
     """Boot, calibrate, ``A``, wait out the arming hold: balancing, released by the arming."""

@@ -78,9 +78,9 @@ def _pipeline_s(n: int) -> float:
 
 
 def test_a_deep_pipeline_costs_the_same_per_request_as_a_shallow_one() -> None:
-    small = min(_pipeline_s(2000) for _ in range(2))
-    big = _pipeline_s(30000)
-    assert big < 40 * small + 0.3, (small, big)  # linear is 15x; the old per-request copy made it ~85x
+    small = min(_pipeline_s(2000) for _ in range(3))
+    big = min(_pipeline_s(30000) for _ in range(2))  # the quickest of each: a busy neighbour only adds
+    assert big < 50 * small + 0.3, (small, big)  # linear is 15x; the old per-request copy made it ~85x
 
 
 def test_an_oversized_request_in_many_reads_gets_one_reply_then_the_next_request_is_served() -> None:

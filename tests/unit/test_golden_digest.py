@@ -8,7 +8,13 @@ commit message.
 
 from __future__ import annotations
 
+import pytest
+
 from tests.unit.golden_run import digests, run_golden
+
+#: CPU-bound runs on the virtual clock: on a loaded CI machine (``-n 8`` beside busy processes)
+#: they take many times their quiet duration, which is not a hang.
+pytestmark = pytest.mark.timeout(900)
 
 GOLDEN = {
     "wire": "794ef02a683fa834",

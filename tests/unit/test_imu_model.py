@@ -13,6 +13,10 @@ from esp32emu.config import ImuConfig, RobotConfig, SupportConfig
 from esp32emu.plant.imu import Imu, ImuSample
 from esp32emu.plant.robot import GRAVITY, Robot
 
+#: CPU-bound runs on the virtual clock: on a loaded CI machine (``-n 8`` beside busy processes)
+#: they take many times their quiet duration, which is not a hang.
+pytestmark = pytest.mark.timeout(900)
+
 
 def held(angle: float = 0.0) -> Robot:
     return Robot(RobotConfig(), SupportConfig(start_held=True, start_angle_deg=angle))

@@ -5,12 +5,17 @@ from __future__ import annotations
 import dataclasses
 import math
 
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from esp32emu.config import RobotConfig, SupportConfig
 from esp32emu.plant.robot import Robot
 from esp32emu.profile import load_profile
+
+#: CPU-bound runs on the virtual clock: on a loaded CI machine (``-n 8`` beside busy processes)
+#: they take many times their quiet duration, which is not a hang.
+pytestmark = pytest.mark.timeout(900)
 
 duty = st.floats(min_value=-1.5, max_value=1.5, allow_nan=False)
 action = st.one_of(

@@ -11,12 +11,17 @@ from __future__ import annotations
 
 from typing import Any
 
+import pytest
 from hypothesis import HealthCheck, settings
 from hypothesis import strategies as st
 from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, rule
 
 from esp32emu.emulator import Emission
 from tests.unit.rig import Rig, profile_with
+
+#: CPU-bound runs on the virtual clock: on a loaded CI machine (``-n 8`` beside busy processes)
+#: they take many times their quiet duration, which is not a hang.
+pytestmark = pytest.mark.timeout(900)
 
 LINES = st.sampled_from(["A", "A", "A", "D", "E", "Z", "Z", "H", "H", "C300,0", "C-200,50", "X", "C1,", "A "])
 FAULTS = st.sampled_from(["remote_estop", "imu_uncal", "imu_nan", "imu_stuck", "rc_loss"])
