@@ -26,7 +26,7 @@ import select
 import signal
 import subprocess
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -177,27 +177,32 @@ def _session_url(scheme: str) -> Callable[[Any, pytest.FixtureRequest], None]:
     return session
 
 
+async def _asyncio_steps(reader: Any, writer: Any, steps: Iterable[str]) -> bytes:
+    """``run_steps`` for a pyserial-asyncio stream pair: ``w:LINE`` writes, ``r:MS`` reads; closes the writer."""
+    out = b""
+    try:
+        for step in steps:
+            kind, arg = step.split(":", 1)
+            if kind == "w":
+                writer.write(arg.encode() + b"\n")
+                continue
+            end = time.monotonic() + float(arg) / 1000
+            while (left := end - time.monotonic()) > 0:
+                try:
+                    out += await asyncio.wait_for(reader.read(4096), left)
+                except asyncio.TimeoutError:
+                    break
+    finally:
+        writer.close()
+    return out
+
+
 def _session_asyncio(rboard: Daemon, request: pytest.FixtureRequest) -> None:
     import serial_asyncio
 
     async def session() -> bytes:
         reader, writer = await serial_asyncio.open_serial_connection(url=rboard.link, baudrate=115200)
-        out = b""
-        try:
-            for step in session_steps():
-                kind, arg = step.split(":", 1)
-                if kind == "w":
-                    writer.write(arg.encode() + b"\n")
-                    continue
-                end = time.monotonic() + float(arg) / 1000
-                while (left := end - time.monotonic()) > 0:
-                    try:
-                        out += await asyncio.wait_for(reader.read(4096), left)
-                    except asyncio.TimeoutError:
-                        break
-        finally:
-            writer.close()
-        return out
+        return await _asyncio_steps(reader, writer, session_steps())
 
     objs, bad = json_lines(asyncio.run(session()))
     assert not bad, bad[:3]
@@ -515,22 +520,7 @@ def _baud_asyncio(rboard: Daemon, request: pytest.FixtureRequest) -> None:
 
     async def session() -> bytes:
         reader, writer = await serial_asyncio.open_serial_connection(url=rboard.link, baudrate=9600)
-        out = b""
-        try:
-            for step in WRONG_STEPS:
-                kind, arg = step.split(":", 1)
-                if kind == "w":
-                    writer.write(arg.encode() + b"\n")
-                    continue
-                end = time.monotonic() + float(arg) / 1000
-                while (left := end - time.monotonic()) > 0:
-                    try:
-                        out += await asyncio.wait_for(reader.read(4096), left)
-                    except asyncio.TimeoutError:
-                        break
-        finally:
-            writer.close()
-        return out
+        return await _asyncio_steps(reader, writer, WRONG_STEPS)
 
     check_wrong_baud(rboard, asyncio.run(session()))
 
