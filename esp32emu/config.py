@@ -70,7 +70,7 @@ class SerialConfig:
     baud: int = _num(115200, 300, 4_000_000, "UART baud rate of the CH343 bridge")
     enforce_baud: bool = _flag(True, "a client at another termios baud reads and writes garbage")
     pace: bool = _flag(False, "CH343: limit throughput to baud/10 bytes/s each way (usb_cdc: never paced)")
-    reset_on_open: bool = _flag(False, "opening the port resets the board (DTR/RTS auto-reset)")
+    reset_on_open: bool = _flag(False, "opening the port resets the board (DTR/RTS auto-reset), 50 ms after the open")
     max_line: int = _num(64, 8, 4096, "longest accepted command line in bytes")
     enumeration_ms: int = _num(800, 0, 30_000, "USB CDC: time for the port to come back after a reset")
     hangup_ms: int = _num(1000, 0, 60_000, "hangup fault: time before the port comes back")

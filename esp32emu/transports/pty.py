@@ -47,7 +47,13 @@ from esp32emu.owned_paths import OwnedSymlink, PathInUseError
 from esp32emu.transports.base import Transport
 from esp32emu.transports.tty_watch import OpenWatch
 
-__all__ = ["PtyTransport", "baud_from_termios"]
+__all__ = ["AUTO_RESET_S", "PtyTransport", "baud_from_termios"]
+
+#: ``serial.reset_on_open``: from the client's open to the board's reset and ROM banner. The
+#: auto-reset circuit fires when the client sets DTR/RTS, just before a pyserial client
+#: flushes its input, and the chip needs a moment to boot; so a client that flushes on open
+#: still reads the banner, as on the real board.
+AUTO_RESET_S = 0.05
 
 _SPEEDS = {getattr(termios, f"B{n}"): n for n in (
     50, 75, 110, 134, 150, 200, 300, 600, 1200, 1800, 2400, 4800, 9600, 19200, 38400, 57600,
@@ -103,6 +109,7 @@ class PtyTransport(Transport):
         self._unfinished = b""  # the rest of a line the kernel took only part of
         self._changes: list[int] = []  # open counts read from inotify, not yet acted on
         self._apply_scheduled = False
+        self._resetting = False  # reset_on_open: the board is in its auto-reset pulse
         self._closing = False  # the last client closed; the link is told right after this output
         self.opens = 0
         self.enumerations = 1
@@ -223,15 +230,37 @@ class PtyTransport(Transport):
 
     def _client_arrived(self) -> None:
         assert self.master is not None
+        if self._resetting:
+            return
         self.opens += 1
         self._flush_stale()
+        if self.line.config.reset_on_open:
+            # DTR/RTS auto-reset: the CH343 pulls EN when the port opens, and the chip's ROM
+            # prints its banner only after it boots. pyserial (and others) flush their input
+            # right after open; a banner written at the open itself would be flushed with it.
+            self._resetting = True
+            gen = self._generation
+            self.loop.call_later(AUTO_RESET_S, lambda: self._reset_done(gen))
+            return
+        self._attach_client()
+
+    def _attach_client(self) -> None:
+        assert self.master is not None
         self._attached = True
         self.line.attach(self.write, probe=self._termios_baud)
         self.set_client_baud(baud_from_termios(self.master))
-        if self.line.config.reset_on_open:
-            # DTR/RTS auto-reset: the CH343 toggles EN when the port opens.
-            self.board.sync()
-            self.board.reset("poweron")
+
+    def _reset_done(self, generation: int) -> None:
+        """The auto-reset pulse is over: the client gets the freshly booted board's output."""
+        self._resetting = False
+        if generation != self._generation or self.master is None or self._watch is None:
+            return
+        if self._watch.count == 0:
+            return  # the client left while the board was in reset
+        self._flush_stale()
+        self._attach_client()
+        self.board.sync()
+        self.board.reset("poweron")
 
     def _unread(self) -> int:
         """Bytes in the slave's input queue the client has not read yet."""

@@ -2,15 +2,19 @@
 
 from __future__ import annotations
 
+import os
+import select
+import termios
 import threading
 import time
+import tty
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import pytest
 
-from tests.e2e.daemon import Daemon, ev, lines, tel, wait_line
+from tests.e2e.daemon import WALL_MARGIN, Daemon, ev, lines, tel, wait_line
 
 pytestmark = pytest.mark.e2e
 
@@ -190,5 +194,34 @@ def test_reset_on_open_profile_prints_banner_and_recalibrates(tmp_path: Path) ->
         assert events[:2] == ["boot", "ready"]
         first_tel = next(x for x in seen if isinstance(x, dict) and "st" in x)
         assert first_tel["st"] == "CAL" and first_tel["t"] < 200
+    finally:
+        d.stop()
+
+
+def test_reset_on_open_banner_comes_after_a_client_flushes_its_input(tmp_path: Path) -> None:
+    """pyserial sets DTR/RTS and flushes its input right after open; the chip boots only then.
+
+    A raw client that flushes 10 ms after its open stands in for a slow pyserial open: the
+    banner must still reach it, as it would from the real board's ROM.
+    """
+    prof = tmp_path / "reset.toml"
+    prof.write_text('extends = "esp32s3-balance"\nname = "reset-on-open"\n[serial]\nreset_on_open = true\n')
+    d = Daemon(tmp_path, "--profile", str(prof))
+    try:
+        d.wait_state(lambda s: s["cal"] == 1)
+        fd = os.open(d.port, os.O_RDWR | os.O_NOCTTY)
+        try:
+            tty.setraw(fd)
+            time.sleep(0.01)
+            termios.tcflush(fd, termios.TCIFLUSH)
+            got = b""
+            end = time.monotonic() + 3.0 * WALL_MARGIN
+            while b"ESP-ROM:esp32s3" not in got and time.monotonic() < end:
+                if select.select([fd], [], [], 0.2)[0]:
+                    got += os.read(fd, 65536)
+        finally:
+            os.close(fd)
+        assert b"ESP-ROM:esp32s3" in got, got[:300]
+        assert got.startswith(b"ESP-ROM"), got[:200]  # nothing of the board before its reset
     finally:
         d.stop()
