@@ -19,7 +19,20 @@ import serial
 
 sys.path.insert(0, os.path.dirname(__file__))
 from _daemon import percentile
-from bench_roundtrip import ECHO
+
+#: A bare echo on a pty: what the tap stands in front of, and the same-run floor without it.
+#: It holds its own slave open, so its master never reports a hang-up between clients.
+ECHO = r"""
+import os, select, sys, tty
+m, s = os.openpty(); tty.setraw(s); print(os.ttyname(s), flush=True)
+while True:
+    select.select([m], [], [])
+    try:
+        data = os.read(m, 4096)
+    except OSError:
+        continue
+    os.write(m, data)
+"""
 
 ROUNDS = 8
 PER_ROUND = 100
