@@ -10,8 +10,9 @@ import json
 import os
 import shutil
 import subprocess
+from collections.abc import Iterable
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import pytest
 
@@ -41,22 +42,8 @@ def run_c(binary: str, port: str, baud: int, *steps: str, timeout: float = 60) -
 
 def json_lines(data: bytes) -> tuple[list[dict[str, Any]], list[bytes]]:
     """Whole lines received: (the JSON objects, the lines that are not valid JSON)."""
-    good: list[dict[str, Any]] = []
-    bad: list[bytes] = []
-    for raw in data.split(b"\n")[:-1]:  # the last piece may be cut by the client closing
-        line = raw.rstrip(b"\r")
-        if not line:
-            continue
-        try:
-            obj = json.loads(line)
-        except ValueError:
-            bad.append(line)
-            continue
-        if isinstance(obj, dict):
-            good.append(obj)
-        else:
-            bad.append(line)
-    return good, bad
+    lines = (raw.rstrip(b"\r") for raw in data.split(b"\n")[:-1])  # the last may be cut by the close
+    return _json_objects(line for line in lines if line)
 
 
 def read_stderr(proc: subprocess.Popen[str]) -> str:
@@ -89,20 +76,7 @@ def screen_json(screen: str) -> tuple[list[dict[str, Any]], list[str]]:
     """
     text = "".join(row.strip() for row in screen.splitlines())
     pieces = text.split("}{")
-    good: list[dict[str, Any]] = []
-    bad: list[str] = []
-    for i, piece in enumerate(pieces[:-1]):
-        raw = (piece if i == 0 else "{" + piece) + "}"
-        try:
-            obj = json.loads(raw)
-        except ValueError:
-            bad.append(raw)
-            continue
-        if isinstance(obj, dict):
-            good.append(obj)
-        else:
-            bad.append(raw)
-    return good, bad
+    return _json_objects((piece if i == 0 else "{" + piece) + "}" for i, piece in enumerate(pieces[:-1]))
 
 
 def port_holders(path: str, *, exclude: tuple[int, ...] = ()) -> list[int]:
@@ -124,3 +98,23 @@ def port_holders(path: str, *, exclude: tuple[int, ...] = ()) -> list[int]:
             except OSError:
                 continue
     return pids
+
+
+_Text = TypeVar("_Text", str, bytes)
+
+
+def _json_objects(lines: Iterable[_Text]) -> tuple[list[dict[str, Any]], list[_Text]]:
+    """Split lines into the JSON objects they hold and the ones that are not a JSON object."""
+    good: list[dict[str, Any]] = []
+    bad: list[_Text] = []
+    for line in lines:
+        try:
+            obj = json.loads(line)
+        except ValueError:
+            bad.append(line)
+            continue
+        if isinstance(obj, dict):
+            good.append(obj)
+        else:
+            bad.append(line)
+    return good, bad
