@@ -264,9 +264,11 @@ class Emulator:
 
     # ================================================================== resets
     def _new_board(self, reset: str) -> Board:
+        """A fresh firmware, handed the level of every input line a fault holds (before it boots)."""
         board = Board(self.profile, reset=reset)
-        board.set_remote_estop("remote_estop" in self.faults, 0)
-        board.set_imu_uncal("imu_uncal" in self.faults, 0)
+        for spec in FAULTS.values():
+            if spec.board_line is not None:
+                spec.board_line(board, spec.name in self.faults, 0)
         return board
 
     def _boot_new_board(self, reset: str) -> None:

@@ -17,10 +17,15 @@ from esp32emu.errors import FaultError, did_you_mean
 
 if TYPE_CHECKING:
     from esp32emu.emulator import Emulator
+    from esp32emu.firmware.board import Board
 
 #: What a fault does: called with the emulator, the fault's full parameters and whether it is
 #: being set (True) or cleared (False; the parameters are those it was set with).
 Effect = Callable[["Emulator", dict[str, Any], bool], None]
+#: A fault that is the level of an input line of the chip: sets that line on a board (active or
+#: not, at board time ms). The line keeps its level across a reset, so every newly booted
+#: firmware is handed it before it boots.
+BoardLine = Callable[["Board", bool, int], None]
 
 __all__ = ["FAULTS", "Effect", "FaultSpec", "Param", "describe_faults", "fault_spec", "validate_fault"]
 
@@ -73,6 +78,7 @@ class FaultSpec:
     params: tuple[Param, ...] = field(default=())
     momentary: bool = False  # happens once (a reset); ``clear`` is a harmless no-op
     effect: Effect = _no_effect
+    board_line: BoardLine | None = None  # an input line of the chip: survives the board's resets
 
     def param(self, name: str) -> Param | None:
         return next((p for p in self.params if p.name == name), None)
@@ -83,13 +89,21 @@ def _rc_loss(emu: Emulator, p: dict[str, Any], active: bool) -> None:
     emu.rc_frames_lost = active  # frames stay due but never reach the board
 
 
+def _remote_estop_line(board: Board, active: bool, t_ms: int) -> None:
+    board.set_remote_estop(active, t_ms)
+
+
 def _remote_estop(emu: Emulator, p: dict[str, Any], active: bool) -> None:
-    emu.board.set_remote_estop(active, emu.board_ms)
+    _remote_estop_line(emu.board, active, emu.board_ms)
     emu.dispatch()  # the estop event goes out now, after the control message announcing its cause
 
 
+def _imu_uncal_line(board: Board, active: bool, t_ms: int) -> None:
+    board.set_imu_uncal(active, t_ms)
+
+
 def _imu_uncal(emu: Emulator, p: dict[str, Any], active: bool) -> None:
-    emu.board.set_imu_uncal(active, emu.board_ms)
+    _imu_uncal_line(emu.board, active, emu.board_ms)
 
 
 def _imu_stuck(emu: Emulator, p: dict[str, Any], active: bool) -> None:
@@ -147,9 +161,17 @@ FAULTS: dict[str, FaultSpec] = {
             "rc_loss", "RC frames stop (transmitter out of range); the board's failsafe follows", effect=_rc_loss
         ),
         FaultSpec(
-            "remote_estop", "remote e-stop input active: e-stop, arming blocked, Z refused", effect=_remote_estop
+            "remote_estop",
+            "remote e-stop input active: e-stop, arming blocked, Z refused",
+            effect=_remote_estop,
+            board_line=_remote_estop_line,
         ),
-        FaultSpec("imu_uncal", "gyro calibration lost; clearing it recalibrates", effect=_imu_uncal),
+        FaultSpec(
+            "imu_uncal",
+            "gyro calibration lost; clearing it recalibrates",
+            effect=_imu_uncal,
+            board_line=_imu_uncal_line,
+        ),
         FaultSpec("imu_stuck", "IMU repeats its last sample (detected: disarms with imu_fault)", effect=_imu_stuck),
         FaultSpec("imu_nan", "IMU returns NaN (detected: disarms with imu_fault)", effect=_imu_nan),
         FaultSpec(

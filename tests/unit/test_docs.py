@@ -130,3 +130,12 @@ def test_readme_links_to_every_reference_document() -> None:
 def test_reference_has_meaning_and_unit_for_every_field() -> None:
     for key, (meaning, unit) in reference.TELEMETRY_DOCS.items():
         assert meaning and unit, key
+
+
+def test_the_readme_test_command_is_the_one_ci_runs() -> None:
+    readme = (ROOT / "README.md").read_text()
+    ci = (ROOT / ".ci" / "run").read_text()
+    quoted = re.search(r"runs the test command:\n\n```sh\n(.+)\n```", readme)
+    assert quoted, "README.md no longer quotes the test command .ci/run runs"
+    command = quoted.group(1).strip()
+    assert f"if ! {command}; then" in ci, f".ci/run does not run README's test command {command!r}"

@@ -66,3 +66,26 @@ def test_momentary_faults_act_once_and_stay_out_of_the_table() -> None:
     emu.set_fault("brownout", ms=0.0)
     assert emu.boots == boots + 1 and "brownout" not in emu.faults
     assert emu.clear_fault("brownout") is False
+
+
+#: What each input-line fault shows in the board snapshot, and the level it shows while set.
+_LINE_SHOWS = {"remote_estop": ("remote_estop", True), "imu_uncal": ("cal", 0)}
+
+
+@pytest.mark.parametrize("name", sorted(_LINE_SHOWS))
+@pytest.mark.parametrize("kind", ["software", "poweron", "usb"])
+def test_an_input_line_fault_survives_a_reset_of_the_board(name: str, kind: str) -> None:
+    key, level = _LINE_SHOWS[name]
+    emu = _emu()
+    emu.set_fault(name)
+    emu.reset(kind)
+    emu.run_for(1.5)  # long enough for the new firmware to calibrate, were it not held uncalibrated
+    assert emu.board.snapshot()[key] == level, f"{name} was lost by a {kind} reset"
+    emu.clear_fault(name)
+    emu.reset(kind)
+    emu.run_for(1.5)
+    assert emu.board.snapshot()[key] != level, f"{name} outlived its clearing across a {kind} reset"
+
+
+def test_the_input_line_faults_are_the_chip_inputs() -> None:
+    assert sorted(n for n, f in FAULTS.items() if f.board_line is not None) == sorted(_LINE_SHOWS)
