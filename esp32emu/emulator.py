@@ -16,6 +16,7 @@ from typing import Any
 from esp32emu.clock import Clock, VirtualClock
 from esp32emu.control.actions import ACTIONS, check_channel
 from esp32emu.faults import FAULTS, fault_spec, validate_fault
+from esp32emu.firmware.banner import ResetKind
 from esp32emu.firmware.board import Board, Emission
 from esp32emu.plant.imu import Imu
 from esp32emu.plant.robot import Robot
@@ -263,7 +264,7 @@ class Emulator:
         self.board.decoder.reset()
 
     # ================================================================== resets
-    def _new_board(self, reset: str) -> Board:
+    def _new_board(self, reset: ResetKind) -> Board:
         """A fresh firmware, handed the level of every input line a fault holds (before it boots)."""
         board = Board(self.profile, reset=reset)
         for spec in FAULTS.values():
@@ -271,7 +272,7 @@ class Emulator:
                 spec.board_line(board, spec.name in self.faults, 0)
         return board
 
-    def _boot_new_board(self, reset: str) -> None:
+    def _boot_new_board(self, reset: ResetKind) -> None:
         self.imu.reboot()  # every power cycle of the IMU draws a new gyro bias
         self.board = self._new_board(reset)
         self._board_boot_us = self.us
@@ -280,7 +281,7 @@ class Emulator:
         self.board.boot()
         self._dispatch()
 
-    def reset(self, kind: str = "software") -> None:
+    def reset(self, kind: ResetKind = "software") -> None:
         """Reset the board. ``software``: the firmware says ``disarmed reset`` first."""
         if kind == "software" and self.board_on_us is None:
             self.board.shutdown_notice()

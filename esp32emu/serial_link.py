@@ -50,6 +50,7 @@ if TYPE_CHECKING:
 
     from esp32emu.clock import Clock
     from esp32emu.config import SerialConfig
+    from esp32emu.firmware.banner import ResetKind
 
 __all__ = ["RX_WINDOW", "BoardPort", "LineFaults", "SerialLink"]
 
@@ -68,7 +69,7 @@ class BoardPort(Protocol):
         """Catch the board up with its clock (before new input, a baud change, a reset)."""
         ...
 
-    def reset(self, kind: str = "software") -> None:
+    def reset(self, kind: ResetKind = "software") -> None:
         """Reset the board (a port opened with auto-reset, DTR/RTS releasing EN)."""
         ...
 

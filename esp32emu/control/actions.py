@@ -22,6 +22,7 @@ from typing import TYPE_CHECKING, Any, Literal
 
 from esp32emu.errors import ControlRefused, did_you_mean
 from esp32emu.faults import describe_faults, fault_spec, validate_fault
+from esp32emu.firmware.banner import ResetKind
 from esp32emu.firmware.crsf import RC_CHANNELS, RC_MAX_US, RC_MIN_US
 from esp32emu.rc_link import RcLink
 from esp32emu.streams import SUBSCRIBABLE
@@ -35,7 +36,8 @@ __all__ = [
 ]  # fmt: skip
 
 #: The kinds of board reset, in the order the docs list them.
-RESET_KINDS = ("software", "poweron", "usb")
+#: The resets the control socket can ask for (a brownout is a fault: `fault brownout`).
+RESET_KINDS: tuple[ResetKind, ...] = ("software", "poweron", "usb")
 #: The largest impulse ``push`` applies, N·s either way.
 PUSH_LIMIT_NS = 1000.0
 #: The steepest pitch ``hold`` holds the robot at, degrees either way.

@@ -9,12 +9,17 @@ which is why the emulator prints it. The profile's ``[boot]`` table sets the bui
 
 from __future__ import annotations
 
+from typing import Literal
+
 from esp32emu.config import BootConfig
 
-__all__ = ["RESET_REASONS", "boot_banner"]
+__all__ = ["RESET_REASONS", "ResetKind", "boot_banner"]
+
+#: Why the chip booted, as the wire and the control socket spell it.
+ResetKind = Literal["poweron", "software", "brownout", "usb"]
 
 #: reset kind -> the ROM's ``rst:`` text (ESP32-S3 reset reason codes).
-RESET_REASONS = {
+RESET_REASONS: dict[ResetKind, str] = {
     "poweron": "0x1 (POWERON)",
     "software": "0xc (RTC_SW_CPU_RST)",
     "brownout": "0xf (RTCWDT_BROWN_OUT_RESET)",
@@ -22,7 +27,7 @@ RESET_REASONS = {
 }
 
 
-def boot_banner(reset: str, *, version: str, profile: str, boot: BootConfig | None = None) -> list[str]:
+def boot_banner(reset: ResetKind, *, version: str, profile: str, boot: BootConfig | None = None) -> list[str]:
     """The banner lines for a reset kind (see :data:`RESET_REASONS`).
 
     Args:
@@ -32,7 +37,7 @@ def boot_banner(reset: str, *, version: str, profile: str, boot: BootConfig | No
         boot: the profile's ``[boot]`` table (defaults: ESP-IDF v5.1.2 on a v0.2 chip, 8 MB DIO).
     """
     b = boot or BootConfig()
-    rst = RESET_REASONS.get(reset, RESET_REASONS["poweron"])
+    rst = RESET_REASONS[reset]
     mode = b.flash_mode
     return [
         "ESP-ROM:esp32s3-20210327",

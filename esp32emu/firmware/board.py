@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING, Any
 
 from esp32emu.firmware.attitude import make_attitude_filter
 from esp32emu.firmware.balance import BalanceController
-from esp32emu.firmware.banner import boot_banner
+from esp32emu.firmware.banner import ResetKind, boot_banner
 from esp32emu.firmware.calibration import GyroCalibrator
 from esp32emu.firmware.crsf import RC_CENTRE_US, RC_CHANNELS
 from esp32emu.firmware.dialect import Dialect, make_dialect
@@ -60,7 +60,7 @@ class Board:
         reset: why the board booted (``poweron``, ``software``, ``brownout``, ``usb``).
     """
 
-    def __init__(self, profile: Profile, *, reset: str = "poweron") -> None:
+    def __init__(self, profile: Profile, *, reset: ResetKind = "poweron") -> None:
         self.profile = profile
         self.reset_reason = reset
         self.dialect: Dialect = make_dialect(profile.telemetry.dialect, profile.extra.get("dialect"))

@@ -70,16 +70,16 @@ def _serve(chunks: list[bytes]) -> list[dict[str, Any]]:
 
 
 def _pipeline_s(n: int) -> float:
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     replies = _serve([b'{"cmd":"ping"}\n' * n])
-    took = time.perf_counter() - t0
+    took = time.process_time() - t0
     assert len(replies) == n and all(r["ok"] for r in replies)
     return took
 
 
 def test_a_deep_pipeline_costs_the_same_per_request_as_a_shallow_one() -> None:
     small = min(_pipeline_s(2000) for _ in range(3))
-    big = min(_pipeline_s(30000) for _ in range(2))  # the quickest of each: a busy neighbour only adds
+    big = min(_pipeline_s(30000) for _ in range(2))  # CPU time, the quickest of each: a busy neighbour only adds
     assert big < 50 * small + 0.3, (small, big)  # linear is 15x; the old per-request copy made it ~85x
 
 

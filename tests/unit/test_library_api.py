@@ -45,20 +45,22 @@ def test_sixty_seconds_of_board_time_faster_than_real_time() -> None:
 
     The target on a quiet machine (≤ 1.2 s, 50× real time) is ``bench/bench_virtual_clock.py``'s
     to report; an absolute bound here failed on a shared, loaded CI machine (7.1 s against 6 s
-    under ``pytest -n 8`` beside two busy processes). Real time is the baseline: the test fails
-    only if 60 s of board time take more than 30 s of wall time.
+    under ``pytest -n 8`` beside two busy processes), and so did 30 s of wall time at a load of
+    14 on two cores. So the bound is on this process's own CPU time, which a crowded machine
+    does not stretch the way it stretches the wall clock: the test fails only if 60 s of board
+    time cost more than 30 s of CPU.
     """
     emu = Emulator(clock=VirtualClock(), seed=1)
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     emu.run_for(1.5)
     emu.feed(b"H\nA\n")
     emu.run_for(0.6)
     for i in range(579):
         emu.feed(b"C200,0\n" if (i // 50) % 2 == 0 else b"C-200,100\n")
         emu.run_for(0.1)
-    wall = time.perf_counter() - t0
+    cpu = time.process_time() - t0
     assert emu.now_ms == 60_000
     assert emu.board.telemetry()["st"] == "ARMED"  # balanced the whole minute
     assert sum(1 for e in emu.outputs if e.kind == "telemetry") == 3000
-    print(f"60 s of board time in {wall:.3f} s wall ({60 / wall:.0f}x real time)")
-    assert wall < 30.0
+    print(f"60 s of board time in {cpu:.3f} s of CPU ({60 / cpu:.0f}x real time)")
+    assert cpu < 30.0

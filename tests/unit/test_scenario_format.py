@@ -169,9 +169,9 @@ def test_loading_is_linear_in_the_number_of_steps() -> None:
 
     def load(n: int) -> float:
         text = "[scenario]\nname = 'big'\n" + "[[step]]\nsend = 'H'\n" * n
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         sc = parse_scenario(text, path="big.toml")
-        took = time.perf_counter() - t0
+        took = time.process_time() - t0
         assert len(sc.steps) == n
         return took
 

@@ -56,12 +56,12 @@ def test_a_four_gigabaud_receiver_costs_no_more_per_byte_than_a_9600_one() -> No
     import time
 
     line = LINE * 20
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     for _ in range(5):
         resample(line, 115200, 9600)
-    ref = time.perf_counter() - t0
-    t0 = time.perf_counter()
+    ref = time.process_time() - t0
+    t0 = time.process_time()
     for _ in range(5):
         resample(line, 115200, 4294967295)
-    extreme = time.perf_counter() - t0
+    extreme = time.process_time() - t0
     assert extreme < 50 * ref + 0.05, (extreme, ref)  # it was ~10^4 times the reference
