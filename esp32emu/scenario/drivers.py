@@ -43,6 +43,14 @@ class Driver(abc.ABC):
     def advance_to(self, ms: float) -> None:
         """Let scenario time reach ``ms`` (sleep, or step the emulator)."""
 
+    def board_time_ms(self) -> float:
+        """Board time the board's own output has shown passing, in ms (resets included).
+
+        The same as :meth:`now_ms` where the board cannot fall behind its clock (the virtual
+        one); a real daemon starved of CPU runs late, and its output says by how much.
+        """
+        return self.now_ms()
+
     def act(self, requests: Sequence[Request]) -> None:
         """Send a step's control requests (``send``, ``fault``, ``clear``, ``rc``, ``push``, ...).
 
@@ -83,6 +91,9 @@ class RealtimeDriver(Driver):
 
     def now_ms(self) -> float:
         return float(self.board.uptime_ms())
+
+    def board_time_ms(self) -> float:
+        return float(self.board.board_time_ms)
 
     def advance_to(self, ms: float) -> None:
         delay = (ms - self.now_ms()) / 1000

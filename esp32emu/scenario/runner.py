@@ -282,7 +282,8 @@ class _Run:
             pos[0] = n
             return False
 
-        met = self.wait(t + step.within, seen)
+        board0 = self.d.board_time_ms()
+        met = self.wait(t + step.within, seen) or self._wait_board_time(step.within, board0, seen)
         elapsed = self.d.now_ms() - t
         if cond.kind == "event":
             self.event_mark = found[0][0] + 1 if met else pos[0]  # an event satisfies one expectation
@@ -307,6 +308,21 @@ class _Run:
                 self._context(cond.kind),
             )
         return StepResult(step, "pass", self.rel(t), elapsed, "not seen")
+
+    def _wait_board_time(self, within: float, board0: float, cond: Callable[[], bool]) -> bool:
+        """Keep a window open until the board's own output has shown ``within`` ms go by.
+
+        The window is written in board time. A daemon starved of CPU (a loaded CI machine) runs
+        late and then catches up, so a window that closed on the wall clock may not yet have
+        happened on the board: an expectation must neither fail (``expect``) nor pass
+        (``expect_not``) for the machine's sake. On a board keeping time this returns at once.
+        A hard cap of twice the window plus 30 s of wall time still ends the wait.
+        """
+        cap = time.monotonic() + 2 * within / 1000 + 30.0
+        while self.d.board_time_ms() - board0 < within and time.monotonic() < cap:
+            if self.wait(self.d.now_ms() + self.d.poll_ms, cond):
+                return True
+        return False
 
     def _context(self, kind: str) -> str:
         lines = ["last events (board ms since boot):", self.d.last_events(10)]

@@ -476,6 +476,16 @@ class BoardHandle:
         t0, up0 = self._uptime_ref
         return up0 + int((time.monotonic() - t0) * 1000)
 
+    @property
+    def board_time_ms(self) -> int:
+        """Board ms the live stream has shown passing since the handle subscribed (resets included).
+
+        Behind :meth:`uptime_ms` by the stream's latency, and by however long the board was
+        starved of CPU (it runs late and catches up); a wait that counts board time uses this.
+        """
+        with self._cond:
+            return self._board_elapsed_ms
+
     # ================================================================== waiting
     def last_events(self, n: int = _EVENT_TAIL) -> str:
         """The last ``n`` events, one per line, for failure messages."""
