@@ -29,7 +29,7 @@ import sys
 import tempfile
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any, NamedTuple
 
 from esp32emu.control.actions import build_request
@@ -93,6 +93,17 @@ def _caller() -> str:
     return f"{os.path.basename(frame.f_code.co_filename)}:{frame.f_lineno}"
 
 
+#: Daemon flags that each add one endpoint line to its stdout, after the pty's, in this order.
+_ENDPOINT_FLAGS = ("--tcp", "--rfc2217")
+
+
+def _endpoint_count(argv: Sequence[str]) -> int:
+    """How many endpoint lines a daemon started with ``argv`` prints: the pty, then one each for
+    ``--tcp`` and ``--rfc2217`` (``--tcp 0`` or ``--tcp=0``; given twice, the last one wins)."""
+    given = {a.split("=", 1)[0] for a in argv if a.split("=", 1)[0] in _ENDPOINT_FLAGS}
+    return 1 + len(given)
+
+
 def _option_args(options: dict[str, Any]) -> list[str]:
     """``tcp="127.0.0.1:0"`` -> ``--tcp 127.0.0.1:0``; ``True`` -> a bare flag."""
     args: list[str] = []
@@ -121,6 +132,8 @@ class _Deadline:
         wall_left = self.wall0 + self.timeout - now
         if wall_left > 0:
             return wall_left
+        if not self.handle.watch:
+            return 0.0  # no stream shows board time passing: the wall clock alone ends the wait
         if self.handle._board_elapsed_ms - self.board0 >= self.timeout * 1000:
             return 0.0
         return min(0.05, self.cap - now)  # the board is behind the wall clock: give it its time
@@ -141,8 +154,17 @@ class BoardHandle:
             removed at :meth:`close`). Unique per handle, so ``pytest -n 4`` workers never meet.
         record: also record every stream to this ``.jsonl``/``.mcap`` file.
         link: path of the port symlink the daemon keeps (default: ``esp32`` in ``workdir``).
+        control: path of the daemon's control socket (default: ``control.sock`` in ``workdir``);
+            a second board on the same path after the first stopped models a daemon restart.
         startup_timeout: seconds to wait for the daemon to print its port.
         python: interpreter that runs the daemon (default: this one).
+        args: raw daemon command-line arguments, appended last, e.g. ``("--telemetry-hz", "2")``
+            or ``("--tcp", "0")``. The ``--tcp``/``--rfc2217`` URLs end up in :attr:`endpoints`
+            and :attr:`url` whether given here or as options.
+        watch: hold the background subscription that fills :attr:`events`, :attr:`telemetry`,
+            :attr:`motor_frames` and :attr:`control_log` (what :meth:`wait_for` reads). ``False``
+            leaves the daemon with no subscriber, for a test that measures the daemon's own CPU,
+            sockets or clients and would be disturbed by one; requests still work.
         **options: further daemon flags, e.g. ``tcp="127.0.0.1:5555"`` -> ``--tcp 127.0.0.1:5555``.
     """
 
@@ -154,20 +176,27 @@ class BoardHandle:
         workdir: str | None = None,
         record: str | os.PathLike[str] | None = None,
         link: str | None = None,
+        control: str | None = None,
         startup_timeout: float = 30.0,
         python: str | None = None,
+        args: Sequence[str] = (),
+        watch: bool = True,
         **options: Any,
     ) -> None:
         self.profile = profile
         self.seed = seed
         self._own_dir = workdir is None
         self.workdir = workdir or short_tmpdir()
-        self.control_path = os.path.join(self.workdir, "control.sock")
+        self.control_path = control or os.path.join(self.workdir, "control.sock")
         self.link = link or os.path.join(self.workdir, "esp32")
         self.record = os.fspath(record) if record is not None else None
         self.startup_timeout = startup_timeout
         self._python = python or sys.executable
         self._options = options
+        self.args: tuple[str, ...] = tuple(args)
+        self.watch = watch
+        #: Seconds from spawning the daemon until it had printed its endpoints (set by :meth:`start`).
+        self.startup_s: float | None = None
         self.proc: subprocess.Popen[bytes] | None = None
         self.endpoints: list[str] = []
         self.events: list[dict[str, Any]] = []
@@ -187,6 +216,7 @@ class BoardHandle:
         self.unclosed_serials: list[str] = []
         self._stderr_path = os.path.join(self.workdir, "daemon.stderr")
         self._stderr_file: Any = None
+        self._stderr_final: str | None = None
         self._baud: int | None = None
         self.start_state: dict[str, Any] = {}
         self._uptime_ref: tuple[float, int] = (time.monotonic(), 0)
@@ -207,28 +237,38 @@ class BoardHandle:
         if self.record:
             cmd += ["--record", self.record]
         cmd += _option_args(self._options)
+        cmd += self.args
         self._stderr_file = open(self._stderr_path, "wb")  # noqa: SIM115 - closed in close()
         env = dict(os.environ)
         env.pop("ESP32EMU_CONTROL", None)
         try:
+            spawned = time.monotonic()
             self.proc = subprocess.Popen(
                 cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=self._stderr_file, env=env
             )
             # the daemon prints one endpoint per line: the pty, then --tcp, then --rfc2217
-            wanted = 1 + sum(1 for k in ("tcp", "rfc2217") if self._options.get(k))
-            self.endpoints = self._read_endpoints(wanted)
+            self.endpoints = self._read_endpoints(_endpoint_count(cmd))
+            self.startup_s = time.monotonic() - spawned
             self._req = ControlClient(self.control_path, timeout=REQUEST_TIMEOUT_S)
-            self._stream = ControlClient(self.control_path, timeout=None)  # type: ignore[arg-type]
-            reply = self._stream.subscribe(_STREAMS, history=True)
-            self.start_state = reply.get("state", {})
-            self.history_lost = int(reply.get("history", {}).get("lost", 0))
-            self._uptime_ref = (time.monotonic(), int(self.start_state.get("uptime_ms", 0)))
-            self._reader = threading.Thread(target=self._read_stream, name=f"esp32emu-reader-{self.seed}", daemon=True)
-            self._reader.start()
+            if self.watch:
+                self._subscribe()
+            else:
+                self.start_state = self.state()
+                self._uptime_ref = (time.monotonic(), int(self.start_state.get("uptime_ms", 0)))
         except BaseException:
             self.close()
             raise
         return self
+
+    def _subscribe(self) -> None:
+        """Open the background subscription (history first) and start the thread that files it."""
+        self._stream = ControlClient(self.control_path, timeout=None)  # type: ignore[arg-type]
+        reply = self._stream.subscribe(_STREAMS, history=True)
+        self.start_state = reply.get("state", {})
+        self.history_lost = int(reply.get("history", {}).get("lost", 0))
+        self._uptime_ref = (time.monotonic(), int(self.start_state.get("uptime_ms", 0)))
+        self._reader = threading.Thread(target=self._read_stream, name=f"esp32emu-reader-{self.seed}", daemon=True)
+        self._reader.start()
 
     def _read_endpoints(self, count: int) -> list[str]:
         assert self.proc is not None and self.proc.stdout is not None
@@ -259,12 +299,43 @@ class BoardHandle:
                 return ":\n" + text
         return ""
 
+    def stderr_text(self) -> str:
+        """Everything the daemon wrote to stderr so far (it goes to a file, so it never blocks).
+
+        Still available after :meth:`close`, which removes the workdir.
+        """
+        if self._stderr_final is not None:
+            return self._stderr_final
+        try:
+            with open(self._stderr_path, "rb") as f:
+                return f.read().decode(errors="replace")
+        except OSError:
+            return ""
+
+    def stop(self, sig: int = signal.SIGTERM) -> int:
+        """Send the daemon ``sig`` and return its exit status once it has exited.
+
+        A daemon still running :data:`STOP_TIMEOUT_S` later is killed (status ``-9``). The
+        handle's own sockets and the tmpdir stay until :meth:`close`, so :meth:`stderr_text`
+        still reads what the daemon said on its way out. Returns at once if it already exited.
+        """
+        if self.proc is None:
+            raise StartError("esp32emu board was never started")
+        if self.proc.poll() is None:
+            self.proc.send_signal(sig)
+            try:
+                self.proc.wait(timeout=STOP_TIMEOUT_S)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(timeout=10)
+        return self.proc.returncode
+
     def close(self) -> None:
         """Stop everything this handle started: serials, reader thread, sockets, daemon, tmpdir.
 
         Safe to call twice. The daemon gets SIGTERM (it removes its socket and link), then
         SIGKILL if it does not exit within :data:`STOP_TIMEOUT_S` (generous: a daemon starved of
-        CPU on a loaded machine finishes its current catch-up first).
+        CPU on a loaded machine finishes its current catch-up first): :meth:`stop`.
         """
         if self.closed:
             return
@@ -285,17 +356,12 @@ class BoardHandle:
         if self._req is not None:
             self._req.close()
         if self.proc is not None:
-            if self.proc.poll() is None:
-                self.proc.send_signal(signal.SIGTERM)
-                try:
-                    self.proc.wait(timeout=STOP_TIMEOUT_S)
-                except subprocess.TimeoutExpired:
-                    self.proc.kill()
-                    self.proc.wait(timeout=10)
+            self.stop()
             if self.proc.stdout is not None:
                 self.proc.stdout.close()
         if self._stderr_file is not None:
             self._stderr_file.close()
+            self._stderr_final = self.stderr_text()
         # A daemon that exited cleanly removed its socket and link; anything left is its leak.
         self.leftover_paths = [p for p in (self.control_path, self.link) if os.path.lexists(p)]
         if self._own_dir:
@@ -505,6 +571,7 @@ class BoardHandle:
 
         ``wait_for(lambda board: board.telemetry and board.telemetry[-1]["st"] == "ARMED")``
         polls the predicate with this handle every 20 ms and returns its first truthy value.
+        Only this form works on a board started with ``watch=False`` (on the wall clock alone).
 
         ``timeout`` is board time: the wait is over once ``timeout`` seconds have passed on the
         wall clock *and* the board's own stream has shown ``timeout`` seconds of board time go by.
@@ -518,6 +585,8 @@ class BoardHandle:
         __tracebackhide__ = True  # pytest shows the test's line, not this method
         deadline = _Deadline(self, timeout)
         if isinstance(what, str):
+            if not self.watch:
+                raise TypeError("waiting for an event needs the stream: this board was started with watch=False")
             return self._wait_event(what, fields, deadline)
         if fields:
             raise TypeError("field filters only apply to an event name")
@@ -527,12 +596,12 @@ class BoardHandle:
             if value:
                 return value
             left = deadline.left()
-            if left <= 0 or not self.reader_alive:
+            if left <= 0 or (self.watch and not self.reader_alive):
                 desc = getattr(what, "__name__", repr(what))
                 window = f"polled the predicate from board uptime ~{up0} ms to ~{self.uptime_ms()} ms; {deadline}"
                 raise WaitTimeout(self._timeout_message(f"predicate {desc}", timeout, window))
             with self._cond:
-                self._cond.wait(min(0.02, left))
+                self._cond.wait(min(0.02, left))  # woken early by a new stream message, if watching
 
     def _wait_event(self, name: str, fields: dict[str, Any], deadline: _Deadline) -> dict[str, Any]:
         __tracebackhide__ = True
@@ -563,7 +632,7 @@ class BoardHandle:
         return f"events #{first + 1}..#{n} of {n} received {since} (board {t_a} ms .. {t_b} ms){consumed}"
 
     def _timeout_message(self, what: str, timeout: float, window: str = "") -> str:
-        status = "" if self.reader_alive else " (the board's stream ended: daemon gone?)"
+        status = " (the board's stream ended: daemon gone?)" if self.watch and not self.reader_alive else ""
         tel = self.telemetry[-1] if self.telemetry else None
         last = (
             f"\nlast telemetry: st={tel.get('st')} p={tel.get('p')} ml={tel.get('ml')} mr={tel.get('mr')} "

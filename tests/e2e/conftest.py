@@ -1,23 +1,38 @@
+"""Boards for the end-to-end tests: the shipped :class:`~esp32emu.testing.BoardHandle`, started
+through the plugin's ``esp32emu_factory``, so every board is closed even when its test fails and
+teardown runs the plugin's leak check (ptys, sockets, threads, child processes, leftover paths)."""
+
 from __future__ import annotations
 
-from collections.abc import Iterator
-from pathlib import Path
+from collections.abc import Callable
 
 import pytest
 
-from tests.e2e.daemon import Daemon
+from esp32emu.testing import BoardHandle
+from tests.e2e.wire import wait_state
+
+#: ``start_board(seed=1, profile=..., args=(...), watch=...)``: the plugin's factory.
+BoardFactory = Callable[..., BoardHandle]
 
 
 @pytest.fixture
-def board(tmp_path: Path) -> Iterator[Daemon]:
-    """A fresh daemon on the default profile."""
-    d = Daemon(tmp_path)
-    yield d
-    d.stop()
+def start_board(esp32emu_factory: BoardFactory) -> BoardFactory:
+    """Start boards on demand (seed 1 unless given); all are stopped and leak-checked at teardown."""
+
+    def start(*, seed: int = 1, **kw: object) -> BoardHandle:
+        return esp32emu_factory(seed=seed, **kw)
+
+    return start
 
 
 @pytest.fixture
-def ready_board(board: Daemon) -> Daemon:
+def board(start_board: BoardFactory) -> BoardHandle:
+    """A fresh daemon on the default profile (seed 1)."""
+    return start_board()
+
+
+@pytest.fixture
+def ready_board(board: BoardHandle) -> BoardHandle:
     """A daemon whose IMU calibration is done."""
-    board.wait_state(lambda s: s["cal"] == 1)
+    wait_state(board, lambda s: s["cal"] == 1)
     return board

@@ -6,36 +6,37 @@ import json
 
 import pytest
 
-from tests.e2e.daemon import Daemon
+from esp32emu.testing import BoardHandle
+from tests.e2e.wire import ctl, wait_state
 
 pytestmark = pytest.mark.e2e
 
 
-def test_state_prints_json(ready_board: Daemon) -> None:
-    out = ready_board.ctl("state")
+def test_state_prints_json(ready_board: BoardHandle) -> None:
+    out = ctl(ready_board, "state")
     assert out.returncode == 0
     state = json.loads(out.stdout)
     assert state["st"] == "DISARMED" and state["profile"] == "esp32s3-balance"
 
 
-def test_actions_change_the_board(ready_board: Daemon) -> None:
+def test_actions_change_the_board(ready_board: BoardHandle) -> None:
     b = ready_board
-    assert b.ctl("rc", "up").returncode == 0
-    assert b.ctl("rc", "ch6=1000", "ch2=1800").returncode == 0
-    s = b.wait_state(lambda s: s["rc"] == "LIVE" and s["mode"] == "RC")
+    assert ctl(b, "rc", "up").returncode == 0
+    assert ctl(b, "rc", "ch6=1000", "ch2=1800").returncode == 0
+    s = wait_state(b, lambda s: s["rc"] == "LIVE" and s["mode"] == "RC")
     assert s["rc_channels"][5] == 1000
-    assert b.ctl("rc", "down").returncode == 0
-    assert b.ctl("hold", "5").returncode == 0
-    assert b.wait_state(lambda s: abs(s["robot"]["pitch"] - 5.0) < 0.01)["robot"]["held"] is True
-    assert b.ctl("release").returncode == 0
-    assert b.ctl("push", "0.5").returncode == 0
-    assert b.ctl("fault", "battery_sag", "volts=4").returncode == 0
-    assert b.wait_state(lambda s: "battery_sag" in s["faults"])["faults"]["battery_sag"]["volts"] == 4.0
-    assert b.ctl("clear", "battery_sag").returncode == 0
-    assert b.ctl("send", "H").returncode == 0
-    assert b.wait_state(lambda s: s["jet"] == 1)
+    assert ctl(b, "rc", "down").returncode == 0
+    assert ctl(b, "hold", "5").returncode == 0
+    assert wait_state(b, lambda s: abs(s["robot"]["pitch"] - 5.0) < 0.01)["robot"]["held"] is True
+    assert ctl(b, "release").returncode == 0
+    assert ctl(b, "push", "0.5").returncode == 0
+    assert ctl(b, "fault", "battery_sag", "volts=4").returncode == 0
+    assert wait_state(b, lambda s: "battery_sag" in s["faults"])["faults"]["battery_sag"]["volts"] == 4.0
+    assert ctl(b, "clear", "battery_sag").returncode == 0
+    assert ctl(b, "send", "H").returncode == 0
+    assert wait_state(b, lambda s: s["jet"] == 1)
     boots = b.state()["boots"]
-    assert b.ctl("reset").returncode == 0
+    assert ctl(b, "reset").returncode == 0
     assert b.state()["boots"] == boots + 1
 
 
@@ -58,9 +59,11 @@ def test_actions_change_the_board(ready_board: Daemon) -> None:
         (("reset", "hard"), "allowed software, poweron, usb"),
     ],
 )
-def test_bad_input_is_refused_and_changes_nothing(ready_board: Daemon, args: tuple[str, ...], message: str) -> None:
+def test_bad_input_is_refused_and_changes_nothing(
+    ready_board: BoardHandle, args: tuple[str, ...], message: str
+) -> None:
     before = ready_board.state()
-    out = ready_board.ctl(*args)
+    out = ctl(ready_board, *args)
     assert out.returncode != 0
     assert message in out.stderr
     after = ready_board.state()
@@ -80,12 +83,12 @@ def test_ctl_without_a_daemon_says_so(tmp_path) -> None:  # type: ignore[no-unty
     assert out.returncode == 1 and "cannot reach esp32emu" in out.stderr
 
 
-def test_malformed_control_requests_get_error_replies(ready_board: Daemon) -> None:
+def test_malformed_control_requests_get_error_replies(ready_board: BoardHandle) -> None:
     import socket
 
     s = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
     s.settimeout(5)
-    s.connect(ready_board.control)
+    s.connect(ready_board.control_path)
     try:
         s.sendall(b'not json\n{"cmd": 5}\n{"cmd":"warp"}\n{"cmd":"ping"}\n')
         buf = b""

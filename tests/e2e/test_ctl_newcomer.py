@@ -6,13 +6,14 @@ import json
 
 import pytest
 
-from tests.e2e.daemon import Daemon
+from esp32emu.testing import BoardHandle
+from tests.e2e.wire import ctl, wait_state
 
 pytestmark = pytest.mark.e2e
 
 
-def test_faults_is_indented_json(ready_board: Daemon) -> None:
-    out = ready_board.ctl("faults")
+def test_faults_is_indented_json(ready_board: BoardHandle) -> None:
+    out = ctl(ready_board, "faults")
     assert out.returncode == 0
     assert out.stdout.count("\n") > 50  # one key per line, like ctl state
     reply = json.loads(out.stdout)
@@ -20,21 +21,21 @@ def test_faults_is_indented_json(ready_board: Daemon) -> None:
     assert reply["active"] == {}
 
 
-def test_stand_sets_a_fallen_robot_upright(ready_board: Daemon) -> None:
+def test_stand_sets_a_fallen_robot_upright(ready_board: BoardHandle) -> None:
     b = ready_board
-    assert b.ctl("hold", "20").returncode == 0
-    b.wait_state(lambda s: abs(s["robot"]["pitch"] - 20) < 0.1)
-    assert b.ctl("release").returncode == 0  # disarmed and let go at 20 degrees: it falls
-    b.wait_state(lambda s: abs(s["robot"]["pitch"]) > 60)
-    out = b.ctl("stand")
+    assert ctl(b, "hold", "20").returncode == 0
+    wait_state(b, lambda s: abs(s["robot"]["pitch"] - 20) < 0.1)
+    assert ctl(b, "release").returncode == 0  # disarmed and let go at 20 degrees: it falls
+    wait_state(b, lambda s: abs(s["robot"]["pitch"]) > 60)
+    out = ctl(b, "stand")
     assert out.returncode == 0 and out.stdout == ""
-    s = b.wait_state(lambda s: abs(s["robot"]["pitch"]) < 1e-6 and abs(s["p"]) < 5.0, timeout=10)
+    s = wait_state(b, lambda s: abs(s["robot"]["pitch"]) < 1e-6 and abs(s["p"]) < 5.0, timeout=10)
     assert s["robot"]["held"] is True
 
 
-def test_a_typo_gets_a_suggestion(ready_board: Daemon) -> None:
-    out = ready_board.ctl("fault", "imu_nna")
+def test_a_typo_gets_a_suggestion(ready_board: BoardHandle) -> None:
+    out = ctl(ready_board, "fault", "imu_nna")
     assert out.returncode == 1
     assert "did you mean 'imu_nan'?" in out.stderr
-    out = ready_board.ctl("stnad")
+    out = ctl(ready_board, "stnad")
     assert out.returncode == 1 and "did you mean 'stand'?" in out.stderr

@@ -8,22 +8,22 @@ from __future__ import annotations
 
 import json
 import socket
-from pathlib import Path
 from typing import Any
 
 import pytest
 
 from esp32emu.control.server import MAX_REQUEST
-from tests.e2e.daemon import Daemon
+from esp32emu.testing import BoardHandle
+from tests.e2e.conftest import BoardFactory
 
 pytestmark = pytest.mark.e2e
 NL = b"\n"
 
 
-def _connect(d: Daemon) -> socket.socket:
+def _connect(d: BoardHandle) -> socket.socket:
     s = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
     s.settimeout(30)
-    s.connect(d.control)
+    s.connect(d.control_path)
     return s
 
 
@@ -38,8 +38,8 @@ def _replies(s: socket.socket, n: int) -> list[dict[str, Any]]:
     return [json.loads(line) for line in lines[:n]]
 
 
-def test_a_10_mb_request_gets_exactly_one_reply(tmp_path: Path) -> None:
-    d = Daemon(tmp_path)
+def test_a_10_mb_request_gets_exactly_one_reply(start_board: BoardFactory) -> None:
+    d = start_board()
     try:
         with _connect(d) as s:
             s.sendall(b'{"cmd":"ping","pad":"' + b"x" * (10 << 20) + b'"}\n{"cmd":"ping"}\n')
@@ -61,8 +61,8 @@ BAD = [
 ]
 
 
-def test_bad_requests_get_validation_messages_never_internal_errors(tmp_path: Path) -> None:
-    d = Daemon(tmp_path)
+def test_bad_requests_get_validation_messages_never_internal_errors(start_board: BoardFactory) -> None:
+    d = start_board()
     try:
         with _connect(d) as s:
             lines = [json.dumps(req).encode() for req, _ in BAD] + [b"[" * 200_000 + b"]" * 200_000]

@@ -3,20 +3,20 @@
 from __future__ import annotations
 
 import time
-from pathlib import Path
 
 import pytest
 
-from tests.e2e.daemon import Daemon
+from tests.e2e.conftest import BoardFactory
+from tests.e2e.wire import open_port
 
 pytestmark = pytest.mark.e2e
 
 
 @pytest.mark.parametrize("baud", [4_000_000, 50])
-def test_pings_stay_fast_with_a_pty_client_at_an_extreme_baud(baud: int, tmp_path: Path) -> None:
-    d = Daemon(tmp_path)
+def test_pings_stay_fast_with_a_pty_client_at_an_extreme_baud(baud: int, start_board: BoardFactory) -> None:
+    d = start_board()
     try:
-        with d.open(baud=baud, timeout=0.05) as port:
+        with open_port(d, baud=baud, timeout=0.05) as port:
             deadline = time.monotonic() + 5
             while d.state()["serial"]["client_baud"] != baud and time.monotonic() < deadline:
                 port.read(65536)

@@ -10,24 +10,26 @@ from pathlib import Path
 
 import pytest
 
-from tests.e2e.daemon import Daemon, ev, lines, process_cpu_seconds, tel, wait_line
+from esp32emu.testing import BoardHandle
+from tests.e2e.conftest import BoardFactory
+from tests.e2e.wire import ev, lines, open_port, process_cpu_seconds, tel, wait_line, wait_state
 
 pytestmark = pytest.mark.e2e
 
 
-def test_startup_prints_the_port_first_and_keeps_the_link(board: Daemon) -> None:
-    assert os.readlink(board.link) == board.port
+def test_startup_prints_the_port_first_and_keeps_the_link(board: BoardHandle) -> None:
+    assert os.readlink(board.link) == board.endpoints[0] == board.port
     # only a sanity bound (a loaded CI machine starts Python slowly); the target, ≤ 300 ms, is bench/'s
-    assert board.startup_s < 20.0
+    assert board.startup_s is not None and board.startup_s < 20.0
     with open(board.link, "rb", buffering=0):
         pass
 
 
-def test_reopen_fifty_times_never_wedges_and_never_delivers_stale_lines(ready_board: Daemon) -> None:
+def test_reopen_fifty_times_never_wedges_and_never_delivers_stale_lines(ready_board: BoardHandle) -> None:
     b = ready_board
     for i in range(50):
         before = b.state()["t"]
-        with b.open(timeout=0.3) as port:
+        with open_port(b, timeout=0.3) as port:
             if i % 10 == 0:
                 port.write(b"H\n")
             line = wait_line(port, tel(), timeout=3.0, keepalive=b"")
@@ -37,12 +39,12 @@ def test_reopen_fifty_times_never_wedges_and_never_delivers_stale_lines(ready_bo
     assert b.proc.poll() is None
 
 
-def test_no_stale_burst_after_a_long_absence(ready_board: Daemon) -> None:
+def test_no_stale_burst_after_a_long_absence(ready_board: BoardHandle) -> None:
     b = ready_board
-    with b.open() as port:
+    with open_port(b) as port:
         wait_line(port, tel())
     time.sleep(1.5)  # 75 telemetry lines are produced meanwhile and must be dropped
-    with b.open(timeout=0.5) as port:
+    with open_port(b, timeout=0.5) as port:
         t_open = b.state()["t"]
         got = [x for x in lines(port, 0.5) if isinstance(x, dict) and "st" in x]
     assert got, "telemetry resumes after reopen"
@@ -50,10 +52,10 @@ def test_no_stale_burst_after_a_long_absence(ready_board: Daemon) -> None:
     assert len(got) <= 40
 
 
-def test_raw_mode_survives_reopen(ready_board: Daemon) -> None:
+def test_raw_mode_survives_reopen(ready_board: BoardHandle) -> None:
     import termios
 
-    with ready_board.open():
+    with open_port(ready_board):
         pass
     fd = os.open(ready_board.port, os.O_RDWR | os.O_NOCTTY)
     try:
@@ -63,9 +65,9 @@ def test_raw_mode_survives_reopen(ready_board: Daemon) -> None:
         os.close(fd)
 
 
-def test_wrong_baud_garbles_both_ways_and_right_baud_works(ready_board: Daemon) -> None:
+def test_wrong_baud_garbles_both_ways_and_right_baud_works(ready_board: BoardHandle) -> None:
     b = ready_board
-    with b.open(baud=9600, timeout=0.3) as port:
+    with open_port(b, baud=9600, timeout=0.3) as port:
         data = port.read(600)
         assert data, "a wrong-baud client still receives bytes (garbage)"
         assert b'{"t":' not in data
@@ -75,13 +77,13 @@ def test_wrong_baud_garbles_both_ways_and_right_baud_works(ready_board: Daemon) 
         time.sleep(0.3)
         s = b.state()
         assert s["st"] == "DISARMED" and s["jet"] == 0
-    with b.open(baud=115200) as port:
+    with open_port(b, baud=115200) as port:
         port.write(b"H\nA\n")
         wait_line(port, ev("arming"))
 
 
-def test_baud_change_mid_session_takes_effect(ready_board: Daemon) -> None:
-    with ready_board.open() as port:
+def test_baud_change_mid_session_takes_effect(ready_board: BoardHandle) -> None:
+    with open_port(ready_board) as port:
         wait_line(port, tel())
         port.baudrate = 57600
         time.sleep(0.3)
@@ -95,20 +97,20 @@ def test_baud_change_mid_session_takes_effect(ready_board: Daemon) -> None:
 
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
-def test_signal_exits_cleanly_and_removes_link_and_socket(tmp_path: Path, sig: int) -> None:
-    d = Daemon(tmp_path)
-    with d.open() as port:
+def test_signal_exits_cleanly_and_removes_link_and_socket(start_board: BoardFactory, sig: int) -> None:
+    d = start_board()
+    with open_port(d) as port:
         wait_line(port, tel())
-    assert os.path.exists(d.control) and os.path.islink(d.link)
-    mode = os.stat(d.control).st_mode & 0o777
+    assert os.path.exists(d.control_path) and os.path.islink(d.link)
+    mode = os.stat(d.control_path).st_mode & 0o777
     assert mode == 0o600
     assert d.stop(sig) == 0
-    assert not os.path.exists(d.control) and not os.path.lexists(d.link)
+    assert not os.path.exists(d.control_path) and not os.path.lexists(d.link)
 
 
-def test_client_held_open_across_shutdown_does_not_hang(tmp_path: Path) -> None:
-    d = Daemon(tmp_path)
-    port = d.open()
+def test_client_held_open_across_shutdown_does_not_hang(board: BoardHandle) -> None:
+    d = board
+    port = open_port(d)
     try:
         wait_line(port, tel())
         assert d.stop() == 0
@@ -116,30 +118,33 @@ def test_client_held_open_across_shutdown_does_not_hang(tmp_path: Path) -> None:
         port.close()
 
 
-def test_no_busy_loop_without_a_client(ready_board: Daemon) -> None:
-    pid = ready_board.proc.pid
+def test_no_busy_loop_without_a_client(start_board: BoardFactory) -> None:
+    board = start_board(watch=False)  # a stream subscriber is a client, and costs the daemon CPU
+    wait_state(board, lambda s: s["cal"] == 1)
+    assert board.proc is not None
+    pid = board.proc.pid
     before = process_cpu_seconds(pid)
     time.sleep(2.0)
     used = process_cpu_seconds(pid) - before
     assert used < 0.5, f"{used:.2f} s of CPU in 2 s with nobody connected"  # target ≤ 3 % in bench/
 
 
-def test_second_daemon_on_the_same_control_socket_is_refused(board: Daemon, tmp_path: Path) -> None:
+def test_second_daemon_on_the_same_control_socket_is_refused(board: BoardHandle) -> None:
     import subprocess
     import sys
 
     out = subprocess.run(
-        [sys.executable, "-m", "esp32emu", "--pty", "--control", board.control],
+        [sys.executable, "-m", "esp32emu", "--pty", "--control", board.control_path],
         capture_output=True, text=True, timeout=30,
     )  # fmt: skip
     assert out.returncode == 2 and "in use" in out.stderr
     assert board.state()["st"] in ("CAL", "DISARMED")
 
 
-def test_subscribe_streams_events_and_motor_frames(ready_board: Daemon) -> None:
+def test_subscribe_streams_events_and_motor_frames(ready_board: BoardHandle) -> None:
     from esp32emu.control.client import ControlClient
 
-    with ControlClient(ready_board.control) as sub, ready_board.open() as port:
+    with ControlClient(ready_board.control_path) as sub, open_port(ready_board) as port:
         sub.subscribe(["event", "motor"])
         port.write(b"H\nA\n")
         kinds: dict[str, int] = {}
@@ -188,11 +193,11 @@ def test_port_capture_idiom_returns_and_the_board_serves_on(tmp_path: Path) -> N
         time.sleep(0.05)
 
 
-def test_sigterm_right_after_the_port_line_is_still_clean(tmp_path: Path) -> None:
+def test_sigterm_right_after_the_port_line_is_still_clean(start_board: BoardFactory) -> None:
     for _ in range(5):
-        d = Daemon(tmp_path)
+        d = start_board(watch=False)  # no subscription: SIGTERM as soon after the port line as can be
         assert d.stop() == 0
-        assert not os.path.exists(d.control) and not os.path.lexists(d.link)
+        assert not os.path.exists(d.control_path) and not os.path.lexists(d.link)
 
 
 def test_detached_daemon_lets_go_of_the_callers_stdio(tmp_path: Path) -> None:

@@ -10,20 +10,22 @@ from pathlib import Path
 
 import pytest
 
-from tests.e2e.daemon import Daemon, lines
+from esp32emu.testing import BoardHandle
+from tests.e2e.conftest import BoardFactory
+from tests.e2e.wire import lines, open_port, wait_state
 
 pytestmark = pytest.mark.e2e
 
 
-def _read(d: Daemon, seconds: float) -> list[object]:
-    with d.open() as port:
+def _read(d: BoardHandle, seconds: float) -> list[object]:
+    with open_port(d) as port:
         return list(lines(port, seconds, keepalive=b"H\n"))
 
 
-def test_zero_sends_events_only(tmp_path: Path) -> None:
-    d = Daemon(tmp_path, "--telemetry-hz", "0")
+def test_zero_sends_events_only(start_board: BoardFactory) -> None:
+    d = start_board(args=("--telemetry-hz", "0"))
     try:
-        d.wait_state(lambda s: s["cal"] == 1)
+        wait_state(d, lambda s: s["cal"] == 1)
         got = _read(d, 1.5)
         assert {"ev": "jetson", "link": "active"} in got  # events still flow
         assert not [x for x in got if isinstance(x, dict) and "st" in x]
@@ -32,10 +34,10 @@ def test_zero_sends_events_only(tmp_path: Path) -> None:
         assert d.stop() == 0
 
 
-def test_two_hz_sends_two_lines_a_second(tmp_path: Path) -> None:
-    d = Daemon(tmp_path, "--telemetry-hz", "2")
+def test_two_hz_sends_two_lines_a_second(start_board: BoardFactory) -> None:
+    d = start_board(args=("--telemetry-hz", "2"))
     try:
-        d.wait_state(lambda s: s["cal"] == 1)
+        wait_state(d, lambda s: s["cal"] == 1)
         t0 = time.monotonic()
         got = [x for x in _read(d, 3.0) if isinstance(x, dict) and "st" in x]
         elapsed = time.monotonic() - t0

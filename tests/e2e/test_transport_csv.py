@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.e2e.daemon import Daemon
+from tests.e2e.conftest import BoardFactory
 
 pytestmark = pytest.mark.e2e
 
@@ -27,8 +27,8 @@ def run_client(script: str, port: str, *args: str) -> subprocess.CompletedProces
     )
 
 
-def test_the_csv_client_arms_drives_and_disarms_a_csv_board(tmp_path: Path) -> None:
-    d = Daemon(tmp_path, "--profile", "esp32s3-balance-csv")
+def test_the_csv_client_arms_drives_and_disarms_a_csv_board(start_board: BoardFactory) -> None:
+    d = start_board(profile="esp32s3-balance-csv")
     try:
         done = run_client("csv_client.py", d.link, "--drive-s", "1.5", "--speed", "300", "--timeout", "20")
         assert done.returncode == 0, done.stdout + done.stderr
@@ -39,8 +39,8 @@ def test_the_csv_client_arms_drives_and_disarms_a_csv_board(tmp_path: Path) -> N
         assert d.stop() == 0
 
 
-def test_the_json_client_unchanged_cannot_read_a_csv_board(tmp_path: Path) -> None:
-    d = Daemon(tmp_path, "--profile", "esp32s3-balance-csv")
+def test_the_json_client_unchanged_cannot_read_a_csv_board(start_board: BoardFactory) -> None:
+    d = start_board(profile="esp32s3-balance-csv")
     try:
         done = run_client("jetson_client.py", d.link, "--timeout", "3")
         assert done.returncode != 0

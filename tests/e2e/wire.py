@@ -1,0 +1,114 @@
+"""Talk to a running board like a Jetson: read its wire, run ``esp32emu ctl``, poll its state.
+
+The boards themselves are :class:`esp32emu.testing.BoardHandle` (the pytest plugin's handle);
+these are the wire-reading helpers the end-to-end tests add on top of it.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Iterator
+from typing import Any
+
+import serial
+
+from esp32emu.testing import BoardHandle
+
+#: How much longer than a board-time timeout a wait may take on the wall clock.
+WALL_MARGIN = 4.0
+
+
+def ctl(board: BoardHandle, *args: str) -> subprocess.CompletedProcess[str]:
+    """Run ``python -m esp32emu ctl --control <board's socket> ARGS`` (what a user at a shell does)."""
+    return subprocess.run(
+        [sys.executable, "-m", "esp32emu", "ctl", "--control", board.control_path, *args],
+        capture_output=True, text=True, timeout=30,
+    )  # fmt: skip
+
+
+def wait_state(board: BoardHandle, pred: Callable[[dict[str, Any]], bool], timeout: float = 10.0) -> dict[str, Any]:
+    """Poll the board's ``state`` snapshot until ``pred`` holds; fails with the last snapshot."""
+    deadline = time.monotonic() + timeout
+    while True:
+        s = board.state()
+        if pred(s):
+            return s
+        if time.monotonic() > deadline:
+            raise AssertionError(f"state never matched; last: {s}")
+        time.sleep(0.02)
+
+
+def open_port(board: BoardHandle, baud: int = 115200, **kw: Any) -> serial.Serial:
+    """The board's pty opened with pyserial like a Jetson client (read timeout 0.2 s by default).
+
+    Unlike ``board.serial()`` it neither waits for the daemon to notice the opener nor is it
+    tracked by the handle: these tests own the port, and close it themselves.
+    """
+    return serial.Serial(board.port, baud, timeout=kw.pop("timeout", 0.2), **kw)
+
+
+def lines(port: serial.Serial, timeout: float, keepalive: bytes = b"") -> Iterator[dict[str, Any] | str]:
+    """Decoded lines (JSON objects, or text) until ``timeout`` seconds pass.
+
+    ``keepalive`` is written every 0.2 s meanwhile (a Jetson's heartbeat).
+    """
+    deadline = time.monotonic() + timeout
+    next_beat = 0.0
+    while time.monotonic() < deadline:
+        if keepalive and time.monotonic() >= next_beat:
+            port.write(keepalive)
+            next_beat = time.monotonic() + 0.2
+        raw = port.readline()
+        if not raw:
+            continue
+        text = raw.decode("ascii", "replace").strip()
+        if text.startswith("{"):
+            try:
+                yield json.loads(text)
+                continue
+            except ValueError:
+                pass
+        yield text
+
+
+def wait_line(
+    port: serial.Serial,
+    pred: Callable[[dict[str, Any]], bool],
+    timeout: float = 5.0,
+    keepalive: bytes = b"H\n",
+) -> dict[str, Any]:
+    """The first JSON line matching ``pred``; fails with what was seen. Heartbeats meanwhile.
+
+    ``timeout`` is what the board needs; the wait lasts ``WALL_MARGIN`` times as long on the
+    wall clock, since a board starved of CPU on a loaded CI machine runs late. A match returns
+    at once, so the margin costs time only when the test fails.
+    """
+    limit = timeout * WALL_MARGIN
+    seen: list[Any] = []
+    for item in lines(port, limit, keepalive):
+        if isinstance(item, dict) and pred(item):
+            return item
+        seen.append(item)
+    raise AssertionError(f"no matching line within {limit}s ({timeout}s x {WALL_MARGIN:g}); last lines: {seen[-8:]}")
+
+
+def ev(name: str, **fields: Any) -> Callable[[dict[str, Any]], bool]:
+    """Predicate: an event called ``name`` with these fields."""
+    return lambda d: d.get("ev") == name and all(d.get(k) == v for k, v in fields.items())
+
+
+def tel(**fields: Any) -> Callable[[dict[str, Any]], bool]:
+    """Predicate: a telemetry line with these field values."""
+    return lambda d: "st" in d and all(d.get(k) == v for k, v in fields.items())
+
+
+def process_cpu_seconds(pid: int) -> float:
+    """User + system CPU seconds process ``pid`` has used so far (Linux ``/proc``)."""
+    with open(f"/proc/{pid}/stat") as fh:
+        fields = fh.read().rsplit(")", 1)[1].split()
+    ticks = os.sysconf("SC_CLK_TCK")
+    return (int(fields[11]) + int(fields[12])) / ticks
