@@ -1,4 +1,8 @@
-"""A tap subprocess in front of some port, and a scripted Jetson session through it."""
+"""A tap subprocess in front of some port, and a scripted Jetson session through it.
+
+The tap is its own program (``esp32emu tap``), so it is started here; the board behind it is
+a :class:`~esp32emu.testing.BoardHandle`.
+"""
 
 from __future__ import annotations
 
@@ -11,6 +15,8 @@ from pathlib import Path
 from typing import Any
 
 import serial
+
+from esp32emu.testing import BoardHandle
 
 
 class TapProcess:
@@ -69,25 +75,23 @@ def jetson_session(port: str, *, legacy_safe: bool = False) -> None:
         s.close()
 
 
-def patient_request(board: Any, cmd: str, **fields: Any) -> dict[str, Any]:
-    """One control request with a timeout a loaded machine can meet."""
-    from esp32emu.control.client import ControlClient
+def patient_request(board: BoardHandle, cmd: str, **fields: Any) -> dict[str, Any]:
+    """One control request with a timeout a loaded machine can meet (the handle allows 60 s).
 
-    with ControlClient(board.control, timeout=30) as client:
-        return client.request(cmd, **fields)
+    Safe from a helper thread: the handle serialises its requests.
+    """
+    return board.request(cmd, **fields)
 
 
-def wait_calibrated(board: Any, timeout: float = 60.0) -> None:
+def wait_calibrated(board: BoardHandle, timeout: float = 60.0) -> None:
     """The board daemon has finished its IMU calibration (patient: a loaded machine is slow)."""
-    from esp32emu.control.client import ControlClient
     from esp32emu.errors import ControlError
 
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         try:
-            with ControlClient(board.control, timeout=30) as client:
-                if client.request("state")["state"]["cal"] == 1:
-                    return
+            if board.state()["cal"] == 1:
+                return
         except ControlError:
             pass
         time.sleep(0.1)

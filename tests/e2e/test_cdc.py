@@ -11,12 +11,13 @@ from __future__ import annotations
 import os
 import time
 from collections.abc import Callable, Iterator
-from pathlib import Path
 
 import pytest
 import serial
 
-from tests.e2e.daemon import Daemon
+from esp32emu.testing import BoardHandle
+from tests.e2e.conftest import BoardFactory
+from tests.e2e.wire import ctl
 
 pytestmark = pytest.mark.e2e
 
@@ -61,15 +62,15 @@ def first_line(port: serial.Serial, timeout: float = 5.0) -> bytes:
 
 
 @pytest.fixture
-def cdc(tmp_path: Path) -> Iterator[Daemon]:
-    d = Daemon(tmp_path, "--profile", "esp32s3-balance-cdc")
+def cdc(start_board: BoardFactory) -> Iterator[BoardHandle]:
+    d = start_board(profile="esp32s3-balance-cdc")
     yield d
     assert d.stop() == 0
     assert not os.path.lexists(d.link)
 
 
 @pytest.mark.parametrize("how", ["ctl reset", "brownout"])
-def test_a_board_reset_re_enumerates_and_a_polling_client_recovers_in_time(cdc: Daemon, how: str) -> None:
+def test_a_board_reset_re_enumerates_and_a_polling_client_recovers_in_time(cdc: BoardHandle, how: str) -> None:
     port = reopen(cdc.link, time.monotonic() + 5)
     first_line(port)
     # baseline, on this machine now: close, reopen and read a first line with no reset at all
@@ -85,7 +86,7 @@ def test_a_board_reset_re_enumerates_and_a_polling_client_recovers_in_time(cdc: 
     def trigger() -> None:
         asked.append(time.monotonic())  # before the request: the board resets after this
         if how == "ctl reset":
-            assert cdc.ctl("reset").returncode == 0
+            assert ctl(cdc, "reset").returncode == 0
         else:
             cdc.request("fault", name="brownout", params={"ms": off_s * 1000})
 
@@ -108,7 +109,7 @@ def test_a_board_reset_re_enumerates_and_a_polling_client_recovers_in_time(cdc: 
         port.close()
 
 
-def test_the_link_is_missing_while_away_and_the_new_board_reports_ready(cdc: Daemon) -> None:
+def test_the_link_is_missing_while_away_and_the_new_board_reports_ready(cdc: BoardHandle) -> None:
     port = reopen(cdc.link, time.monotonic() + 5)
     first_line(port)
     failed = read_until_error(port, lambda: cdc.request("reset", kind="software"))
@@ -123,7 +124,7 @@ def test_the_link_is_missing_while_away_and_the_new_board_reports_ready(cdc: Dae
         port.close()
 
 
-def test_resets_in_quick_succession_bring_back_one_port(cdc: Daemon) -> None:
+def test_resets_in_quick_succession_bring_back_one_port(cdc: BoardHandle) -> None:
     port = reopen(cdc.link, time.monotonic() + 5)
     first_line(port)
     failed = read_until_error(port, lambda: cdc.request("reset", kind="software"))

@@ -11,7 +11,7 @@ import time
 from pathlib import Path
 
 from esp32emu.conformance import load_checks, run_checks
-from tests.e2e.daemon import Daemon
+from tests.e2e.conftest import BoardFactory
 from tests.e2e.tap_rig import patient_request, wait_calibrated
 
 
@@ -20,8 +20,8 @@ def _conformance(*args: str) -> subprocess.CompletedProcess[str]:
                           capture_output=True, text=True, timeout=300)  # fmt: skip
 
 
-def test_the_whole_checklist_passes_against_the_emulator(tmp_path: Path) -> None:
-    board = Daemon(tmp_path, seed=11)
+def test_the_whole_checklist_passes_against_the_emulator(tmp_path: Path, start_board: BoardFactory) -> None:
+    board = start_board(seed=11)
     try:
         wait_calibrated(board)
         r = _conformance(board.link, "--junit", str(tmp_path / "c.xml"))  # the socket is found beside the link
@@ -31,13 +31,13 @@ def test_the_whole_checklist_passes_against_the_emulator(tmp_path: Path) -> None
     items = [line for line in r.stdout.splitlines() if line.startswith("  PASS") or line.startswith("  FAIL")]
     assert len(items) == 10 and all(line.startswith("  PASS") for line in items), r.stdout
     assert "Jetson can arm robot without RC" in r.stdout and "Arming hold timer (500ms) enforced" in r.stdout
-    assert f"control socket {board.control}" in r.stdout
+    assert f"control socket {board.control_path}" in r.stdout
     junit = (tmp_path / "c.xml").read_text()
     assert 'tests="10"' in junit and 'failures="0"' in junit and 'skipped="0"' in junit
 
 
-def test_a_wrong_board_fails_by_name(tmp_path: Path) -> None:
-    board = Daemon(tmp_path, "--profile", "legacy-rc-only", seed=12)
+def test_a_wrong_board_fails_by_name(start_board: BoardFactory) -> None:
+    board = start_board(profile="legacy-rc-only", seed=12)
     try:
         wait_calibrated(board)
         r = _conformance(board.link, "--check", "arm-without-rc", "--check", "rc-failsafe", "--check", "arm-hold")
@@ -52,10 +52,10 @@ def test_a_wrong_board_fails_by_name(tmp_path: Path) -> None:
     assert "FAIL: 1 passed, 2 failed, 0 skipped" in out
 
 
-def test_a_short_arming_hold_is_caught(tmp_path: Path) -> None:
+def test_a_short_arming_hold_is_caught(tmp_path: Path, start_board: BoardFactory) -> None:
     profile = tmp_path / "short-hold.toml"
     profile.write_text('name = "short-hold"\nversion = 1\n[safety]\narm_hold_ms = 150\n')
-    board = Daemon(tmp_path, "--profile", str(profile), seed=13)
+    board = start_board(profile=str(profile), seed=13)
     try:
         wait_calibrated(board)
         r = _conformance(board.link, "--check", "arm-hold", "--check", "disarm-cmd")
@@ -67,8 +67,8 @@ def test_a_short_arming_hold_is_caught(tmp_path: Path) -> None:
     assert "  PASS  Robot disarms on Jetson 'D' command" in r.stdout
 
 
-def test_without_a_socket_or_a_terminal_physical_checks_are_skipped(tmp_path: Path) -> None:
-    board = Daemon(tmp_path, seed=14)
+def test_without_a_socket_or_a_terminal_physical_checks_are_skipped(start_board: BoardFactory) -> None:
+    board = start_board(seed=14)
     try:
         wait_calibrated(board)
 
@@ -90,9 +90,9 @@ def test_without_a_socket_or_a_terminal_physical_checks_are_skipped(tmp_path: Pa
     assert serial_only.returncode == 0 and "  PASS  Jetson can arm robot without RC" in serial_only.stdout
 
 
-def test_a_person_at_the_terminal_does_the_rc_steps(tmp_path: Path) -> None:
+def test_a_person_at_the_terminal_does_the_rc_steps(start_board: BoardFactory) -> None:
     """The prompts go to a terminal; a helper "person" flips the switches (through ctl) and presses Enter."""
-    board = Daemon(tmp_path, seed=15)
+    board = start_board(seed=15)
     master, slave = os.openpty()
     stdin = os.fdopen(slave, "r")
     out = io.StringIO()
@@ -136,12 +136,10 @@ def test_a_person_at_the_terminal_does_the_rc_steps(tmp_path: Path) -> None:
     assert "set CH6 (mode switch) AUTO" in seen[0]
 
 
-def test_a_socket_of_another_board_is_refused(tmp_path: Path) -> None:
-    (tmp_path / "a").mkdir()
-    (tmp_path / "b").mkdir()
-    a, b = Daemon(tmp_path / "a", seed=16), Daemon(tmp_path / "b", seed=17)
+def test_a_socket_of_another_board_is_refused(start_board: BoardFactory) -> None:
+    a, b = start_board(seed=16), start_board(seed=17)  # each in its own directory
     try:
-        r = _conformance(a.link, "--control", b.control, "--check", "arm-without-rc")
+        r = _conformance(a.link, "--control", b.control_path, "--check", "arm-without-rc")
     finally:
         a.stop()
         b.stop()

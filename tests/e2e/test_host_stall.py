@@ -13,18 +13,20 @@ import re
 import signal
 import time
 
-from tests.e2e.daemon import Daemon, ev, lines, tel, wait_line
+from esp32emu.testing import BoardHandle
+from tests.e2e.wire import ev, lines, open_port, tel, wait_line
 
 FROZEN_S = 1.5
 
 
-def test_sigstop_halts_the_board_and_d_aborts_the_hold(ready_board: Daemon) -> None:
+def test_sigstop_halts_the_board_and_d_aborts_the_hold(ready_board: BoardHandle) -> None:
     board = ready_board
-    with board.open() as port:
+    with open_port(board) as port:
         wait_line(port, tel(jet=1))
         port.write(b"A\n")
         wait_line(port, ev("arming", src="jetson"), keepalive=b"")
         t_before = board.state()["t"]
+        assert board.proc is not None
         os.kill(board.proc.pid, signal.SIGSTOP)
         try:
             t_stop = time.monotonic()
@@ -51,17 +53,17 @@ def test_sigstop_halts_the_board_and_d_aborts_the_hold(ready_board: Daemon) -> N
     stalls = board.state()["stalls"]
     assert stalls["count"] >= 1
     assert stalls["total_ms"] >= FROZEN_S * 1000 * 0.8
-    board.proc.send_signal(signal.SIGTERM)
-    _, err = board.proc.communicate(timeout=10)
+    assert board.stop() == 0
+    err = board.stderr_text()
     assert "host stalled" in err and "board halted" in err, err
 
 
-def test_a_healthy_daemon_reports_no_stall(board: Daemon) -> None:
+def test_a_healthy_daemon_reports_no_stall(board: BoardHandle) -> None:
     """Start-up work (numpy's import for the IMU noise) is not a stall of the running board."""
-    with board.open() as port:
+    with open_port(board) as port:
         wait_line(port, tel(cal=1))
-    board.proc.send_signal(signal.SIGTERM)
-    _, err = board.proc.communicate(timeout=10)
+    assert board.stop() == 0
+    err = board.stderr_text()
     # A busy machine may really stall the daemon later on; start-up must never (it used to
     # halt at t=23 ms, inside the first control ticks, for the whole numpy import).
     resumed_at = [int(t) for t in re.findall(r"resumes at t=(\d+) ms", err)]

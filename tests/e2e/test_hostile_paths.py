@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.e2e.daemon import Daemon
+from tests.e2e.conftest import BoardFactory
 
 pytestmark = pytest.mark.e2e
 
@@ -58,53 +58,57 @@ def test_something_already_at_the_path_is_exit_2_and_left_untouched(what: str, k
     assert _snapshot(tmp_path) == before  # nothing created, replaced or left behind (no PATH.tmpPID)
 
 
-def test_a_second_daemon_with_the_same_link_is_refused_and_the_first_keeps_it(tmp_path: Path) -> None:
-    first = Daemon(tmp_path)
+def test_a_second_daemon_with_the_same_link_is_refused_and_the_first_keeps_it(
+    tmp_path: Path, start_board: BoardFactory
+) -> None:
+    first = start_board()
     try:
         res = _start("--control", str(tmp_path / "other.sock"), "--link", first.link)
         assert res.returncode == 2 and f"--link {first.link}" in res.stderr, res.stderr
-        assert os.readlink(first.link) == first.port
+        assert os.readlink(first.link) == first.endpoints[0]
         assert not (tmp_path / "other.sock").exists()
         assert first.request("ping")["pong"] is True
     finally:
         assert first.stop() == 0
-    assert not os.path.lexists(first.link) and not os.path.exists(first.control)
+    assert not os.path.lexists(first.link) and not os.path.exists(first.control_path)
 
 
-def test_paths_replaced_while_serving_survive_the_exit(tmp_path: Path) -> None:
-    d = Daemon(tmp_path)
+def test_paths_replaced_while_serving_survive_the_exit(start_board: BoardFactory) -> None:
+    d = start_board()
     try:
         assert d.request("ping")["pong"] is True
         os.unlink(d.link)
         os.symlink("/somewhere/else", d.link)  # someone re-pointed the link
-        os.unlink(d.control)
-        Path(d.control).write_text("not a socket any more\n")
+        os.unlink(d.control_path)
+        Path(d.control_path).write_text("not a socket any more\n")
     finally:
         assert d.stop() == 0
     assert os.readlink(d.link) == "/somewhere/else"
-    assert Path(d.control).read_text() == "not a socket any more\n"
+    assert Path(d.control_path).read_text() == "not a socket any more\n"
+    os.unlink(d.link)  # the "someone" of this test tidies up: teardown checks nothing is left
+    os.unlink(d.control_path)
 
 
-def test_a_stale_socket_and_a_killed_daemons_link_are_taken_over(tmp_path: Path) -> None:
+def test_a_stale_socket_and_a_killed_daemons_link_are_taken_over(tmp_path: Path, start_board: BoardFactory) -> None:
     control = tmp_path / "c.sock"
     dead = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
     dead.bind(str(control))
     dead.close()  # a socket file with nobody behind it
     link = tmp_path / "esp32"
     link.symlink_to("/dev/pts/98765")  # a killed daemon's link: its pty is gone
-    d = Daemon(tmp_path)
+    d = start_board(control=str(control), link=str(link))
     try:
-        assert os.readlink(d.link) == d.port
+        assert os.readlink(d.link) == d.endpoints[0]
         assert d.request("ping")["pong"] is True
     finally:
         assert d.stop() == 0
     assert not os.path.lexists(link) and not control.exists()
 
 
-def test_a_live_control_socket_is_refused(tmp_path: Path) -> None:
-    d = Daemon(tmp_path)
+def test_a_live_control_socket_is_refused(tmp_path: Path, start_board: BoardFactory) -> None:
+    d = start_board()
     try:
-        res = _start("--control", d.control, "--link", str(tmp_path / "l2"))
+        res = _start("--control", d.control_path, "--link", str(tmp_path / "l2"))
         assert res.returncode == 2 and "in use by a running esp32emu" in res.stderr, res.stderr
         assert d.request("ping")["pong"] is True
         assert not os.path.lexists(tmp_path / "l2")

@@ -14,7 +14,8 @@ from pathlib import Path
 
 import pytest
 
-from tests.e2e.daemon import Daemon
+from tests.e2e.conftest import BoardFactory
+from tests.e2e.wire import open_port, wait_state
 
 pytestmark = pytest.mark.e2e
 
@@ -28,9 +29,9 @@ def paced_profile(tmp_path: Path) -> str:
     return str(path)
 
 
-def test_a_10s_flood_is_processed_at_baud_over_10_with_no_line_lost(tmp_path: Path) -> None:
-    d = Daemon(tmp_path, "--profile", paced_profile(tmp_path))
-    port = d.open(timeout=0.1)
+def test_a_10s_flood_is_processed_at_baud_over_10_with_no_line_lost(tmp_path: Path, start_board: BoardFactory) -> None:
+    d = start_board(profile=paced_profile(tmp_path))
+    port = open_port(d, timeout=0.1)
     lines = [f"C{i % 1000},{i // 1000}\n".encode() for i in range(40_000)]
     written = {"bytes": 0, "lines": 0}
     received: list[bytes] = []
@@ -51,7 +52,7 @@ def test_a_10s_flood_is_processed_at_baud_over_10_with_no_line_lost(tmp_path: Pa
             received.append(port.read(65536))
 
     try:
-        d.wait_state(lambda s: s["cal"] == 1)
+        wait_state(d, lambda s: s["cal"] == 1)
         threads = [threading.Thread(target=writer), threading.Thread(target=reader)]
         for t in threads:
             t.start()
@@ -72,7 +73,7 @@ def test_a_10s_flood_is_processed_at_baud_over_10_with_no_line_lost(tmp_path: Pa
         idx = [s["jetson_drive"][0] + 1000 * s["jetson_drive"][1] for s in samples]
         assert idx == sorted(idx) and idx[0] < idx[-1]
         # nothing lost: every byte written reaches the firmware, and no line was mangled
-        final = d.wait_state(lambda s: s["serial"]["rx_delivered"] >= written["bytes"], timeout=5.0)
+        final = wait_state(d, lambda s: s["serial"]["rx_delivered"] >= written["bytes"], timeout=5.0)
         assert final["serial"]["rx_delivered"] == final["serial"]["rx_bytes"] == written["bytes"]
         time.sleep(0.3)
         stop.set()
