@@ -46,23 +46,6 @@ def json_lines(data: bytes) -> tuple[list[dict[str, Any]], list[bytes]]:
     return _json_objects(line for line in lines if line)
 
 
-def read_stderr(proc: subprocess.Popen[str]) -> str:
-    """What the daemon has printed on stderr so far (non-blocking)."""
-    assert proc.stderr is not None
-    fd = proc.stderr.fileno()
-    os.set_blocking(fd, False)
-    chunks = []
-    while True:
-        try:
-            data = os.read(fd, 65536)
-        except BlockingIOError:
-            break
-        if not data:
-            break
-        chunks.append(data)
-    return b"".join(chunks).decode(errors="replace")
-
-
 def screen_json(screen: str) -> tuple[list[dict[str, Any]], list[str]]:
     """The board's lines as a terminal shows them: (JSON objects, pieces that are not JSON).
 

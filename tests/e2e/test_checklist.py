@@ -14,19 +14,21 @@ from typing import Any
 
 import pytest
 
-from tests.e2e.daemon import WALL_MARGIN, Daemon, ev, lines, tel, wait_line
+from esp32emu.testing import BoardHandle
+from tests.e2e.conftest import BoardFactory
+from tests.e2e.wire import WALL_MARGIN, ctl, ev, lines, open_port, tel, wait_line, wait_state
 
 pytestmark = pytest.mark.e2e
 
 
-def test_boot_then_imu_calibration_required_before_arm(tmp_path: Path) -> None:
+def test_boot_then_imu_calibration_required_before_arm(tmp_path: Path, start_board: BoardFactory) -> None:
     # A 10 s calibration (instead of 1 s), so that a loaded machine that takes seconds to start
     # the daemon and open the port still reaches the board while it calibrates.
     prof = tmp_path / "slow-cal.toml"
     prof.write_text('extends = "esp32s3-balance"\nname = "slow-cal"\n[imu]\ncal_ms = 10000\n')
-    board = Daemon(tmp_path, "--profile", str(prof))
+    board = start_board(profile=str(prof))
     try:
-        with board.open() as port:
+        with open_port(board) as port:
             port.write(b"A\n")
             refused = wait_line(port, ev("arm_refused"), keepalive=b"", timeout=30)
             first = board.state()
@@ -38,8 +40,8 @@ def test_boot_then_imu_calibration_required_before_arm(tmp_path: Path) -> None:
         board.stop()
 
 
-def test_jetson_arms_without_rc_after_the_500ms_hold(ready_board: Daemon) -> None:
-    with ready_board.open() as port:
+def test_jetson_arms_without_rc_after_the_500ms_hold(ready_board: BoardHandle) -> None:
+    with open_port(ready_board) as port:
         port.write(b"H\nA\n")
         arming = wait_line(port, ev("arming", src="jetson"))
         t_arming = wait_line(port, tel())["t"]
@@ -51,8 +53,8 @@ def test_jetson_arms_without_rc_after_the_500ms_hold(ready_board: Daemon) -> Non
         assert s["st"] == "ARMED" and s["rc"] == "NONE"
 
 
-def test_motors_respond_to_drive_and_d_disarms(ready_board: Daemon) -> None:
-    with ready_board.open() as port:
+def test_motors_respond_to_drive_and_d_disarms(ready_board: BoardHandle) -> None:
+    with open_port(ready_board) as port:
         port.write(b"H\nA\n")
         wait_line(port, ev("armed"))
         seen = None
@@ -67,9 +69,9 @@ def test_motors_respond_to_drive_and_d_disarms(ready_board: Daemon) -> None:
         assert zero["ml"] == 0 == zero["mr"]
 
 
-def test_rc_kill_switch_estops_without_disarming_and_jetson_rearms(ready_board: Daemon) -> None:
+def test_rc_kill_switch_estops_without_disarming_and_jetson_rearms(ready_board: BoardHandle) -> None:
     b = ready_board
-    with b.open() as port:
+    with open_port(b) as port:
         # through the control socket, not a `ctl` subprocess: while a loaded machine starts one,
         # nobody reads the port and its lines are lost, as on a real UART nobody reads
         b.request("rc", up=True)
@@ -90,9 +92,9 @@ def test_rc_kill_switch_estops_without_disarming_and_jetson_rearms(ready_board: 
         assert wait_line(port, tel(st="ARMED"))["kill"] == 0
 
 
-def test_rc_failsafe_disarms_after_500ms_of_lost_signal(ready_board: Daemon) -> None:
+def test_rc_failsafe_disarms_after_500ms_of_lost_signal(ready_board: BoardHandle) -> None:
     b = ready_board
-    with b.open() as port:
+    with open_port(b) as port:
         t_up = time.monotonic()
         b.request("rc", up=True)  # the socket, not a `ctl` subprocess (see the kill switch test)
         wait_line(port, ev("rc", link="live"))
@@ -108,8 +110,8 @@ def test_rc_failsafe_disarms_after_500ms_of_lost_signal(ready_board: Daemon) -> 
         assert 0.4 <= elapsed <= 0.5 + 3 * reaction + 1.5, (elapsed, reaction)
 
 
-def test_heartbeat_timeout_zeroes_the_drive(ready_board: Daemon) -> None:
-    with ready_board.open() as port:
+def test_heartbeat_timeout_zeroes_the_drive(ready_board: BoardHandle) -> None:
+    with open_port(ready_board) as port:
         port.write(b"H\nA\n")
         wait_line(port, ev("armed"))
         t_sent = time.monotonic()
@@ -124,8 +126,8 @@ def test_heartbeat_timeout_zeroes_the_drive(ready_board: Daemon) -> None:
         assert 0.3 <= elapsed <= 0.5 + 3 * reaction + 1.5, (elapsed, reaction)
 
 
-def test_emergency_stop_latch_and_clear(ready_board: Daemon) -> None:
-    with ready_board.open() as port:
+def test_emergency_stop_latch_and_clear(ready_board: BoardHandle) -> None:
+    with open_port(ready_board) as port:
         port.write(b"H\nA\n")
         wait_line(port, ev("armed"))
         port.write(b"E\n")
@@ -139,22 +141,22 @@ def test_emergency_stop_latch_and_clear(ready_board: Daemon) -> None:
         assert line["st"] == "DISARMED"
 
 
-def test_bad_lines_are_err_events(ready_board: Daemon) -> None:
-    with ready_board.open() as port:
+def test_bad_lines_are_err_events(ready_board: BoardHandle) -> None:
+    with open_port(ready_board) as port:
         port.write(b"C1,\nhello\n" + b"A" * 80 + b"\n")
         whys = [wait_line(port, ev("err"), keepalive=b"")["why"] for _ in range(3)]
         assert whys == ["bad_args", "unknown_cmd", "too_long"]
         assert ready_board.state()["st"] == "DISARMED"
 
 
-def _ctl_reading(b: Daemon, port: object, pred: Callable[[dict[str, Any]], bool], *args: str) -> dict[str, Any]:
+def _ctl_reading(b: BoardHandle, port: object, pred: Callable[[dict[str, Any]], bool], *args: str) -> dict[str, Any]:
     """Run ``esp32emu ctl ARGS`` while reading the port for the line it causes.
 
     A `ctl` subprocess can take seconds to start on a loaded machine; reading meanwhile keeps
     the port drained, as a Jetson does, so the line the action causes is not lost.
     """
     done: list[int] = []
-    runner = threading.Thread(target=lambda: done.append(b.ctl(*args).returncode))
+    runner = threading.Thread(target=lambda: done.append(ctl(b, *args).returncode))
     runner.start()
     try:
         line = wait_line(port, pred, timeout=60)  # type: ignore[arg-type]
@@ -164,9 +166,9 @@ def _ctl_reading(b: Daemon, port: object, pred: Callable[[dict[str, Any]], bool]
     return line
 
 
-def test_remote_estop_and_imu_uncal_through_ctl(ready_board: Daemon) -> None:
+def test_remote_estop_and_imu_uncal_through_ctl(ready_board: BoardHandle) -> None:
     b = ready_board
-    with b.open() as port:
+    with open_port(b) as port:
         assert _ctl_reading(b, port, ev("estop"), "fault", "remote_estop")["src"] == "remote"
         port.write(b"A\n")
         assert wait_line(port, ev("arm_refused"))["why"] == "remote_estop"
@@ -179,13 +181,13 @@ def test_remote_estop_and_imu_uncal_through_ctl(ready_board: Daemon) -> None:
         _ctl_reading(b, port, ev("ready"), "clear", "imu_uncal")
 
 
-def test_reset_on_open_profile_prints_banner_and_recalibrates(tmp_path: Path) -> None:
+def test_reset_on_open_profile_prints_banner_and_recalibrates(tmp_path: Path, start_board: BoardFactory) -> None:
     prof = tmp_path / "reset.toml"
     prof.write_text('extends = "esp32s3-balance"\nname = "reset-on-open"\n[serial]\nreset_on_open = true\n')
-    d = Daemon(tmp_path, "--profile", str(prof))
+    d = start_board(profile=str(prof))
     try:
-        d.wait_state(lambda s: s["cal"] == 1)
-        with d.open() as port:
+        wait_state(d, lambda s: s["cal"] == 1)
+        with open_port(d) as port:
             seen = [item for item in lines(port, 3.0) if item]
         texts = [x for x in seen if isinstance(x, str)]
         events = [x["ev"] for x in seen if isinstance(x, dict) and "ev" in x]
@@ -198,7 +200,7 @@ def test_reset_on_open_profile_prints_banner_and_recalibrates(tmp_path: Path) ->
         d.stop()
 
 
-def test_reset_on_open_banner_comes_after_a_client_flushes_its_input(tmp_path: Path) -> None:
+def test_reset_on_open_banner_comes_after_a_client_flushes_its_input(tmp_path: Path, start_board: BoardFactory) -> None:
     """pyserial sets DTR/RTS and flushes its input right after open; the chip boots only then.
 
     A raw client that flushes 10 ms after its open stands in for a slow pyserial open: the
@@ -206,9 +208,9 @@ def test_reset_on_open_banner_comes_after_a_client_flushes_its_input(tmp_path: P
     """
     prof = tmp_path / "reset.toml"
     prof.write_text('extends = "esp32s3-balance"\nname = "reset-on-open"\n[serial]\nreset_on_open = true\n')
-    d = Daemon(tmp_path, "--profile", str(prof))
+    d = start_board(profile=str(prof))
     try:
-        d.wait_state(lambda s: s["cal"] == 1)
+        wait_state(d, lambda s: s["cal"] == 1)
         fd = os.open(d.port, os.O_RDWR | os.O_NOCTTY)
         try:
             tty.setraw(fd)

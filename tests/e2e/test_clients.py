@@ -26,15 +26,17 @@ import select
 import signal
 import subprocess
 import time
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
 import pytest
 import serial
 
-from tests.e2e.clients import build_termios_client, json_lines, need, port_holders, read_stderr, run_c
-from tests.e2e.daemon import Daemon, ev, tel, wait_line
+from esp32emu.testing import BoardHandle
+from tests.e2e.clients import build_termios_client, json_lines, need, port_holders, run_c
+from tests.e2e.conftest import BoardFactory
+from tests.e2e.wire import ev, open_port, tel, wait_line, wait_state
 
 pytestmark = pytest.mark.e2e
 
@@ -45,11 +47,10 @@ def cclient(tmp_path_factory: pytest.TempPathFactory) -> str:
 
 
 @pytest.fixture
-def rboard(tmp_path: Path) -> Iterator[Daemon]:
-    d = Daemon(tmp_path)
-    d.wait_state(lambda s: s["cal"] == 1, timeout=60)
-    yield d
-    d.stop()
+def rboard(start_board: BoardFactory) -> BoardHandle:
+    d = start_board()
+    wait_state(d, lambda s: s["cal"] == 1, timeout=60)
+    return d
 
 
 def session_steps() -> list[str]:
@@ -125,24 +126,23 @@ class SocatStdio:
         return rest or b""
 
 
-def _url_daemon(tmp_path: Path, scheme: str) -> tuple[Daemon, str]:
-    d = Daemon(tmp_path, "--tcp" if scheme == "socket" else "--rfc2217", "127.0.0.1:0")
-    assert d.proc.stdout is not None
-    url = d.proc.stdout.readline().strip()
-    assert url.startswith(f"{scheme}://"), url
-    d.wait_state(lambda s: s["cal"] == 1, timeout=60)
+def _url_daemon(start_board: BoardFactory, scheme: str) -> tuple[BoardHandle, str]:
+    d = start_board(args=("--tcp" if scheme == "socket" else "--rfc2217", "127.0.0.1:0"))
+    url = d.url
+    assert url is not None and url.startswith(f"{scheme}://"), url
+    wait_state(d, lambda s: s["cal"] == 1, timeout=60)
     return d, url
 
 
 # ====================================================================== the session
-def _session_c(rboard: Daemon, request: pytest.FixtureRequest) -> None:
+def _session_c(rboard: BoardHandle, request: pytest.FixtureRequest) -> None:
     out = run_c(request.getfixturevalue("cclient"), rboard.link, 115200, *session_steps())
     objs, bad = json_lines(out)
     assert not bad, bad[:3]
     check_session(objs)
 
 
-def _session_socat(rboard: Daemon, request: pytest.FixtureRequest) -> None:
+def _session_socat(rboard: BoardHandle, request: pytest.FixtureRequest) -> None:
     socat = SocatStdio(rboard.link)
     try:
         out = run_steps(socat, session_steps())
@@ -153,7 +153,7 @@ def _session_socat(rboard: Daemon, request: pytest.FixtureRequest) -> None:
     check_session(objs)
 
 
-def _session_pyserial(rboard: Daemon, request: pytest.FixtureRequest) -> None:
+def _session_pyserial(rboard: BoardHandle, request: pytest.FixtureRequest) -> None:
     with serial.Serial(rboard.link, 115200, timeout=0.05) as port:
         out = run_steps(port, session_steps())
     objs, bad = json_lines(out)
@@ -163,9 +163,9 @@ def _session_pyserial(rboard: Daemon, request: pytest.FixtureRequest) -> None:
 
 def _session_url(scheme: str) -> Callable[[Any, pytest.FixtureRequest], None]:
     def session(rboard: None, request: pytest.FixtureRequest) -> None:
-        d, url = _url_daemon(request.getfixturevalue("tmp_path"), scheme)
+        d, url = _url_daemon(request.getfixturevalue("start_board"), scheme)
         try:
-            with serial.serial_for_url(url, baudrate=115200, timeout=0.05) as net, d.open() as local:
+            with serial.serial_for_url(url, baudrate=115200, timeout=0.05) as net, open_port(d) as local:
                 out = run_steps(net, session_steps())
                 assert b'"st":"DISARMED"' in local.read(65536), "the pty client is served beside it"
         finally:
@@ -197,7 +197,7 @@ async def _asyncio_steps(reader: Any, writer: Any, steps: Iterable[str]) -> byte
     return out
 
 
-def _session_asyncio(rboard: Daemon, request: pytest.FixtureRequest) -> None:
+def _session_asyncio(rboard: BoardHandle, request: pytest.FixtureRequest) -> None:
     import serial_asyncio
 
     async def session() -> bytes:
@@ -229,9 +229,9 @@ def test_session(client: str, request: pytest.FixtureRequest) -> None:
     SESSIONS[client](board, request)
 
 
-def test_pyserial_session_with_cr_line_endings(rboard: Daemon) -> None:
+def test_pyserial_session_with_cr_line_endings(rboard: BoardHandle) -> None:
     """Enter in a terminal program sends CR: the board takes it as a line ending."""
-    with rboard.open() as port:
+    with open_port(rboard) as port:
         port.write(b"H\rA\r")
         wait_line(port, ev("arming"), keepalive=b"H\r")
         wait_line(port, ev("armed"), keepalive=b"H\r")
@@ -252,13 +252,13 @@ def _check_no_stale(objs: list[dict[str, Any]], t_open: int) -> None:
     assert all(o["t"] >= t_open - 30 for o in objs if "t" in o), [o.get("t") for o in objs][:5]
 
 
-def _left_unread(rboard: Daemon) -> None:
+def _left_unread(rboard: BoardHandle) -> None:
     """The first session's E and Z reached the board (their replies were left unread)."""
     s = rboard.state()
     assert s["es"] == 0 and s["serial"]["rx_bytes"] >= 4, s["serial"]
 
 
-def _reopen_c(rboard: Daemon, request: pytest.FixtureRequest) -> None:
+def _reopen_c(rboard: BoardHandle, request: pytest.FixtureRequest) -> None:
     cclient = request.getfixturevalue("cclient")
     run_c(cclient, rboard.link, 115200, "w:H", "w:E", "w:Z", "s:300")  # reads nothing
     _left_unread(rboard)
@@ -269,7 +269,7 @@ def _reopen_c(rboard: Daemon, request: pytest.FixtureRequest) -> None:
     _check_no_stale(objs, t_open)
 
 
-def _reopen_socat(rboard: Daemon, request: pytest.FixtureRequest) -> None:
+def _reopen_socat(rboard: BoardHandle, request: pytest.FixtureRequest) -> None:
     socat = need("socat")
     subprocess.run(
         [socat, "-u", "STDIN", f"{rboard.link},raw,echo=0,b115200"], input=b"H\nE\nZ\n", timeout=20, check=True
@@ -283,7 +283,7 @@ def _reopen_socat(rboard: Daemon, request: pytest.FixtureRequest) -> None:
     _check_no_stale(objs, t_open)
 
 
-def _reopen_pyserial(rboard: Daemon, request: pytest.FixtureRequest) -> None:
+def _reopen_pyserial(rboard: BoardHandle, request: pytest.FixtureRequest) -> None:
     with serial.Serial(rboard.link, 115200, timeout=0.05) as port:
         port.write(b"H\nE\nZ\n")
         time.sleep(0.3)  # replies and telemetry pile up unread
@@ -297,7 +297,7 @@ def _reopen_pyserial(rboard: Daemon, request: pytest.FixtureRequest) -> None:
     _check_no_stale(objs, t_open)
 
 
-def _reopen_asyncio(rboard: Daemon, request: pytest.FixtureRequest) -> None:
+def _reopen_asyncio(rboard: BoardHandle, request: pytest.FixtureRequest) -> None:
     import serial_asyncio
 
     async def one(write: bytes, read_s: float) -> bytes:
@@ -330,7 +330,7 @@ def _reopen_url(scheme: str) -> Callable[[Any, pytest.FixtureRequest], None]:
     """A network client leaves E/Z replies unread in its socket, disconnects, and connects again."""
 
     def reopen(rboard: None, request: pytest.FixtureRequest) -> None:
-        d, url = _url_daemon(request.getfixturevalue("tmp_path"), scheme)
+        d, url = _url_daemon(request.getfixturevalue("start_board"), scheme)
         try:
             with serial.serial_for_url(url, baudrate=115200, timeout=0.05) as net:
                 net.write(b"H\nE\nZ\n")
@@ -370,8 +370,8 @@ def test_reopen_no_stale_line(client: str, request: pytest.FixtureRequest) -> No
     REOPENS[client](board, request)
 
 
-def test_raw_open_after_a_pyserial_session_sees_nothing_from_before(rboard: Daemon) -> None:
-    with rboard.open() as port:
+def test_raw_open_after_a_pyserial_session_sees_nothing_from_before(rboard: BoardHandle) -> None:
+    with open_port(rboard) as port:
         port.write(b"E\nZ\n")
         time.sleep(0.3)  # replies and telemetry pile up unread
     time.sleep(1.0)
@@ -386,13 +386,13 @@ def test_raw_open_after_a_pyserial_session_sees_nothing_from_before(rboard: Daem
     assert waiting == b""
 
 
-def test_short_seeded_reopen_stress(rboard: Daemon) -> None:
+def test_short_seeded_reopen_stress(rboard: BoardHandle) -> None:
     """The by-hand stress (stress/reopen_cycles.py), short: stale and torn lines, fds, RSS."""
     from stress._rig import Rig
     from stress.reopen_cycles import run
 
     rig = Rig.__new__(Rig)  # reuse this test's daemon
-    rig.proc, rig.port, rig.control = rboard.proc, rboard.port, rboard.control
+    rig.proc, rig.port, rig.control = rboard.proc, rboard.port, rboard.control_path
     rep = run(80, seed=7, rig=rig, gaps_ms=(0.0, 300.0))
     assert rep.raw_sessions > 20 and rep.pyserial_sessions > 20
     assert rep.torn_lines == 0
@@ -407,7 +407,7 @@ def test_short_seeded_reopen_stress(rboard: Daemon) -> None:
 STALL_S = 5.0
 
 
-def _check_stall(rboard: Daemon, before: dict[str, Any], out: bytes) -> None:
+def _check_stall(rboard: BoardHandle, before: dict[str, Any], out: bytes) -> None:
     after = rboard.state()["serial"]
     objs, bad = json_lines(out)
     assert not bad, bad[:3]
@@ -417,13 +417,13 @@ def _check_stall(rboard: Daemon, before: dict[str, Any], out: bytes) -> None:
     assert after["tx_overflow_lines"] - before["tx_overflow_lines"] == dropped
 
 
-def _stall_c(rboard: Daemon, request: pytest.FixtureRequest) -> None:
+def _stall_c(rboard: BoardHandle, request: pytest.FixtureRequest) -> None:
     before = rboard.state()["serial"]
     out = run_c(request.getfixturevalue("cclient"), rboard.link, 115200, "r:100", f"s:{STALL_S * 1000:.0f}", "r:800")
     _check_stall(rboard, before, out)
 
 
-def _stall_socat(rboard: Daemon, request: pytest.FixtureRequest) -> None:
+def _stall_socat(rboard: BoardHandle, request: pytest.FixtureRequest) -> None:
     before = rboard.state()["serial"]
     socat = SocatStdio(rboard.link, unidirectional_out=True)
     try:
@@ -437,7 +437,7 @@ def _stall_socat(rboard: Daemon, request: pytest.FixtureRequest) -> None:
     _check_stall(rboard, before, out)
 
 
-def _stall_pyserial(rboard: Daemon, request: pytest.FixtureRequest) -> None:
+def _stall_pyserial(rboard: BoardHandle, request: pytest.FixtureRequest) -> None:
     before = rboard.state()["serial"]
     with serial.Serial(rboard.link, 115200, timeout=0.05) as port:
         out = run_steps(port, ["r:100", f"s:{STALL_S * 1000:.0f}", "r:800"])
@@ -448,7 +448,7 @@ STALLS = {"c": _stall_c, "socat": _stall_socat, "pyserial": _stall_pyserial}
 
 
 @pytest.mark.parametrize("client", list(STALLS))
-def test_stall_then_read_whole_lines(rboard: Daemon, client: str, request: pytest.FixtureRequest) -> None:
+def test_stall_then_read_whole_lines(rboard: BoardHandle, client: str, request: pytest.FixtureRequest) -> None:
     STALLS[client](rboard, request)
 
 
@@ -466,12 +466,12 @@ def test_slow_reader_loses_whole_lines_counted_exactly(pace: bool) -> None:
 WRONG_STEPS = ["r:200"] + ["w:H", "w:A", "r:100"] * 5
 
 
-def while_at_9600(rboard: Daemon) -> dict[str, Any]:
+def while_at_9600(rboard: BoardHandle) -> dict[str, Any]:
     """The state once the daemon has seen the client's 9600 (from termios, when its bytes arrive)."""
-    return rboard.wait_state(lambda s: s["serial"]["client_baud"] == 9600, timeout=30)
+    return wait_state(rboard, lambda s: s["serial"]["client_baud"] == 9600, timeout=30)
 
 
-def check_wrong_baud(rboard: Daemon, out: bytes, seen: dict[str, Any] | None = None) -> None:
+def check_wrong_baud(rboard: BoardHandle, out: bytes, seen: dict[str, Any] | None = None) -> None:
     """Garbage on the wire, a safe board, and one stderr line naming both rates.
 
     ``seen``: the state taken while the client was still open, for a client that puts the
@@ -483,23 +483,23 @@ def check_wrong_baud(rboard: Daemon, out: bytes, seen: dict[str, Any] | None = N
         out = out.split(b"\n", 1)[1]
     assert out and b'{"t":' not in out  # garbage, as on a real UART
     # the daemon learns a client's baud from termios when its bytes arrive: patient on a loaded machine
-    s = seen or rboard.wait_state(lambda s: s["serial"]["last_client_baud"] == 9600, timeout=30)
+    s = seen or wait_state(rboard, lambda s: s["serial"]["last_client_baud"] == 9600, timeout=30)
     assert s["st"] == "DISARMED" and s["jet"] == 0  # nothing the garbage said was obeyed
     assert s["serial"]["baud_mismatch"] is True
     deadline = time.monotonic() + 10
     err = ""
     while "9600" not in err and time.monotonic() < deadline:
-        err += read_stderr(rboard.proc)
+        err = rboard.stderr_text()  # the whole daemon's life: startup says nothing of 9600
         time.sleep(0.05)
     notes = [line for line in err.splitlines() if "9600" in line]
     assert len(notes) == 1 and "115200" in notes[0], err  # once per change, naming both
 
 
-def _baud_c(rboard: Daemon, request: pytest.FixtureRequest) -> None:
+def _baud_c(rboard: BoardHandle, request: pytest.FixtureRequest) -> None:
     check_wrong_baud(rboard, run_c(request.getfixturevalue("cclient"), rboard.link, 9600, *WRONG_STEPS))
 
 
-def _baud_socat(rboard: Daemon, request: pytest.FixtureRequest) -> None:
+def _baud_socat(rboard: BoardHandle, request: pytest.FixtureRequest) -> None:
     socat = SocatStdio(rboard.link, 9600)
     try:
         out = run_steps(socat, [*WRONG_STEPS, "r:200"])
@@ -509,13 +509,13 @@ def _baud_socat(rboard: Daemon, request: pytest.FixtureRequest) -> None:
     check_wrong_baud(rboard, out, seen)
 
 
-def _baud_pyserial(rboard: Daemon, request: pytest.FixtureRequest) -> None:
+def _baud_pyserial(rboard: BoardHandle, request: pytest.FixtureRequest) -> None:
     with serial.Serial(rboard.link, 9600, timeout=0.05) as port:
         out = run_steps(port, WRONG_STEPS)
     check_wrong_baud(rboard, out)
 
 
-def _baud_asyncio(rboard: Daemon, request: pytest.FixtureRequest) -> None:
+def _baud_asyncio(rboard: BoardHandle, request: pytest.FixtureRequest) -> None:
     import serial_asyncio
 
     async def session() -> bytes:
@@ -525,11 +525,10 @@ def _baud_asyncio(rboard: Daemon, request: pytest.FixtureRequest) -> None:
     check_wrong_baud(rboard, asyncio.run(session()))
 
 
-def _baud_rfc2217(rboard: Daemon, request: pytest.FixtureRequest) -> None:
+def _baud_rfc2217(rboard: BoardHandle, request: pytest.FixtureRequest) -> None:
     """The baud an RFC 2217 client sets counts like a termios baud (``socket://`` has none: n/a)."""
-    d, url = _url_daemon(request.getfixturevalue("tmp_path"), "rfc2217")
+    d, url = _url_daemon(request.getfixturevalue("start_board"), "rfc2217")
     try:
-        read_stderr(d.proc)
         with serial.serial_for_url(url, baudrate=9600, timeout=0.05) as net:
             out = run_steps(net, WRONG_STEPS)
         check_wrong_baud(d, out)
@@ -554,25 +553,24 @@ def test_wrong_baud(client: str, request: pytest.FixtureRequest) -> None:
     if client in OWN_DAEMON:
         BAUDS[client](None, request)
         return
-    rboard: Daemon = request.getfixturevalue("rboard")
-    read_stderr(rboard.proc)
+    rboard: BoardHandle = request.getfixturevalue("rboard")
     BAUDS[client](rboard, request)
-    with rboard.open() as port:  # the right baud fixes it
+    with open_port(rboard) as port:  # the right baud fixes it
         port.write(b"H\nA\n")
         wait_line(port, ev("arming"))
     assert rboard.state()["serial"]["baud_mismatch"] is False
 
 
 # ====================================================================== several transports
-def test_a_tcp_client_coming_and_going_never_silences_the_pty_client(tmp_path: Path) -> None:
+def test_a_tcp_client_coming_and_going_never_silences_the_pty_client(start_board: BoardFactory) -> None:
     import socket
 
-    d = Daemon(tmp_path, "--tcp", "127.0.0.1:0")
+    d = start_board(args=("--tcp", "127.0.0.1:0"))
     try:
-        assert d.proc.stdout is not None
-        url = d.proc.stdout.readline().strip()
+        url = d.url
+        assert url is not None
         host, port_no = url.removeprefix("socket://").rsplit(":", 1)
-        d.wait_state(lambda s: s["cal"] == 1)
+        wait_state(d, lambda s: s["cal"] == 1)
         with serial.Serial(d.link, 115200, timeout=0.1) as pty_client:
 
             def rate() -> int:
@@ -601,14 +599,13 @@ def test_a_tcp_client_coming_and_going_never_silences_the_pty_client(tmp_path: P
 
 
 # ====================================================================== partial line, echo
-def test_partial_line_outlives_a_client_unless_the_profile_clears_it(tmp_path: Path) -> None:
+def test_partial_line_outlives_a_client_unless_the_profile_clears_it(tmp_path: Path, start_board: BoardFactory) -> None:
     profile = tmp_path / "clear.toml"
     profile.write_text('name = "c"\nversion = 1\nextends = "esp32s3-balance"\n[serial]\nclear_partial_on_open = true\n')
-    for name, args, arms in (("keep", (), True), ("clear", ("--profile", str(profile)), False)):
-        (tmp_path / name).mkdir()
-        d = Daemon(tmp_path / name, *args)
+    for prof, arms in (("esp32s3-balance", True), (str(profile), False)):
+        d = start_board(profile=prof)
         try:
-            d.wait_state(lambda s: s["cal"] == 1)
+            wait_state(d, lambda s: s["cal"] == 1)
             fd = os.open(d.port, os.O_RDWR | os.O_NOCTTY)
             os.write(fd, b"H\nA")  # half a command, then the session ends
             time.sleep(0.2)
@@ -623,11 +620,11 @@ def test_partial_line_outlives_a_client_unless_the_profile_clears_it(tmp_path: P
             d.stop()
 
 
-def test_echo_left_on_is_answered_but_err_events_are_rate_limited(rboard: Daemon) -> None:
+def test_echo_left_on_is_answered_but_err_events_are_rate_limited(rboard: BoardHandle) -> None:
     """``stty sane; cat`` on the port: the tty echoes every board line back as a command."""
     from esp32emu.control.client import ControlClient
 
-    with ControlClient(rboard.control) as sub:
+    with ControlClient(rboard.control_path) as sub:
         sub.request("subscribe", streams=["event"])
         tty = open(rboard.port, "rb")  # noqa: SIM115 - the shell's stdin for as long as it runs
         cat = subprocess.Popen(["sh", "-c", "stty sane; exec cat >/dev/null"], stdin=tty)

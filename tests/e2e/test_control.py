@@ -13,22 +13,22 @@ import socket
 import threading
 import time
 from collections.abc import Iterator
-from pathlib import Path
 from typing import Any
 
 import pytest
 
 from esp32emu.control.client import ControlClient
 from esp32emu.errors import ControlError
-from tests.e2e.test_faults_harness import DaemonProc, Jetson, StreamTap, calibrated_board
+from esp32emu.testing import BoardHandle
+from tests.e2e.test_faults_harness import Jetson, StreamTap, calibrated_board
 
 pytestmark = pytest.mark.e2e
 
 
 @pytest.fixture
-def rig(tmp_path: Path) -> Iterator[tuple[DaemonProc, Jetson]]:
+def rig() -> Iterator[tuple[BoardHandle, Jetson]]:
     """A calibrated board and a Jetson on its port."""
-    with calibrated_board(tmp_path, seed=5) as pair:
+    with calibrated_board(seed=5) as pair:
         yield pair
 
 
@@ -53,10 +53,10 @@ def _wait_sockets(pid: int, want: int, timeout: float = 5.0) -> int:
     return n
 
 
-def _raw(d: DaemonProc) -> socket.socket:
+def _raw(d: BoardHandle) -> socket.socket:
     s = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
     s.settimeout(5)
-    s.connect(d.control)
+    s.connect(d.control_path)
     return s
 
 
@@ -70,15 +70,15 @@ def _lines(s: socket.socket, n: int) -> list[dict[str, object]]:
     return [json.loads(x) for x in buf.split(b"\n")[:n]]
 
 
-def _still_serving(d: DaemonProc, j: Jetson) -> None:
+def _still_serving(d: BoardHandle, j: Jetson) -> None:
     """The board still talks on the pty and answers on the socket."""
     mark = j.mark()
     j.wait_for(lambda m: "st" in m, 3, mark=mark)
     assert d.request("ping")["pong"] is True
-    assert d.alive()
+    assert d.returncode is None
 
 
-def test_many_clients_at_once(rig: tuple[DaemonProc, Jetson]) -> None:
+def test_many_clients_at_once(rig: tuple[BoardHandle, Jetson]) -> None:
     d, j = rig
     base = _sockets(d.proc.pid)
     errors: list[BaseException] = []
@@ -87,7 +87,7 @@ def test_many_clients_at_once(rig: tuple[DaemonProc, Jetson]) -> None:
 
     def worker(i: int) -> None:
         try:
-            with ControlClient(d.control, timeout=10) as c:
+            with ControlClient(d.control_path, timeout=10) as c:
                 for _ in range(20):
                     st = c.request("state")["state"]
                     assert st["profile"] == "esp32s3-balance"
@@ -97,7 +97,7 @@ def test_many_clients_at_once(rig: tuple[DaemonProc, Jetson]) -> None:
             with lock:
                 errors.append(exc)
 
-    subscribers = [StreamTap(d.control, ["telemetry"]) for _ in range(10)]
+    subscribers = [StreamTap(d.control_path, ["telemetry"]) for _ in range(10)]
     try:
         threads = [threading.Thread(target=worker, args=(i,)) for i in range(60)]
         for t in threads:
@@ -116,7 +116,7 @@ def test_many_clients_at_once(rig: tuple[DaemonProc, Jetson]) -> None:
     assert _wait_sockets(d.proc.pid, base) == base, "the daemon kept sockets of finished clients"
 
 
-def test_pipelined_requests_all_answered_in_order(rig: tuple[DaemonProc, Jetson]) -> None:
+def test_pipelined_requests_all_answered_in_order(rig: tuple[BoardHandle, Jetson]) -> None:
     d, j = rig
     s = _raw(d)
     try:
@@ -128,7 +128,7 @@ def test_pipelined_requests_all_answered_in_order(rig: tuple[DaemonProc, Jetson]
     _still_serving(d, j)
 
 
-def test_garbage_requests_get_errors_not_crashes(rig: tuple[DaemonProc, Jetson]) -> None:
+def test_garbage_requests_get_errors_not_crashes(rig: tuple[BoardHandle, Jetson]) -> None:
     d, j = rig
     bad = [
         b"not json",
@@ -160,7 +160,7 @@ def test_garbage_requests_get_errors_not_crashes(rig: tuple[DaemonProc, Jetson])
     _still_serving(d, j)
 
 
-def test_client_vanishing_mid_request_is_forgotten(rig: tuple[DaemonProc, Jetson]) -> None:
+def test_client_vanishing_mid_request_is_forgotten(rig: tuple[BoardHandle, Jetson]) -> None:
     d, j = rig
     base = _sockets(d.proc.pid)
     for _ in range(20):
@@ -181,7 +181,7 @@ def test_client_vanishing_mid_request_is_forgotten(rig: tuple[DaemonProc, Jetson
     _still_serving(d, j)
 
 
-def test_half_closed_client_still_gets_its_replies(rig: tuple[DaemonProc, Jetson]) -> None:
+def test_half_closed_client_still_gets_its_replies(rig: tuple[BoardHandle, Jetson]) -> None:
     d, _ = rig
     s = _raw(d)
     try:
@@ -194,7 +194,7 @@ def test_half_closed_client_still_gets_its_replies(rig: tuple[DaemonProc, Jetson
         s.close()
 
 
-def test_client_that_never_reads_replies_is_throttled_not_fatal(rig: tuple[DaemonProc, Jetson]) -> None:
+def test_client_that_never_reads_replies_is_throttled_not_fatal(rig: tuple[BoardHandle, Jetson]) -> None:
     d, j = rig
     s = _raw(d)
     s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
@@ -233,14 +233,14 @@ def _drain(sock: socket.socket, seconds: float) -> list[dict[str, Any]]:
     return [json.loads(x) for x in buf.split(b"\n")[:-1]]
 
 
-def test_stalled_subscriber_drops_oldest_and_counts(rig: tuple[DaemonProc, Jetson]) -> None:
+def test_stalled_subscriber_drops_oldest_and_counts(rig: tuple[BoardHandle, Jetson]) -> None:
     d, j = rig
     stalled = _raw(d)
     stalled.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
     stalled.sendall(b'{"cmd":"subscribe"}\n')
     # Make plenty of stream traffic: each `send` is serial-in, an event (arming, then arm_aborted)
     # and serial-out. (Bad lines would do less: the board rate-limits its err events.)
-    with ControlClient(d.control) as flood:
+    with ControlClient(d.control_path) as flood:
         for i in range(3000):
             flood.request("send", line="AD"[i % 2])
     _still_serving(d, j)
@@ -252,11 +252,11 @@ def test_stalled_subscriber_drops_oldest_and_counts(rig: tuple[DaemonProc, Jetso
 
 
 def test_subscribe_with_history_replays_every_event_since_boot_then_goes_live(
-    rig: tuple[DaemonProc, Jetson],
+    rig: tuple[BoardHandle, Jetson],
 ) -> None:
     """A subscriber that connects after calibration still gets ``boot`` and ``ready``, once each."""
     d, j = rig  # calibrated: boot and ready are long gone on the live stream
-    with ControlClient(d.control, timeout=5.0) as late:
+    with ControlClient(d.control_path, timeout=5.0) as late:
         reply = late.subscribe(["event"], history=True)
         assert reply["history"]["replayed"] >= 2 and reply["history"]["lost"] == 0
         replayed = [next(late.messages()) for _ in range(reply["history"]["replayed"])]
@@ -266,13 +266,13 @@ def test_subscribe_with_history_replays_every_event_since_boot_then_goes_live(
         j.send("X")  # unknown command: a live err event, after the history and not marked
         live = next(m for m in late.messages() if m["type"] == "event")
         assert live["data"] == {"ev": "err", "why": "unknown_cmd"} and "history" not in live
-    with ControlClient(d.control, timeout=5.0) as plain:  # without history: live only, as before
+    with ControlClient(d.control_path, timeout=5.0) as plain:  # without history: live only, as before
         assert "history" not in plain.subscribe(["event"])
         with pytest.raises(ControlError, match="'history' must be true or false"):
             plain.request("subscribe", streams=["event"], history="yes")
 
 
-def test_a_subscriber_too_slow_for_the_samples_still_gets_every_event(rig: tuple[DaemonProc, Jetson]) -> None:
+def test_a_subscriber_too_slow_for_the_samples_still_gets_every_event(rig: tuple[BoardHandle, Jetson]) -> None:
     """Overflowing a subscriber's queue costs it telemetry/serial samples, not its events."""
     d, j = rig
     slow = _raw(d)

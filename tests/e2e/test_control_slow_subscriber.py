@@ -43,12 +43,12 @@ def _p99(res: object) -> tuple[float, float]:
 
 
 @pytest.mark.timeout(120)
-def test_stalled_subscriber_keeps_the_50hz_period(tmp_path: Path) -> None:
+def test_stalled_subscriber_keeps_the_50hz_period() -> None:
     bench = _bench()
-    with start_daemon(tmp_path, seed=11) as d:
-        baseline = bench.measure(d.control, d.port, d.proc.pid, seconds=3.0, stalled=0)
+    with start_daemon(seed=11) as d:
+        baseline = bench.measure(d.control_path, d.port, d.proc.pid, seconds=3.0, stalled=0)
         base = max(_p99(baseline))
-        res = bench.measure(d.control, d.port, d.proc.pid, seconds=10.0, stalled=2)
+        res = bench.measure(d.control_path, d.port, d.proc.pid, seconds=10.0, stalled=2)
         got = res.summary()
         print(f"baseline {baseline.summary()}\nstalled  {got}")
         # Nothing lost: ~500 lines and frames in 10 s, on the socket and on the pty.
@@ -65,4 +65,4 @@ def test_stalled_subscriber_keeps_the_50hz_period(tmp_path: Path) -> None:
         base_max = max(baseline.summary()[k]["max"] for k in ("telemetry_period_err_ms", "motor_period_err_ms"))
         max_limit = max(250.0, 4.0 * base_max)
         assert got["telemetry_period_err_ms"]["max"] < max_limit, (got, base_max)
-        assert d.alive()
+        assert d.returncode is None

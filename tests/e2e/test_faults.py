@@ -11,22 +11,23 @@ import os
 import statistics
 import time
 from collections.abc import Iterator
-from pathlib import Path
 from typing import Any
 
 import pytest
 
 from esp32emu.errors import ControlError
 from esp32emu.faults import FAULTS
-from tests.e2e.test_faults_harness import DaemonProc, Jetson, StreamTap, calibrated_board, start_daemon
+from esp32emu.testing import BoardHandle
+from tests.e2e.test_faults_harness import Jetson, StreamTap, calibrated_board, start_daemon
+from tests.e2e.wire import ctl
 
 pytestmark = pytest.mark.e2e
 
 
 @pytest.fixture
-def rig(tmp_path: Path) -> Iterator[tuple[DaemonProc, Jetson]]:
+def rig() -> Iterator[tuple[BoardHandle, Jetson]]:
     """A calibrated board and a Jetson on its port."""
-    with calibrated_board(tmp_path, seed=7) as pair:
+    with calibrated_board(seed=7) as pair:
         yield pair
 
 
@@ -36,14 +37,14 @@ def arm(j: Jetson) -> None:
     j.wait_event("armed", 5, mark=mark)
 
 
-def ok_ctl(d: DaemonProc, *args: str) -> str:
-    r = d.ctl(*args)
+def ok_ctl(d: BoardHandle, *args: str) -> str:
+    r = ctl(d, *args)
     assert r.returncode == 0, r.stderr
     return r.stdout
 
 
 # ---------------------------------------------------------------------- serial faults
-def test_serial_drop_rx_commands_have_no_effect(rig: tuple[DaemonProc, Jetson]) -> None:
+def test_serial_drop_rx_commands_have_no_effect(rig: tuple[BoardHandle, Jetson]) -> None:
     d, j = rig
     ok_ctl(d, "fault", "serial_drop", "direction=rx", "rate=1.0")
     mark = j.mark()
@@ -60,7 +61,7 @@ def test_serial_drop_rx_commands_have_no_effect(rig: tuple[DaemonProc, Jetson]) 
     j.wait_event("arming", 5, mark=mark)
 
 
-def test_serial_drop_tx_silences_the_port(rig: tuple[DaemonProc, Jetson]) -> None:
+def test_serial_drop_tx_silences_the_port(rig: tuple[BoardHandle, Jetson]) -> None:
     d, j = rig
     ok_ctl(d, "fault", "serial_drop", "direction=tx", "rate=1.0")
     time.sleep(0.3)
@@ -71,7 +72,7 @@ def test_serial_drop_tx_silences_the_port(rig: tuple[DaemonProc, Jetson]) -> Non
     j.wait_for(lambda m: "st" in m, 5, mark=mark)
 
 
-def test_serial_corrupt_rx_garbles_commands(rig: tuple[DaemonProc, Jetson]) -> None:
+def test_serial_corrupt_rx_garbles_commands(rig: tuple[BoardHandle, Jetson]) -> None:
     d, j = rig
     ok_ctl(d, "fault", "serial_corrupt", "direction=rx", "rate=1.0")
     mark = j.mark()
@@ -82,7 +83,7 @@ def test_serial_corrupt_rx_garbles_commands(rig: tuple[DaemonProc, Jetson]) -> N
     assert not [e for e in j.events(mark) if e["ev"] == "arming"]
 
 
-def test_serial_corrupt_tx_garbles_output(rig: tuple[DaemonProc, Jetson]) -> None:
+def test_serial_corrupt_tx_garbles_output(rig: tuple[BoardHandle, Jetson]) -> None:
     d, j = rig
     mark = j.mark()
     time.sleep(0.5)
@@ -98,7 +99,7 @@ def test_serial_corrupt_tx_garbles_output(rig: tuple[DaemonProc, Jetson]) -> Non
 
 
 @pytest.mark.parametrize("direction", ["rx", "tx"])
-def test_serial_latency_delays_the_reply(rig: tuple[DaemonProc, Jetson], direction: str) -> None:
+def test_serial_latency_delays_the_reply(rig: tuple[BoardHandle, Jetson], direction: str) -> None:
     d, j = rig
     mark = j.mark()
     baselines = []
@@ -123,7 +124,7 @@ def test_serial_latency_delays_the_reply(rig: tuple[DaemonProc, Jetson], directi
     d.request("clear", name="serial_latency")
 
 
-def test_hangup_read_fails_then_port_returns_at_link(rig: tuple[DaemonProc, Jetson]) -> None:
+def test_hangup_read_fails_then_port_returns_at_link(rig: tuple[BoardHandle, Jetson]) -> None:
     d, j = rig
     t_before = j.last_telemetry()["t"]
     ok_ctl(d, "fault", "hangup", "ms=1000")
@@ -147,11 +148,11 @@ def test_hangup_read_fails_then_port_returns_at_link(rig: tuple[DaemonProc, Jets
         j2.wait_event("arming", 5, mark=mark)
     finally:
         j2.close()
-    assert d.alive()
+    assert d.returncode is None
 
 
 # ---------------------------------------------------------------------- power
-def test_brownout_reboots_boot_cal_ready_disarmed(rig: tuple[DaemonProc, Jetson]) -> None:
+def test_brownout_reboots_boot_cal_ready_disarmed(rig: tuple[BoardHandle, Jetson]) -> None:
     d, j = rig
     arm(j)
     mark = j.mark()
@@ -168,7 +169,7 @@ def test_brownout_reboots_boot_cal_ready_disarmed(rig: tuple[DaemonProc, Jetson]
     assert any(b"rst:" in r for r in raw)
 
 
-def test_battery_sag_drops_bat(rig: tuple[DaemonProc, Jetson]) -> None:
+def test_battery_sag_drops_bat(rig: tuple[BoardHandle, Jetson]) -> None:
     d, j = rig
     before = j.last_telemetry()["bat"]
     ok_ctl(d, "fault", "battery_sag", "volts=4")
@@ -191,9 +192,9 @@ def _drive(j: Jetson, seconds: float) -> list[dict[str, Any]]:
     return j.telemetry(mark)
 
 
-def test_motor_dead_left_robot_yaws_and_the_log_shows_it(rig: tuple[DaemonProc, Jetson]) -> None:
+def test_motor_dead_left_robot_yaws_and_the_log_shows_it(rig: tuple[BoardHandle, Jetson]) -> None:
     d, j = rig
-    tap = StreamTap(d.control, ["control", "event"])
+    tap = StreamTap(d.control_path, ["control", "event"])
     try:
         arm(j)
         time.sleep(0.5)
@@ -210,7 +211,7 @@ def test_motor_dead_left_robot_yaws_and_the_log_shows_it(rig: tuple[DaemonProc, 
 
 
 @pytest.mark.parametrize("fault", ["imu_nan", "imu_stuck"])
-def test_detectable_imu_fault_disarms_with_imu_fault(rig: tuple[DaemonProc, Jetson], fault: str) -> None:
+def test_detectable_imu_fault_disarms_with_imu_fault(rig: tuple[BoardHandle, Jetson], fault: str) -> None:
     d, j = rig
     arm(j)
     mark = j.mark()
@@ -228,7 +229,7 @@ def test_detectable_imu_fault_disarms_with_imu_fault(rig: tuple[DaemonProc, Jets
     j.wait_event("armed", 5, mark=mark)
 
 
-def test_imu_uncal_blocks_arming_and_clear_recalibrates(rig: tuple[DaemonProc, Jetson]) -> None:
+def test_imu_uncal_blocks_arming_and_clear_recalibrates(rig: tuple[BoardHandle, Jetson]) -> None:
     d, j = rig
     ok_ctl(d, "fault", "imu_uncal")
     mark = j.mark()
@@ -248,7 +249,7 @@ def _gz(j: Jetson, seconds: float) -> list[float]:
     return [t["gz"] for t in j.telemetry(mark) if t["gz"] is not None]
 
 
-def test_imu_noise_makes_gyro_noisy(rig: tuple[DaemonProc, Jetson]) -> None:
+def test_imu_noise_makes_gyro_noisy(rig: tuple[BoardHandle, Jetson]) -> None:
     d, j = rig
     quiet = statistics.pstdev(_gz(j, 1.0))
     ok_ctl(d, "fault", "imu_noise", "factor=60")
@@ -257,7 +258,7 @@ def test_imu_noise_makes_gyro_noisy(rig: tuple[DaemonProc, Jetson]) -> None:
     assert noisy > 1.0, f"gz std {noisy} with 60x noise"
 
 
-def test_gyro_bias_shows_in_yaw_rate(rig: tuple[DaemonProc, Jetson]) -> None:
+def test_gyro_bias_shows_in_yaw_rate(rig: tuple[BoardHandle, Jetson]) -> None:
     d, j = rig
     ok_ctl(d, "fault", "gyro_bias", "dps=20")
     time.sleep(0.1)
@@ -269,7 +270,7 @@ def test_gyro_bias_shows_in_yaw_rate(rig: tuple[DaemonProc, Jetson]) -> None:
 
 
 # ---------------------------------------------------------------------- RC and e-stop
-def test_rc_loss_triggers_failsafe(rig: tuple[DaemonProc, Jetson]) -> None:
+def test_rc_loss_triggers_failsafe(rig: tuple[BoardHandle, Jetson]) -> None:
     d, j = rig
     mark = j.mark()
     ok_ctl(d, "rc", "up")
@@ -285,7 +286,7 @@ def test_rc_loss_triggers_failsafe(rig: tuple[DaemonProc, Jetson]) -> None:
     j.wait_event("rc", 3, mark=mark, link="live")
 
 
-def test_remote_estop(rig: tuple[DaemonProc, Jetson]) -> None:
+def test_remote_estop(rig: tuple[BoardHandle, Jetson]) -> None:
     d, j = rig
     arm(j)
     mark = j.mark()
@@ -310,9 +311,9 @@ def test_remote_estop(rig: tuple[DaemonProc, Jetson]) -> None:
 
 
 # ---------------------------------------------------------------------- the control plane
-def test_every_set_and_clear_is_a_control_event(tmp_path: Path) -> None:
-    with start_daemon(tmp_path) as d:
-        tap = StreamTap(d.control, ["control"])
+def test_every_set_and_clear_is_a_control_event() -> None:
+    with start_daemon() as d:
+        tap = StreamTap(d.control_path, ["control"])
         try:
             for name, spec in FAULTS.items():
                 params = {"ms": 0} if name == "hangup" else {}
@@ -344,10 +345,10 @@ def test_every_set_and_clear_is_a_control_event(tmp_path: Path) -> None:
         (["no_such_fault"], "known: rc_loss"),
     ],
 )
-def test_bad_values_are_refused_with_the_range(rig: tuple[DaemonProc, Jetson], args: list[str], allowed: str) -> None:
+def test_bad_values_are_refused_with_the_range(rig: tuple[BoardHandle, Jetson], args: list[str], allowed: str) -> None:
     d, _ = rig
     before = d.state()
-    r = d.ctl("fault", *args)
+    r = ctl(d, "fault", *args)
     assert r.returncode != 0
     assert allowed in r.stderr
     with pytest.raises(ControlError, match=r"allowed|parameters|known"):
@@ -356,4 +357,4 @@ def test_bad_values_are_refused_with_the_range(rig: tuple[DaemonProc, Jetson], a
     after = d.state()
     assert after["faults"] == before["faults"] == {}
     assert after["boots"] == 1 and after["st"] == before["st"]
-    assert d.alive()
+    assert d.returncode is None

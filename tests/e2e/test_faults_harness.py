@@ -1,10 +1,10 @@
 """Harness for end-to-end fault and control-plane tests: a real daemon, a pyserial "Jetson".
 
-The daemon runs as a subprocess (``esp32emu --pty --control ... --link ... --seed N``) and is
-terminated in teardown; the fixture then checks that the link and the control socket are gone,
-so a test that leaks a process or a socket fails. The Jetson side is a pyserial client read by
-a thread that timestamps every line, because the assertions are about what a client on the
-port sees, and when.
+The daemon is the shipped :class:`~esp32emu.testing.BoardHandle` (``esp32emu --pty`` as a
+subprocess, its stderr in a file); it is terminated at the end of the block, which then checks
+that it exited 0 and removed its link and control socket, so a test that leaks fails. The
+Jetson side is a pyserial client read by a thread that timestamps every line, because the
+assertions are about what a client on the port sees, and when.
 
 The module is named ``test_*`` only so it falls under the fault-test ownership glob; it holds a
 couple of self-checks of the harness itself. ``tests/tui`` imports it too.
@@ -15,12 +15,9 @@ from __future__ import annotations
 import contextlib
 import json
 import os
-import signal
-import subprocess
 import sys
 import threading
 import time
-import uuid
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -30,8 +27,9 @@ import pytest
 import serial
 
 from esp32emu.control.client import ControlClient
+from esp32emu.testing import BoardHandle
 
-__all__ = ["ESP32EMU", "DaemonProc", "Jetson", "Line", "StreamTap", "start_daemon"]
+__all__ = ["ESP32EMU", "Jetson", "Line", "StreamTap", "calibrated_board", "start_daemon"]
 
 ESP32EMU = str(Path(sys.executable).with_name("esp32emu"))
 
@@ -49,90 +47,31 @@ class Line:
         return None if self.msg is None else self.msg.get("ev")
 
 
-class DaemonProc:
-    """A running ``esp32emu --pty`` subprocess with private paths."""
-
-    def __init__(self, tmp: Path, *, seed: int = 1, extra: tuple[str, ...] = (), control: str | None = None) -> None:
-        tag = uuid.uuid4().hex[:8]
-        # Unix socket paths are limited to ~108 bytes: keep them short, in /tmp.
-        self.control = control or f"/tmp/esp32emu-t-{tag}.sock"
-        self.link = f"/tmp/esp32emu-t-{tag}.tty"
-        self.args = [
-            ESP32EMU,
-            "--pty",
-            "--control",
-            self.control,
-            "--link",
-            self.link,
-            "--seed",
-            str(seed),
-            *extra,
-        ]
-        self.stderr_path = tmp / f"daemon-{tag}.err"
-        self._stderr = open(self.stderr_path, "wb")  # noqa: SIM115 - closed in stop()
-        self.proc = subprocess.Popen(self.args, stdout=subprocess.PIPE, stderr=self._stderr, text=True)
-        assert self.proc.stdout is not None
-        self.port = self.proc.stdout.readline().strip()
-        if not self.port:
-            self.stop()
-            raise RuntimeError(f"daemon did not start: {self.stderr_path.read_text()}")
-        deadline = time.monotonic() + 10
-        while not os.path.exists(self.control):
-            if time.monotonic() > deadline:
-                raise RuntimeError("control socket never appeared")
-            time.sleep(0.01)
-
-    def client(self, timeout: float = 5.0) -> ControlClient:
-        return ControlClient(self.control, timeout=timeout)
-
-    def request(self, cmd: str, **fields: Any) -> dict[str, Any]:
-        with self.client() as c:
-            return c.request(cmd, **fields)
-
-    def state(self) -> dict[str, Any]:
-        state: dict[str, Any] = self.request("state")["state"]
-        return state
-
-    def ctl(self, *args: str) -> subprocess.CompletedProcess[str]:
-        """Run ``esp32emu ctl`` against this daemon (what a user at a shell does)."""
-        return subprocess.run(
-            [ESP32EMU, "ctl", "--control", self.control, *args], capture_output=True, text=True, timeout=20
-        )
-
-    def alive(self) -> bool:
-        return self.proc.poll() is None
-
-    def stop(self) -> int:
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGTERM)
-            try:
-                self.proc.wait(10)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(5)
-        if self.proc.stdout is not None:
-            self.proc.stdout.close()
-        self._stderr.close()
-        return self.proc.returncode
-
-
 @contextlib.contextmanager
-def start_daemon(tmp: Path, **kw: Any) -> Iterator[DaemonProc]:
-    """A daemon for the duration of the block; fails if it leaves its link or socket behind."""
-    d = DaemonProc(tmp, **kw)
+def start_daemon(
+    *, seed: int = 1, extra: tuple[str, ...] = (), control: str | None = None, watch: bool = False
+) -> Iterator[BoardHandle]:
+    """A board for the block; fails if the daemon exits unclean or leaves its link or socket.
+
+    ``extra`` are raw daemon flags; ``control`` a socket path of its own (a restart on the same
+    path). No stream subscription by default: these tests watch the port through a
+    :class:`Jetson` and the control streams through a :class:`StreamTap`, and some count the
+    daemon's sockets or measure its CPU, which the handle's own subscriber would add to.
+    """
+    board = BoardHandle(seed=seed, args=extra, control=control, watch=watch).start()
     try:
-        yield d
+        yield board
     finally:
-        rc = d.stop()
-        assert rc == 0, f"daemon exit status {rc}: {d.stderr_path.read_text()[-2000:]}"
-        assert not os.path.lexists(d.link), "daemon left its --link symlink behind"
-        assert not os.path.exists(d.control), "daemon left its control socket behind"
+        rc = board.stop()
+        board.close()
+        assert rc == 0, f"daemon exit status {rc}: {board.stderr_text()[-2000:]}"
+        assert not board.leftover_paths, f"daemon left {board.leftover_paths} behind"
 
 
 @contextlib.contextmanager
-def calibrated_board(tmp: Path, *, seed: int) -> Iterator[tuple[DaemonProc, Jetson]]:
+def calibrated_board(*, seed: int) -> Iterator[tuple[BoardHandle, Jetson]]:
     """A daemon whose calibration is done, and a Jetson on its port."""
-    with start_daemon(tmp, seed=seed) as d:
+    with start_daemon(seed=seed) as d:
         j = Jetson(d.port)
         try:
             j.wait_state("DISARMED", 10)
@@ -280,14 +219,15 @@ class StreamTap:
 
 
 # ---------------------------------------------------------------------- self-checks
-def test_harness_daemon_stops_cleanly(tmp_path: Path) -> None:
-    with start_daemon(tmp_path) as d:
-        assert os.path.realpath(d.link) == d.port
+def test_harness_daemon_stops_cleanly() -> None:
+    with start_daemon() as d:
+        assert os.path.realpath(d.link) == d.endpoints[0]
         assert d.state()["profile"] == "esp32s3-balance"
+        assert d.reader_alive is False  # watch=False: no subscriber of its own
 
 
-def test_harness_jetson_sees_telemetry(tmp_path: Path) -> None:
-    with start_daemon(tmp_path) as d:
+def test_harness_jetson_sees_telemetry() -> None:
+    with start_daemon() as d:
         j = Jetson(d.port)
         try:
             j.wait_for(lambda m: "st" in m, 5)
@@ -296,6 +236,6 @@ def test_harness_jetson_sees_telemetry(tmp_path: Path) -> None:
 
 
 @pytest.fixture
-def daemon(tmp_path: Path) -> Iterator[DaemonProc]:
-    with start_daemon(tmp_path) as d:
+def daemon() -> Iterator[BoardHandle]:
+    with start_daemon() as d:
         yield d

@@ -13,12 +13,12 @@ import contextlib
 import socket
 import struct
 import time
-from pathlib import Path
 
 import pytest
 import serial
 
-from tests.e2e.daemon import Daemon
+from esp32emu.testing import BoardHandle
+from tests.e2e.conftest import BoardFactory
 
 pytestmark = [pytest.mark.e2e, pytest.mark.filterwarnings("ignore::DeprecationWarning:serial.rfc2217")]
 
@@ -31,10 +31,10 @@ BAD_PACKETS = {
 }
 
 
-def _rfc2217_daemon(tmp_path: Path) -> tuple[Daemon, str, int]:
-    d = Daemon(tmp_path, "--rfc2217", "0")
-    assert d.proc.stdout is not None
-    url = d.proc.stdout.readline().strip()
+def _rfc2217_daemon(start_board: BoardFactory) -> tuple[BoardHandle, str, int]:
+    d = start_board(args=("--rfc2217", "0"))
+    url = d.url
+    assert url is not None
     host, port = url.removeprefix("rfc2217://").rsplit(":", 1)
     return d, host, int(port)
 
@@ -53,20 +53,20 @@ def _closed_by_peer(sock: socket.socket, timeout: float = 5.0) -> bool:
     return False
 
 
-def _ping_s(d: Daemon) -> float:
+def _ping_s(d: BoardHandle) -> float:
     t0 = time.monotonic()
     assert d.request("ping")["pong"] is True
     return time.monotonic() - t0
 
 
-def test_each_bad_telnet_sequence_closes_only_that_connection(tmp_path: Path) -> None:
-    d, host, port = _rfc2217_daemon(tmp_path)
+def test_each_bad_telnet_sequence_closes_only_that_connection(start_board: BoardFactory) -> None:
+    d, host, port = _rfc2217_daemon(start_board)
     try:
         for name, packet in BAD_PACKETS.items():
             with socket.create_connection((host, port), timeout=5) as sock:
                 sock.sendall(packet)
                 assert _closed_by_peer(sock), f"{name}: connection not closed"
-            assert d.proc.poll() is None, f"{name}: the daemon died"
+            assert d.returncode is None, f"{name}: the daemon died"
             assert _ping_s(d) < 5.0
         # a good client still gets the port afterwards
         with serial.serial_for_url(f"rfc2217://{host}:{port}", baudrate=115200, timeout=0.3) as port_:
@@ -80,20 +80,19 @@ def test_each_bad_telnet_sequence_closes_only_that_connection(tmp_path: Path) ->
         assert d.stop() == 0
 
 
-def test_a_bad_sequence_writes_one_stderr_line_and_no_traceback(tmp_path: Path) -> None:
-    d, host, port = _rfc2217_daemon(tmp_path)
+def test_a_bad_sequence_writes_one_stderr_line_and_no_traceback(start_board: BoardFactory) -> None:
+    d, host, port = _rfc2217_daemon(start_board)
     with socket.create_connection((host, port), timeout=5) as sock:
         sock.sendall(BAD_PACKETS["parity code 9"])
         assert _closed_by_peer(sock)
-    d.proc.terminate()
-    _, err = d.proc.communicate(timeout=10)
-    assert d.proc.returncode == 0
+    assert d.stop() == 0
+    err = d.stderr_text()
     assert "Traceback" not in err
     assert sum("rfc2217: closing the client connection" in line for line in err.splitlines()) == 1, err
 
 
-def test_an_absurd_baud_is_refused_and_the_loop_stays_responsive(tmp_path: Path) -> None:
-    d, host, port = _rfc2217_daemon(tmp_path)
+def test_an_absurd_baud_is_refused_and_the_loop_stays_responsive(start_board: BoardFactory) -> None:
+    d, host, port = _rfc2217_daemon(start_board)
     try:
         with socket.create_connection((host, port), timeout=5) as sock:
             sock.sendall(
@@ -110,16 +109,15 @@ def test_an_absurd_baud_is_refused_and_the_loop_stays_responsive(tmp_path: Path)
             assert d.state()["serial"]["client_baud"] in (None, 115200)
             assert _ping_s(d) < 2.0
         t0 = time.monotonic()
-        d.proc.terminate()
-        assert d.proc.wait(timeout=10) == 0
+        assert d.stop() == 0
         assert time.monotonic() - t0 < 5.0
     finally:
         d.stop()
 
 
 @pytest.mark.parametrize("baud", [4_000_000])
-def test_a_fast_rfc2217_client_does_not_starve_the_loop(baud: int, tmp_path: Path) -> None:
-    d, host, port = _rfc2217_daemon(tmp_path)
+def test_a_fast_rfc2217_client_does_not_starve_the_loop(baud: int, start_board: BoardFactory) -> None:
+    d, host, port = _rfc2217_daemon(start_board)
     try:
         with serial.serial_for_url(f"rfc2217://{host}:{port}", baudrate=baud, timeout=0.05) as client:
             assert d.state()["serial"]["client_baud"] == baud

@@ -19,7 +19,7 @@ import serial
 
 from esp32emu.record import read_recording
 from esp32emu.transports.pty import baud_from_termios
-from tests.e2e.daemon import Daemon
+from tests.e2e.conftest import BoardFactory
 from tests.e2e.tap_rig import TapProcess, jetson_session, patient_request, wait_calibrated, wait_path
 
 
@@ -192,8 +192,10 @@ def _replay(record: str, *args: str) -> subprocess.CompletedProcess[str]:
                           capture_output=True, text=True, timeout=120)  # fmt: skip
 
 
-def test_session_through_the_tap_replays_in_agreement_and_diverges_on_legacy(tmp_path: Path) -> None:
-    board = Daemon(tmp_path, seed=5)
+def test_session_through_the_tap_replays_in_agreement_and_diverges_on_legacy(
+    tmp_path: Path, start_board: BoardFactory
+) -> None:
+    board = start_board(seed=5)
     try:
         wait_calibrated(board)
         tap = TapProcess(tmp_path, board.link)
@@ -221,8 +223,8 @@ def test_session_through_the_tap_replays_in_agreement_and_diverges_on_legacy(tmp
     assert 'failures="4"' in junit and "arm_refused" in junit
 
 
-def test_board_unplug_is_survived_and_recorded(tmp_path: Path) -> None:
-    board = Daemon(tmp_path, seed=2)
+def test_board_unplug_is_survived_and_recorded(tmp_path: Path, start_board: BoardFactory) -> None:
+    board = start_board(seed=2)
     try:
         wait_calibrated(board)
         tap = TapProcess(tmp_path, board.link, "--reconnect-ms", "50")
@@ -252,8 +254,8 @@ def test_board_unplug_is_survived_and_recorded(tmp_path: Path) -> None:
     assert not any(r.stream == "serial" and r.dir == "in" and lost < r.ts < back for r in recs)
 
 
-def test_tap_recording_reads_like_an_emulator_recording(tmp_path: Path) -> None:
-    board = Daemon(tmp_path, seed=1)
+def test_tap_recording_reads_like_an_emulator_recording(tmp_path: Path, start_board: BoardFactory) -> None:
+    board = start_board(seed=1)
     try:
         wait_calibrated(board)
         tap = TapProcess(tmp_path, board.link)

@@ -23,14 +23,14 @@ import itertools
 import os
 import signal
 import time
-from collections.abc import Iterator
-from pathlib import Path
 
 import pytest
 
-from tests.e2e.clients import need, port_holders, read_stderr, screen_json
-from tests.e2e.daemon import Daemon
+from esp32emu.testing import BoardHandle
+from tests.e2e.clients import need, port_holders, screen_json
+from tests.e2e.conftest import BoardFactory
 from tests.e2e.test_clients import STALL_S, check_session
+from tests.e2e.wire import wait_state
 from tests.tui.tmux import Tmux
 
 pytestmark = pytest.mark.e2e
@@ -54,11 +54,10 @@ ROWS = 400
 
 
 @pytest.fixture
-def rboard(tmp_path: Path) -> Iterator[Daemon]:
-    d = Daemon(tmp_path)
-    d.wait_state(lambda s: s["cal"] == 1, timeout=60)
-    yield d
-    d.stop()
+def rboard(start_board: BoardFactory) -> BoardHandle:
+    d = start_board()
+    wait_state(d, lambda s: s["cal"] == 1, timeout=60)
+    return d
 
 
 def type_line(term: Tmux, text: str) -> None:
@@ -66,7 +65,7 @@ def type_line(term: Tmux, text: str) -> None:
     term.send("Enter")
 
 
-def terminal(rboard: Daemon, client: str, baud: int = 115200) -> Tmux:
+def terminal(rboard: BoardHandle, client: str, baud: int = 115200) -> Tmux:
     term = Tmux(CLIENTS[client](rboard.link, baud), width=200, height=ROWS)
     deadline = time.monotonic() + 30
     while not port_holders(rboard.port, exclude=(rboard.proc.pid,)):
@@ -75,7 +74,7 @@ def terminal(rboard: Daemon, client: str, baud: int = 115200) -> Tmux:
     return term
 
 
-def holders(rboard: Daemon) -> list[int]:
+def holders(rboard: BoardHandle) -> list[int]:
     pids = port_holders(rboard.port, exclude=(rboard.proc.pid,))
     assert pids, "the terminal program has the port open"
     return pids
@@ -88,7 +87,7 @@ def signal_all(pids: list[int], sig: int) -> None:
 
 # ====================================================================== the session
 @pytest.mark.parametrize("client", sorted(CLIENTS))
-def test_session(rboard: Daemon, client: str) -> None:
+def test_session(rboard: BoardHandle, client: str) -> None:
     term = terminal(rboard, client)
     try:
         term.wait_for(r'"st":"DISARMED"', timeout=30)  # telemetry scrolls by
@@ -102,11 +101,11 @@ def test_session(rboard: Daemon, client: str) -> None:
         type_line(term, "C200,0")
         time.sleep(0.2)
         type_line(term, "E")
-        rboard.wait_state(lambda s: s["es"] == 1, timeout=10)
+        wait_state(rboard, lambda s: s["es"] == 1, timeout=10)
         type_line(term, "Z")
-        rboard.wait_state(lambda s: s["es"] == 0, timeout=10)
+        wait_state(rboard, lambda s: s["es"] == 0, timeout=10)
         type_line(term, "D")
-        rboard.wait_state(lambda s: s["st"] == "DISARMED", timeout=10)
+        wait_state(rboard, lambda s: s["st"] == "DISARMED", timeout=10)
         time.sleep(0.3)
         objs, bad = screen_json(board_text(term.history()))
         assert not bad, bad[:3]
@@ -118,7 +117,7 @@ def test_session(rboard: Daemon, client: str) -> None:
 
 # ====================================================================== no stale lines
 @pytest.mark.parametrize("client", sorted(CLIENTS))
-def test_reopen_no_stale_line(rboard: Daemon, client: str) -> None:
+def test_reopen_no_stale_line(rboard: BoardHandle, client: str) -> None:
     first = terminal(rboard, client)
     try:
         first.wait_for(r'"st":"DISARMED"', timeout=30)
@@ -127,9 +126,9 @@ def test_reopen_no_stale_line(rboard: Daemon, client: str) -> None:
         time.sleep(0.3)
         before = rboard.state()["serial"]
         rboard.request("send", line="E")
-        rboard.wait_state(lambda s: s["es"] == 1, timeout=10)
+        wait_state(rboard, lambda s: s["es"] == 1, timeout=10)
         rboard.request("send", line="Z")
-        rboard.wait_state(lambda s: s["es"] == 0, timeout=10)
+        wait_state(rboard, lambda s: s["es"] == 0, timeout=10)
         time.sleep(0.3)
         after = rboard.state()["serial"]
         # the replies went into the program's queue (not dropped): the check below can fail
@@ -138,7 +137,7 @@ def test_reopen_no_stale_line(rboard: Daemon, client: str) -> None:
         shown, _ = screen_json(board_text(first.history()))
         assert not [o for o in shown if "ev" in o], "the frozen program read nothing of it"
         signal_all(pids, signal.SIGKILL)  # quits without reading what waits for it
-        rboard.wait_state(lambda s: not s["serial"]["connected"], timeout=15)
+        wait_state(rboard, lambda s: not s["serial"]["connected"], timeout=15)
     finally:
         first.kill()
     time.sleep(1.0)
@@ -159,7 +158,7 @@ def test_reopen_no_stale_line(rboard: Daemon, client: str) -> None:
 
 # ====================================================================== whole lines only
 @pytest.mark.parametrize("client", sorted(CLIENTS))
-def test_stall_then_read_whole_lines(rboard: Daemon, client: str) -> None:
+def test_stall_then_read_whole_lines(rboard: BoardHandle, client: str) -> None:
     term = terminal(rboard, client)
     try:
         term.wait_for(r'"st":"DISARMED"', timeout=30)
@@ -188,11 +187,10 @@ def test_stall_then_read_whole_lines(rboard: Daemon, client: str) -> None:
 
 # ====================================================================== wrong baud
 @pytest.mark.parametrize("client", sorted(CLIENTS))
-def test_wrong_baud(rboard: Daemon, client: str) -> None:
-    read_stderr(rboard.proc)
+def test_wrong_baud(rboard: BoardHandle, client: str) -> None:
     term = terminal(rboard, client, 9600)
     try:
-        rboard.wait_state(lambda s: s["serial"]["client_baud"] == 9600, timeout=30)
+        wait_state(rboard, lambda s: s["serial"]["client_baud"] == 9600, timeout=30)
         for _ in range(5):
             type_line(term, "H")
             type_line(term, "A")
@@ -206,7 +204,7 @@ def test_wrong_baud(rboard: Daemon, client: str) -> None:
         deadline = time.monotonic() + 10
         err = ""
         while "9600" not in err and time.monotonic() < deadline:
-            err += read_stderr(rboard.proc)
+            err = rboard.stderr_text()  # the whole daemon's life: startup says nothing of 9600
             time.sleep(0.05)
         notes = [line for line in err.splitlines() if "9600" in line]
         assert len(notes) == 1 and "115200" in notes[0], err

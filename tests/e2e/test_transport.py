@@ -11,16 +11,16 @@ from __future__ import annotations
 import json
 import time
 from collections.abc import Callable, Iterator
-from pathlib import Path
 from typing import Any
 
 import pytest
 import serial
 
 from esp32emu import Emulator, VirtualClock, load_profile
+from esp32emu.testing import BoardHandle
 from esp32emu.transports.base import make_transport
 from esp32emu.transports.loop import LoopTransport
-from tests.e2e.daemon import Daemon
+from tests.e2e.conftest import BoardFactory
 
 pytestmark = [pytest.mark.e2e, pytest.mark.filterwarnings("ignore::DeprecationWarning:serial.rfc2217")]
 
@@ -33,9 +33,11 @@ WALL_MARGIN = 5.0
 class Rig:
     """One board and one client port, whatever the transport."""
 
-    def __init__(self, kind: str, tmp: Path, *, profile: str = "esp32s3-balance", baud: int = 115200) -> None:
+    def __init__(
+        self, kind: str, start_board: BoardFactory, *, profile: str = "esp32s3-balance", baud: int = 115200
+    ) -> None:
         self.kind = kind
-        self.daemon: Daemon | None = None
+        self.daemon: BoardHandle | None = None
         self.emu: Emulator | None = None
         if kind == "loop":
             self.emu = Emulator(load_profile(profile), clock=VirtualClock(), seed=1)
@@ -44,12 +46,12 @@ class Rig:
             self.port: Any = transport.open(baudrate=baud, timeout=0.2)
             self.url = "loop://"
             return
-        self.daemon = Daemon(tmp, "--profile", profile, *_FLAGS.get(kind, ()))
+        self.daemon = start_board(profile=profile, args=_FLAGS.get(kind, ()))
         if kind == "pty":
             self.url = self.daemon.port
         else:
-            assert self.daemon.proc.stdout is not None
-            self.url = self.daemon.proc.stdout.readline().strip()
+            assert self.daemon.url is not None
+            self.url = self.daemon.url
             assert self.url.startswith(f"{'socket' if kind == 'tcp' else 'rfc2217'}://127.0.0.1:"), self.url
         self.port = serial.serial_for_url(self.url, baudrate=baud, timeout=0.2)
 
@@ -120,8 +122,8 @@ def tel(**fields: Any) -> Callable[[dict[str, Any]], bool]:
 
 
 @pytest.fixture(params=KINDS)
-def rig(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[Rig]:
-    r = Rig(request.param, tmp_path)
+def rig(request: pytest.FixtureRequest, start_board: BoardFactory) -> Iterator[Rig]:
+    r = Rig(request.param, start_board)
     yield r
     r.close()
 
@@ -172,8 +174,8 @@ def test_a_bad_line_is_an_err_event_and_changes_nothing(rig: Rig) -> None:
 
 
 # ====================================================================== TCP specifics
-def test_a_second_tcp_client_replaces_the_first(tmp_path: Path) -> None:
-    rig = Rig("tcp", tmp_path)
+def test_a_second_tcp_client_replaces_the_first(start_board: BoardFactory) -> None:
+    rig = Rig("tcp", start_board)
     try:
         rig.wait(tel())
         second = serial.serial_for_url(rig.url, timeout=0.2)
@@ -192,20 +194,20 @@ def test_a_second_tcp_client_replaces_the_first(tmp_path: Path) -> None:
         rig.close()
 
 
-def test_tcp_reconnects_any_number_of_times(tmp_path: Path) -> None:
-    rig = Rig("tcp", tmp_path)
+def test_tcp_reconnects_any_number_of_times(start_board: BoardFactory) -> None:
+    rig = Rig("tcp", start_board)
     try:
         for _ in range(5):
             rig.port.close()
             rig.port = serial.serial_for_url(rig.url, timeout=0.2)
             rig.wait(tel(), timeout=2.0)
-        assert rig.daemon is not None and rig.daemon.proc.poll() is None
+        assert rig.daemon is not None and rig.daemon.returncode is None
     finally:
         rig.close()
 
 
-def test_a_cable_pull_drops_the_tcp_client_and_refuses_until_the_port_is_back(tmp_path: Path) -> None:
-    rig = Rig("tcp", tmp_path)
+def test_a_cable_pull_drops_the_tcp_client_and_refuses_until_the_port_is_back(start_board: BoardFactory) -> None:
+    rig = Rig("tcp", start_board)
     try:
         rig.wait(tel())
         assert rig.daemon is not None
@@ -233,8 +235,8 @@ def test_a_cable_pull_drops_the_tcp_client_and_refuses_until_the_port_is_back(tm
 
 
 # ====================================================================== RFC 2217 specifics
-def test_rfc2217_open_does_not_reset_but_a_dtr_rts_pulse_does(tmp_path: Path) -> None:
-    rig = Rig("rfc2217", tmp_path)
+def test_rfc2217_open_does_not_reset_but_a_dtr_rts_pulse_does(start_board: BoardFactory) -> None:
+    rig = Rig("rfc2217", start_board)
     try:
         rig.wait(tel())
         assert rig.state()["boots"] == 1
@@ -254,8 +256,8 @@ def test_rfc2217_open_does_not_reset_but_a_dtr_rts_pulse_does(tmp_path: Path) ->
 
 
 @pytest.mark.parametrize("kind", ["pty", "rfc2217"])
-def test_wrong_baud_garbles_both_ways_until_the_client_fixes_it(kind: str, tmp_path: Path) -> None:
-    rig = Rig(kind, tmp_path, baud=9600)
+def test_wrong_baud_garbles_both_ways_until_the_client_fixes_it(kind: str, start_board: BoardFactory) -> None:
+    rig = Rig(kind, start_board, baud=9600)
     try:
         junk = b""
         deadline = time.monotonic() + 1.0 * WALL_MARGIN
@@ -276,12 +278,11 @@ def test_wrong_baud_garbles_both_ways_until_the_client_fixes_it(kind: str, tmp_p
         rig.close()
 
 
-def test_network_transports_listen_on_localhost_unless_told(tmp_path: Path) -> None:
-    d = Daemon(tmp_path, "--tcp", "0", "--rfc2217", "0")
+def test_network_transports_listen_on_localhost_unless_told(start_board: BoardFactory) -> None:
+    d = start_board(args=("--tcp", "0", "--rfc2217", "0"))
     try:
-        assert d.proc.stdout is not None
-        urls = [d.proc.stdout.readline().strip() for _ in range(2)]
-        assert urls[0].startswith("socket://127.0.0.1:"), (urls, d.proc.poll())
-        assert urls[1].startswith("rfc2217://127.0.0.1:"), (urls, d.proc.poll())
+        urls = d.endpoints[1:]
+        assert urls[0].startswith("socket://127.0.0.1:"), (urls, d.returncode)
+        assert urls[1].startswith("rfc2217://127.0.0.1:"), (urls, d.returncode)
     finally:
         assert d.stop() == 0

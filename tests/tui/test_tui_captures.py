@@ -17,15 +17,16 @@ from pathlib import Path
 
 import pytest
 
-from tests.e2e.test_faults_harness import ESP32EMU, DaemonProc, Jetson, calibrated_board
+from esp32emu.testing import BoardHandle
+from tests.e2e.test_faults_harness import ESP32EMU, Jetson, calibrated_board
 from tests.tui.tmux import Tmux
 
 pytestmark = pytest.mark.tui
 
 
 @pytest.fixture
-def board(tmp_path: Path) -> Iterator[tuple[DaemonProc, Jetson]]:
-    with calibrated_board(tmp_path, seed=5) as pair:
+def board() -> Iterator[tuple[BoardHandle, Jetson]]:
+    with calibrated_board(seed=5) as pair:
         yield pair
 
 
@@ -48,9 +49,9 @@ def _wait_screen(t: Tmux, pred: object, timeout: float = 10.0) -> str:
 
 
 @pytest.mark.parametrize(("width", "height"), [(80, 24), (120, 40)])
-def test_imu_nan_and_console_capture(board: tuple[DaemonProc, Jetson], width: int, height: int) -> None:
+def test_imu_nan_and_console_capture(board: tuple[BoardHandle, Jetson], width: int, height: int) -> None:
     d, j = board
-    t = Tmux(f"{ESP32EMU} tui --control {shlex.quote(d.control)}", width=width, height=height)
+    t = Tmux(f"{ESP32EMU} tui --control {shlex.quote(d.control_path)}", width=width, height=height)
     try:
         t.wait_for(r"connected to esp32emu", 15)
         j.send("H")

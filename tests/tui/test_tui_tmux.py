@@ -17,23 +17,24 @@ from pathlib import Path
 
 import pytest
 
-from tests.e2e.test_faults_harness import ESP32EMU, DaemonProc, Jetson, calibrated_board, start_daemon
+from esp32emu.testing import BoardHandle
+from tests.e2e.test_faults_harness import ESP32EMU, Jetson, calibrated_board, start_daemon
 from tests.tui.tmux import Tmux
 
 pytestmark = pytest.mark.tui
 
 
 @pytest.fixture
-def board(tmp_path: Path) -> Iterator[tuple[DaemonProc, Jetson]]:
+def board() -> Iterator[tuple[BoardHandle, Jetson]]:
     """A calibrated board and a Jetson on its port."""
-    with calibrated_board(tmp_path, seed=3) as pair:
+    with calibrated_board(seed=3) as pair:
         yield pair
 
 
 @pytest.fixture
-def tui(board: tuple[DaemonProc, Jetson]) -> Iterator[Tmux]:
+def tui(board: tuple[BoardHandle, Jetson]) -> Iterator[Tmux]:
     d, _ = board
-    t = Tmux(f"{ESP32EMU} tui --control {shlex.quote(d.control)}", width=80, height=24)
+    t = Tmux(f"{ESP32EMU} tui --control {shlex.quote(d.control_path)}", width=80, height=24)
     try:
         t.wait_for(r"connected to esp32emu", 15)
         yield t
@@ -41,7 +42,7 @@ def tui(board: tuple[DaemonProc, Jetson]) -> Iterator[Tmux]:
         t.kill()
 
 
-def _faults(d: DaemonProc) -> dict[str, dict[str, object]]:
+def _faults(d: BoardHandle) -> dict[str, dict[str, object]]:
     faults: dict[str, dict[str, object]] = d.state()["faults"]
     return faults
 
@@ -56,7 +57,7 @@ def _wait(pred: object, timeout: float = 5.0) -> None:
     raise AssertionError("condition not reached")
 
 
-def test_80x24_shows_state_and_changes(board: tuple[DaemonProc, Jetson], tui: Tmux) -> None:
+def test_80x24_shows_state_and_changes(board: tuple[BoardHandle, Jetson], tui: Tmux) -> None:
     _, j = board
     screen = tui.capture()
     lines = screen.splitlines()
@@ -87,7 +88,7 @@ def _heartbeat_ms(m: re.Match[str]) -> float:
     return float(m.group(1)) * (1000.0 if m.group(2) == "s" else 1.0)
 
 
-def test_keys_inject_faults_seen_on_the_pty(board: tuple[DaemonProc, Jetson], tui: Tmux) -> None:
+def test_keys_inject_faults_seen_on_the_pty(board: tuple[BoardHandle, Jetson], tui: Tmux) -> None:
     d, j = board
     j.send("A")
     j.wait_event("armed", 5)
@@ -141,7 +142,7 @@ def test_keys_inject_faults_seen_on_the_pty(board: tuple[DaemonProc, Jetson], tu
     tui.wait_for(r"boot fw=", 5)
 
 
-def test_every_fault_key_sets_and_clears(board: tuple[DaemonProc, Jetson], tui: Tmux) -> None:
+def test_every_fault_key_sets_and_clears(board: tuple[BoardHandle, Jetson], tui: Tmux) -> None:
     d, _ = board
     toggles = {"l": "rc_loss", "u": "imu_uncal", "k": "imu_stuck", "z": "imu_noise", "g": "gyro_bias",
                "c": "serial_corrupt", "C": "serial_corrupt", "t": "serial_latency", "T": "serial_latency",
@@ -179,7 +180,7 @@ def test_every_fault_key_sets_and_clears(board: tuple[DaemonProc, Jetson], tui: 
     _wait(lambda: not d.state()["robot"]["held"])
 
 
-def test_hangup_key_pulls_the_cable(board: tuple[DaemonProc, Jetson], tui: Tmux) -> None:
+def test_hangup_key_pulls_the_cable(board: tuple[BoardHandle, Jetson], tui: Tmux) -> None:
     d, j = board
     tui.send("w")  # wire pull (not h, beside H)
     _wait(lambda: j.error is not None, 5)
@@ -187,19 +188,19 @@ def test_hangup_key_pulls_the_cable(board: tuple[DaemonProc, Jetson], tui: Tmux)
     tui.wait_for(r"fault SET hangup", 5)
 
 
-def test_q_quits_the_tui_and_never_the_daemon(board: tuple[DaemonProc, Jetson], tui: Tmux) -> None:
+def test_q_quits_the_tui_and_never_the_daemon(board: tuple[BoardHandle, Jetson], tui: Tmux) -> None:
     d, j = board
     tui.send("q")
     assert tui.wait_exit(10) == 0
     time.sleep(0.5)
-    assert d.alive()
+    assert d.returncode is None
     assert d.state()["st"] == "DISARMED"
     mark = j.mark()
     j.send("A")
     j.wait_event("arming", 5, mark=mark)
 
 
-def test_resize_relayouts(board: tuple[DaemonProc, Jetson], tui: Tmux) -> None:
+def test_resize_relayouts(board: tuple[BoardHandle, Jetson], tui: Tmux) -> None:
     tui.resize(132, 40)
     deadline = time.monotonic() + 5
     while time.monotonic() < deadline:
@@ -215,12 +216,11 @@ def test_resize_relayouts(board: tuple[DaemonProc, Jetson], tui: Tmux) -> None:
     assert max(len(ln.rstrip()) for ln in lines) <= 80
 
 
-def test_sigterm_restores_the_terminal(board: tuple[DaemonProc, Jetson], tmp_path: Path) -> None:
+def test_sigterm_restores_the_terminal(board: tuple[BoardHandle, Jetson], tmp_path: Path) -> None:
     d, _ = board
     before, after = tmp_path / "before", tmp_path / "after"
-    script = (
-        f"stty -g > {before}; {ESP32EMU} tui --control {shlex.quote(d.control)}; echo TUI_EXIT=$?; stty -g > {after}"
-    )
+    control = shlex.quote(d.control_path)
+    script = f"stty -g > {before}; {ESP32EMU} tui --control {control}; echo TUI_EXIT=$?; stty -g > {after}"
     t = Tmux(f"sh -c {shlex.quote(script)}")
     try:
         t.wait_for(r"connected to esp32emu", 15)
@@ -228,7 +228,7 @@ def test_sigterm_restores_the_terminal(board: tuple[DaemonProc, Jetson], tmp_pat
         t.wait_for(r"TUI_EXIT=143", 10)
         _wait(lambda: after.exists() and after.read_text().strip() != "", 5)
         assert after.read_text() == before.read_text(), "terminal attributes not restored after SIGTERM"
-        assert d.alive()
+        assert d.returncode is None
     finally:
         t.kill()
 
@@ -291,15 +291,15 @@ def test_combined_mode_sigterm_restores_terminal_and_cleans_up(tmp_path: Path) -
 
 
 def test_tui_survives_its_daemon_going_away_and_reattaches(tmp_path: Path) -> None:
-    with start_daemon(tmp_path, seed=4) as first:
-        control = first.control
+    with start_daemon(seed=4) as first:
+        control = first.control_path
         t = Tmux(f"{ESP32EMU} tui --control {shlex.quote(control)}")
         try:
             t.wait_for(r"connected to esp32emu", 15)
             first.stop()
             t.wait_for(r"DISCONNECTED", 10)
             t.send("n")  # a key while disconnected: refused on screen, no crash
-            with start_daemon(tmp_path, seed=4, control=control) as second:
+            with start_daemon(seed=4, control=control) as second:
                 t.wait_for(r"DISARMED|CAL", 15)
                 t.send("x")
                 _wait(lambda: "remote_estop" in second.state()["faults"], 5)
