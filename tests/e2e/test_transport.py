@@ -54,6 +54,11 @@ class Rig:
             self.url = self.daemon.url
             assert self.url.startswith(f"{'socket' if kind == 'tcp' else 'rfc2217'}://127.0.0.1:"), self.url
         self.port = serial.serial_for_url(self.url, baudrate=baud, timeout=0.2)
+        # As BoardHandle.serial() does: hand the port over once the daemon has noticed its new
+        # client, or what a quick request (a reset) makes it print goes to nobody.
+        deadline = time.monotonic() + 60
+        while not self.daemon.state()["serial"].get("connected", True) and time.monotonic() < deadline:
+            time.sleep(0.02)
 
     def now(self) -> float:
         return self.emu.clock.now() if self.emu is not None else time.monotonic()
