@@ -3,8 +3,10 @@ no subscriber of its own, a chosen signal at stop, the daemon's stderr."""
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
+import socket
 import time
 
 import pytest
@@ -84,3 +86,23 @@ def test_stop_reports_a_killed_daemon_and_stderr_outlives_close() -> None:
         assert f"control socket {board.control_path}" in board.stderr_text()  # said as it started
     assert board.closed and not os.path.exists(board.workdir)
     assert "control socket" in board.stderr_text()
+
+
+def test_a_chatty_daemon_never_blocks_on_its_stderr(start_board: BoardFactory) -> None:
+    """Over 64 KiB of stderr (more than a pipe holds) while it runs: the handle keeps it in a
+    file, so the daemon keeps serving; a pipe nobody reads would stall it at its next message."""
+    board = start_board(watch=False, args=("--rfc2217", "0"))
+    assert board.url is not None and board.proc is not None and board.proc.stderr is None
+    host, port = board.url.removeprefix("rfc2217://").rsplit(":", 1)
+    bad = 1000  # each bad Telnet sequence costs one ~100-byte stderr line and that connection
+    for _ in range(bad):
+        with socket.create_connection((host, int(port)), timeout=30) as sock:
+            sock.sendall(bytes.fromhex("fffa2c0309fff0"))  # SET-PARITY with an unknown code
+            with contextlib.suppress(OSError):
+                while sock.recv(4096):
+                    pass
+    assert board.request("ping")["pong"] is True
+    assert board.stop() == 0
+    text = board.stderr_text()
+    assert len(text.encode()) > 65536
+    assert text.count("rfc2217: closing the client connection") == bad
