@@ -5,7 +5,9 @@ runner drives in real time. It runs the real daemon as a child process (``python
 --pty``), so the client under test opens a real pty exactly as it opens ``/dev/esp32``; the
 handle talks to the daemon only through its control socket, like ``esp32emu ctl`` does. A
 background thread holds one subscription to the event, motor, telemetry and control streams
-and files every message into lists the test can read at any moment.
+and files every message into lists the test can read at any moment (``watch=False`` leaves it
+out, for a test that measures the daemon itself). The daemon's stderr goes to a file in the
+handle's workdir, never to a pipe: a pipe nobody reads fills at 64 KiB and stalls the daemon.
 
 The subscription asks the daemon to replay its event and control history first, so
 ``.events`` starts at the board's first ``boot`` however late the handle connected: on a
