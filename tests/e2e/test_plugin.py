@@ -8,6 +8,7 @@ client project does" is only shown by a project that does nothing else.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import re
@@ -19,6 +20,8 @@ from pathlib import Path
 
 import pytest
 
+from esp32emu.control.client import ControlClient
+from esp32emu.errors import ControlError
 from esp32emu.testing import BoardHandle, MotorFrame, WaitTimeout
 
 pytestmark = pytest.mark.e2e
@@ -90,12 +93,21 @@ def test_wait_for_failure_names_what_and_shows_last_events(esp32emu: BoardHandle
 
 
 class _LateHandle(BoardHandle):
-    """A handle that connects 2.5 s after the daemon printed its port, as on a loaded machine."""
+    """A handle that subscribes only once the board has calibrated, as on a loaded machine.
+
+    It asks the daemon's state on a connection of its own until ``cal`` is 1 (about 1 s on a
+    quiet machine, much more on a crowded one), and subscribes after that.
+    """
 
     def _read_endpoints(self, count: int) -> list[str]:
         endpoints = super()._read_endpoints(count)
-        time.sleep(2.5)  # the board boots and calibrates (~1 s) before the handle subscribes
-        return endpoints
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline:
+            with contextlib.suppress(ControlError), ControlClient(self.control_path) as probe:
+                if probe.request("state")["state"]["cal"] == 1:
+                    return endpoints
+            time.sleep(0.05)
+        raise AssertionError("the board never calibrated")
 
 
 def test_wait_for_timeouts_count_board_time_so_a_starved_board_is_not_a_failure() -> None:
