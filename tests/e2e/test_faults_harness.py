@@ -28,6 +28,7 @@ import serial
 
 from esp32emu.control.client import ControlClient
 from esp32emu.testing import BoardHandle
+from tests.e2e.wire import WALL_MARGIN
 
 __all__ = ["ESP32EMU", "Jetson", "Line", "StreamTap", "calibrated_board", "start_daemon"]
 
@@ -143,8 +144,12 @@ class Jetson:
     def wait_for(
         self, pred: Callable[[dict[str, Any]], bool], timeout: float = 5.0, *, mark: int = 0
     ) -> dict[str, Any]:
-        """The first message since ``mark`` satisfying ``pred`` (fails the test on timeout)."""
-        deadline = time.monotonic() + timeout
+        """The first message since ``mark`` satisfying ``pred`` (fails the test on timeout).
+
+        ``timeout`` is what the board needs; the wait lasts ``WALL_MARGIN`` times as long on the
+        wall clock (a board starved of CPU runs late). A match returns at once.
+        """
+        deadline = time.monotonic() + timeout * WALL_MARGIN
         seen = mark
         while True:
             lines = self.since(seen)
@@ -154,7 +159,7 @@ class Jetson:
                     return ln.msg
             if time.monotonic() > deadline:
                 tail = [ln.raw for ln in self.since(max(mark, seen - 8))]
-                raise AssertionError(f"timed out after {timeout}s; last lines: {tail}")
+                raise AssertionError(f"timed out after {timeout}s (x{WALL_MARGIN:g}); last lines: {tail}")
             time.sleep(0.01)
 
     def wait_event(self, ev: str, timeout: float = 5.0, *, mark: int = 0, **fields: Any) -> dict[str, Any]:
@@ -203,14 +208,14 @@ class StreamTap:
             return [(t, m) for t, m in self.msgs if m.get("type") == kind]
 
     def wait_for(self, pred: Callable[[dict[str, Any]], bool], timeout: float = 5.0) -> dict[str, Any]:
-        deadline = time.monotonic() + timeout
+        deadline = time.monotonic() + timeout * WALL_MARGIN  # as Jetson.wait_for
         while time.monotonic() < deadline:
             with self._lock:
                 for _, m in self.msgs:
                     if pred(m):
                         return m
             time.sleep(0.01)
-        raise AssertionError(f"no matching stream message in {timeout}s")
+        raise AssertionError(f"no matching stream message in {timeout}s (x{WALL_MARGIN:g})")
 
     def close(self) -> None:
         self._stop.set()
