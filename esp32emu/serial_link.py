@@ -327,9 +327,6 @@ class SerialLink:
         for seg, wire_len in segments:
             self._send("rx", seg, wire_len, client)
 
-    #: The old name of :meth:`from_client`, kept for code written against it.
-    client_rx = from_client
-
     def board_tx(self, data: bytes) -> None:
         """Bytes the firmware prints (one line), towards every client."""
         if not self._clients:
