@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 from typing import Any, TextIO
 
 from esp32emu.clock import MonotonicClock
-from esp32emu.control.server import ControlServer
+from esp32emu.control.server import ControlServer, preload_control_plane
 from esp32emu.emulator import Emulator
 from esp32emu.plant.imu import preload_noise
 from esp32emu.profile import Profile
@@ -202,6 +202,7 @@ class Daemon:
                 flush=True,
             )
             preload_noise()  # after the port line, before the board's clock starts
+            preload_control_plane()
             self.serve()
         finally:
             self.close()

@@ -14,8 +14,6 @@ from collections.abc import Callable
 from typing import Any
 
 from esp32emu.clock import Clock, VirtualClock
-from esp32emu.control.actions import ACTIONS, check_channel
-from esp32emu.faults import FAULTS, fault_spec, validate_fault
 from esp32emu.firmware.board import Board, Emission
 from esp32emu.plant.imu import Imu
 from esp32emu.plant.robot import Robot
@@ -299,6 +297,8 @@ class Emulator:
     # ================================================================== control API
     def set_fault(self, name: str, **params: Any) -> dict[str, Any]:
         """Activate a fault (validated first: a bad value raises and changes nothing)."""
+        from esp32emu.faults import FAULTS, validate_fault  # control plane: imported on first use
+
         full = validate_fault(name, params)
         spec = FAULTS[name]
         if not spec.momentary:
@@ -311,6 +311,8 @@ class Emulator:
 
     def clear_fault(self, name: str) -> bool:
         """Deactivate a fault; returns whether it was active."""
+        from esp32emu.faults import fault_spec
+
         spec = fault_spec(name)  # unknown: FaultError with a suggestion
         params = self.faults.pop(name, None)
         self.control_emission({"action": "fault", "fault": name, "set": False})
@@ -320,6 +322,8 @@ class Emulator:
 
     def set_rc(self, *, up: bool | None = None, channels: dict[int, int] | None = None) -> None:
         """Bring the RC link up/down and/or set channels (1-based number -> µs)."""
+        from esp32emu.control.actions import check_channel
+
         channels = dict(channels or {})
         for number, us in channels.items():  # check every channel before changing any
             check_channel(number, us)
@@ -331,6 +335,8 @@ class Emulator:
 
     def hold(self, angle_deg: float) -> None:
         """Pick the robot up and hold it still at ``angle_deg`` pitch."""
+        from esp32emu.control.actions import ACTIONS
+
         angle_deg = ACTIONS["hold"].arg("deg").check("hold", angle_deg)
         self.robot.hold(angle_deg)
         self.control_emission({"action": "hold", "deg": angle_deg})
@@ -350,6 +356,8 @@ class Emulator:
 
     def push(self, impulse_ns: float) -> None:
         """Horizontal impulse at the body's centre of mass (N·s, + forward)."""
+        from esp32emu.control.actions import ACTIONS
+
         impulse_ns = ACTIONS["push"].arg("ns").check("push", impulse_ns)
         self.robot.push(impulse_ns)
         self.control_emission({"action": "push", "ns": impulse_ns})

@@ -40,15 +40,21 @@ import stat
 import sys
 from typing import Any
 
-from esp32emu.control.actions import ACTIONS
-from esp32emu.control.protocol import handle_request, parse_request
 from esp32emu.emulator import Emission, Emulator
 from esp32emu.errors import ControlError
 from esp32emu.owned_paths import OwnedSocket, claim_socket_path
 from esp32emu.runtime import Loop
 from esp32emu.streams import Stream
 
-__all__ = ["HISTORY_LIMIT", "MAX_REQUEST", "PENDING_LIMIT", "QUEUE_LIMIT", "REQUESTS_PER_WAKE", "ControlServer"]
+__all__ = [
+    "HISTORY_LIMIT",
+    "MAX_REQUEST",
+    "PENDING_LIMIT",
+    "QUEUE_LIMIT",
+    "REQUESTS_PER_WAKE",
+    "ControlServer",
+    "preload_control_plane",
+]
 
 #: Stream messages kept per client before the oldest are dropped (~20 s of every stream).
 QUEUE_LIMIT = 4096
@@ -291,6 +297,10 @@ class ControlServer:
             self.loop.remove_reader(client.fd)
 
     def _request(self, client: _Client, line: bytes) -> None:
+        # The request vocabulary is not needed to serve the port: the daemon imports it right
+        # after announcing the port (see preload_control_plane), so a request never waits on it.
+        from esp32emu.control.protocol import handle_request, parse_request
+
         self.stats["requests"] += 1
         self.emu.sync()
         try:
@@ -316,6 +326,8 @@ class ControlServer:
 
     def _subscribe(self, client: _Client, req: dict[str, Any]) -> tuple[dict[str, Any], list[bytes]]:
         """Subscribe ``client``; returns the reply and the history messages to send after it."""
+        from esp32emu.control.actions import ACTIONS
+
         fields = ACTIONS["subscribe"].validate(req)
         history = fields["history"]
         client.streams = {str(s) for s in fields["streams"]}
@@ -439,3 +451,13 @@ def _drop_oldest(out: collections.deque[bytes]) -> None:
 
 def _encode(msg: dict[str, Any]) -> bytes:
     return json.dumps(msg, separators=(",", ":"), default=str).encode() + b"\n"
+
+
+def preload_control_plane() -> None:
+    """Import the request vocabulary (actions, faults, the request handler) now.
+
+    ``esp32emu --pty`` announces its port before these are imported (they are not needed to
+    open the port) and calls this right after, before the board's clock starts: an import
+    inside the first request would take time from the board.
+    """
+    import esp32emu.control.protocol  # noqa: F401  (imports esp32emu.control.actions, esp32emu.faults)

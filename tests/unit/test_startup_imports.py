@@ -1,0 +1,78 @@
+"""``esp32emu --pty`` prints its port before importing what serving the port does not need.
+
+The control plane's request vocabulary (actions, faults, the request handler) is only needed
+once a control request arrives; the daemon imports it right after the port line, before the
+board's clock starts, so the port appears sooner and no request ever waits on an import.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+CONTROL_PLANE = {"esp32emu.control.actions", "esp32emu.control.protocol", "esp32emu.faults"}
+
+#: Runs the daemon's start-up in a fresh interpreter and reports what was imported when the port
+#: line was printed and once the daemon is ready to serve (it exits instead of serving).
+_PROBE = r"""
+import json, os, sys
+import esp32emu.daemon as d
+seen = {}
+real_print = print
+
+def spy_print(*args, **kwargs):
+    if kwargs.get("file") is not sys.stderr and "port" not in seen:
+        seen["port"] = sorted(m for m in sys.modules if m.startswith("esp32emu"))
+    real_print(*args, **kwargs)
+
+d.print = spy_print
+
+def serve(self):
+    seen["serve"] = sorted(m for m in sys.modules if m.startswith("esp32emu"))
+    sys.stderr.write("PROBE " + json.dumps(seen) + "\n")
+
+d.Daemon.serve = serve
+from esp32emu.cli import main
+main(["--pty", "--foreground", "--control", sys.argv[1]])
+"""
+
+
+def _probe(tmp_path: Path) -> dict[str, list[str]]:
+    proc = subprocess.run(
+        [sys.executable, "-c", _PROBE, str(tmp_path / "c.sock")],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env={**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[2])},
+    )
+    assert proc.returncode == 0, proc.stderr
+    line = next(ln for ln in proc.stderr.splitlines() if ln.startswith("PROBE "))
+    return json.loads(line[len("PROBE ") :])
+
+
+def test_port_is_printed_before_the_control_plane_is_imported(tmp_path: Path) -> None:
+    seen = _probe(tmp_path)
+    assert "esp32emu.emulator" in seen["port"]  # the probe saw a real start-up
+    assert CONTROL_PLANE & set(seen["port"]) == set()
+
+
+def test_control_plane_is_imported_before_the_board_is_served(tmp_path: Path) -> None:
+    seen = _probe(tmp_path)
+    assert CONTROL_PLANE.issubset(seen["serve"])
+
+
+def test_library_emulator_does_not_import_the_control_plane_until_used() -> None:
+    code = (
+        "import sys, json; from esp32emu import Emulator, VirtualClock; "
+        "emu = Emulator(clock=VirtualClock(), seed=1); emu.run_for(0.01); "
+        "before = sorted(m for m in sys.modules if m.startswith('esp32emu')); "
+        "emu.set_fault('imu_noise', factor=2.0); emu.hold(5.0); "
+        "print(json.dumps([before, sorted(m for m in sys.modules if m.startswith('esp32emu'))]))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=120)
+    before, after = json.loads(out.stdout)
+    assert CONTROL_PLANE & set(before) == set()
+    assert {"esp32emu.faults", "esp32emu.control.actions"}.issubset(after)
