@@ -114,11 +114,13 @@ class Emulator:
             if not self.rc_frames_lost:
                 for _ in range(frames):
                     board.rc_frame(t, self.rc.channels)
-        board.tick(t, self.imu.sample(robot, self.dt), robot.wheel_speeds(), robot.battery_v)
+        dt = self.dt
+        board.tick(t, self.imu.sample(robot, dt), robot.wheel_speeds(), robot.battery_v)
         if board.pending:
             self._dispatch()
         left, right = board.motor_sent
-        robot.step(self.dt, left * self._inv_motor_max, right * self._inv_motor_max)
+        inv = self._inv_motor_max
+        robot.step(dt, left * inv, right * inv)
         self.us = us + self._dt_us
         if self.serial.queued:
             self.serial.poll()

@@ -80,6 +80,10 @@ class Board:
         self._tick_count = 0
         self._acc_l = self._acc_r = self._acc_n = 0
         self._tilt_fault_deg = profile.safety.tilt_fault_deg
+        # Read every tick: looked up once here (a profile never changes under a board).
+        self._cut_on_timeout = profile.jetson.timeout_action == "cut"
+        self._drive_timeout_ms = profile.jetson.drive_timeout_ms
+        self._heartbeat_timeout_ms = profile.jetson.heartbeat_timeout_ms
         self._stuck_ticks = profile.safety.imu_stuck_ms * profile.firmware.control_hz // 1000
         # sensors as the firmware sees them
         self.pitch_deg = 0.0
@@ -194,10 +198,12 @@ class Board:
         if self.rc_link == "LIVE":
             self._watch_rc(now_ms)
         if self.jetson_active:
-            self._watch_jetson(now_ms)
-        if self.imu_fault and self.safety.active:
-            self.safety.disarm("imu_fault")
+            last = self.last_jetson_ms  # _watch_jetson's early return, checked here: it runs every tick
+            if last is not None and now_ms - last >= self._heartbeat_timeout_ms:
+                self._watch_jetson(now_ms)
         safety = self.safety
+        if self.imu_fault and safety.active:
+            safety.disarm("imu_fault")
         before = safety.state
         if before is ArmState.ARMED:
             # Armed, the tick only watches the tilt: skip building its Conditions unless it trips.
@@ -207,7 +213,11 @@ class Board:
             safety.tick(now_ms, self._conditions())
             if safety.state is ArmState.ARMED:
                 self.controller.reset()
-        self._update_mode()
+        if self.rc_link != "LIVE":  # _update_mode()'s common case, inlined
+            self.mode = "AUTO"
+            self.drive = self._jetson_setpoint()
+        else:
+            self._update_mode()
         enabled = self._motors_enabled()
         if enabled:
             drive = self.drive
@@ -225,22 +235,24 @@ class Board:
         # The motor frame carries the mean controller output over its period (a boxcar
         # decimator from 1 kHz to the ESC rate): sending the last sample instead lets the
         # pitch-rate term alias into a 25 Hz buzz on the frames after every transient.
-        self._acc_l += self.motor_cmd[0]
-        self._acc_r += self.motor_cmd[1]
+        cmd = self.motor_cmd
+        self._acc_l += cmd[0]
+        self._acc_r += cmd[1]
         self._acc_n += 1
         if enabled != self._was_enabled:
             self._after_change()
-        if self._tick_count % self._motor_every == 0:
+        count = self._tick_count
+        if count % self._motor_every == 0:
             n = self._acc_n
             self.motor_cmd = (round(self._acc_l / n), round(self._acc_r / n))
             self._acc_l = self._acc_r = 0
             self._acc_n = 0
             self._send_motor_frame(cut=False)
-        if self._telem_every and self._tick_count % self._telem_every == 0:
+        if self._telem_every and count % self._telem_every == 0:
             self._send_telemetry()
         if self.err_limit.pending:
             self._report_suppressed_errs(now_ms)
-        self._tick_count += 1
+        self._tick_count = count + 1
 
     # ================================================================== internals
     def _command(self, cmd: Command) -> None:
@@ -283,14 +295,16 @@ class Board:
         self.speed_mps = 0.5 * (wheels[0] + wheels[1])
         if not finite:
             return
-        if not self.calibrator.calibrated and not self.imu_uncal and self.calibrator.update(self.now_ms, s):
+        cal = self.calibrator
+        if not cal.calibrated and not self.imu_uncal and cal.update(self.now_ms, s):
             self._calibrated()
-        bx, by, bz = self.calibrator.bias if self.calibrator.calibrated else (0.0, 0.0, 0.0)
-        corrected = ImuSample(s.ax, s.ay, s.az, s.gx - bx, s.gy - by, s.gz - bz)
-        self.attitude.update(corrected, self._dt)
-        self.pitch_deg = self.attitude.pitch_deg
-        self.roll_deg = self.attitude.roll_deg
-        self.yaw_rate_dps = corrected.gz
+        bx, by, bz = cal.bias if cal.calibrated else (0.0, 0.0, 0.0)
+        gz = s.gz - bz
+        attitude = self.attitude
+        attitude.update(ImuSample(s.ax, s.ay, s.az, s.gx - bx, s.gy - by, gz), self._dt)
+        self.pitch_deg = attitude.pitch_deg
+        self.roll_deg = attitude.roll_deg
+        self.yaw_rate_dps = gz
 
     def _calibrated(self) -> None:
         from esp32emu.firmware.attitude import accel_pitch_roll
@@ -314,7 +328,7 @@ class Board:
     def _watch_jetson(self, now: int) -> None:
         if not self.jetson_active or self.last_jetson_ms is None:
             return
-        if now - self.last_jetson_ms < self.profile.jetson.heartbeat_timeout_ms:
+        if now - self.last_jetson_ms < self._heartbeat_timeout_ms:
             return
         self.jetson_active = False
         self.jetson_drive = (0, 0)
@@ -325,7 +339,7 @@ class Board:
     def _jetson_setpoint(self) -> tuple[int, int]:
         if not self.jetson_active or self.last_drive_ms is None:
             return (0, 0)
-        if self.now_ms - self.last_drive_ms >= self.profile.jetson.drive_timeout_ms:
+        if self.now_ms - self.last_drive_ms >= self._drive_timeout_ms:
             return (0, 0)
         return self.jetson_drive
 
@@ -345,8 +359,7 @@ class Board:
     def _motors_enabled(self) -> bool:
         if not self.safety.motors_enabled:
             return False
-        cut_on_timeout = self.profile.jetson.timeout_action == "cut" and self.mode != "RC"
-        return not (cut_on_timeout and not self.jetson_active)
+        return not (self._cut_on_timeout and self.mode != "RC" and not self.jetson_active)
 
     def _after_change(self) -> None:
         """Cut the motors at once when the gate drops for a safety reason (not for ``D``)."""

@@ -139,10 +139,10 @@ class Imu:
         if token is not None and token is self._rest_token:
             ax, ay, az, wx, wy, wz = self._rest_body
         else:
-            ax, ay, az = robot.accel_body
-            wx, wy, wz = robot.gyro_body
+            body = robot.imu_body()
+            ax, ay, az, wx, wy, wz = body
             self._rest_token = token
-            self._rest_body = (ax, ay, az, wx, wy, wz)
+            self._rest_body = body
         bx, by, bz = self.bias_dps
         e = self.extra_gyro_bias_dps
         s = ImuSample(

@@ -204,6 +204,24 @@ class Robot:
         th = self._th
         return (-math.sin(th) * self._psid * _DEG, self._thd * _DEG, math.cos(th) * self._psid * _DEG)
 
+    def imu_body(self) -> tuple[float, float, float, float, float, float]:
+        """:attr:`accel_body` and :attr:`gyro_body` in one tuple, sharing one cos/sin of the pitch.
+
+        What the IMU reads every control tick; the same formulas, so the same bits.
+        """
+        th, thd, thdd, h, psid = self._th, self._thd, self._thdd, self._h_imu, self._psid
+        c, sn = math.cos(th), math.sin(th)
+        ax = self._sdd + h * (c * thdd - sn * thd * thd)
+        az = GRAVITY - h * (sn * thdd + c * thd * thd)
+        return (
+            ax * c - az * sn,
+            self._v * psid,
+            ax * sn + az * c,
+            -sn * psid * _DEG,
+            thd * _DEG,
+            c * psid * _DEG,
+        )
+
     def wheel_speeds(self) -> tuple[float, float]:
         """Left and right wheel speeds as the ESC odometry reports them, m/s.
 
@@ -307,7 +325,10 @@ class Robot:
                 self._rest_state = None
             return
         self._rest_state = None
-        self._integrate(dt, dl, dr)
+        if dt * self._sub_hz <= 1.000001:  # one substep: _integrate()'s common case, inlined
+            self._substep(dt, dl, dr)
+        else:
+            self._integrate(dt, dl, dr)
 
     @property
     def at_rest(self) -> bool:
