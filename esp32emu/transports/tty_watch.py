@@ -14,7 +14,6 @@ standard library has no inotify binding.
 from __future__ import annotations
 
 import ctypes
-import ctypes.util
 import os
 import struct
 
@@ -37,7 +36,15 @@ class WatchError(OSError):
 def _lib() -> ctypes.CDLL:
     global _libc
     if _libc is None:
-        _libc = ctypes.CDLL(ctypes.util.find_library("c") or None, use_errno=True)
+        # The interpreter is linked against libc, so dlopen(NULL) reaches inotify. Only without it
+        # ask ctypes.util.find_library, which imports subprocess and tempfile and runs
+        # `ldconfig -p` in a child process: milliseconds before the daemon can print its port.
+        lib = ctypes.CDLL(None, use_errno=True)
+        if not hasattr(lib, "inotify_init1"):
+            from ctypes.util import find_library
+
+            lib = ctypes.CDLL(find_library("c") or None, use_errno=True)
+        _libc = lib
     return _libc
 
 

@@ -26,6 +26,7 @@ real_print = print
 def spy_print(*args, **kwargs):
     if kwargs.get("file") is not sys.stderr and "port" not in seen:
         seen["port"] = sorted(m for m in sys.modules if m.startswith("esp32emu"))
+        seen["port_stdlib"] = sorted({"subprocess", "tempfile", "ctypes.util", "ctypes"} & set(sys.modules))
     real_print(*args, **kwargs)
 
 d.print = spy_print
@@ -57,6 +58,29 @@ def test_port_is_printed_before_the_control_plane_is_imported(tmp_path: Path) ->
     seen = _probe(tmp_path)
     assert "esp32emu.emulator" in seen["port"]  # the probe saw a real start-up
     assert CONTROL_PLANE & set(seen["port"]) == set()
+
+
+def test_the_pty_client_watch_needs_no_subprocess_before_the_port(tmp_path: Path) -> None:
+    """libc's inotify is reached through dlopen(NULL): no ``ldconfig -p`` child, no subprocess import."""
+    seen = _probe(tmp_path)
+    assert "ctypes" in seen["port_stdlib"]  # the watch was made
+    assert {"subprocess", "tempfile", "ctypes.util"} & set(seen["port_stdlib"]) == set()
+
+
+def test_the_watch_counts_opens_and_closes_of_a_pty() -> None:
+    from esp32emu.transports.tty_watch import OpenWatch
+
+    master, slave = os.openpty()
+    path = os.ttyname(slave)
+    watch = OpenWatch(path)
+    try:
+        fd = os.open(path, os.O_RDWR | os.O_NOCTTY)
+        os.close(fd)
+        assert watch.read_changes() == [1, 0]
+    finally:
+        watch.close()
+        os.close(slave)
+        os.close(master)
 
 
 def test_control_plane_is_imported_before_the_board_is_served(tmp_path: Path) -> None:
