@@ -14,8 +14,6 @@ from collections.abc import Callable
 from typing import Any
 
 from esp32emu.clock import Clock, VirtualClock
-from esp32emu.control.actions import ACTIONS, check_channel
-from esp32emu.faults import FAULTS, fault_spec, validate_fault
 from esp32emu.firmware.banner import ResetKind
 from esp32emu.firmware.board import Board, Emission
 from esp32emu.plant.imu import Imu
@@ -117,11 +115,13 @@ class Emulator:
             if not self.rc_frames_lost:
                 for _ in range(frames):
                     board.rc_frame(t, self.rc.channels)
-        board.tick(t, self.imu.sample(robot, self.dt), robot.wheel_speeds(), robot.battery_v)
+        dt = self.dt
+        board.tick(t, self.imu.sample(robot, dt), robot.wheel_speeds(), robot.battery_v)
         if board.pending:
             self._dispatch()
         left, right = board.motor_sent
-        robot.step(self.dt, left * self._inv_motor_max, right * self._inv_motor_max)
+        inv = self._inv_motor_max
+        robot.step(dt, left * inv, right * inv)
         self.us = us + self._dt_us
         if self.serial.queued:
             self.serial.poll()
@@ -265,11 +265,18 @@ class Emulator:
 
     # ================================================================== resets
     def _new_board(self, reset: ResetKind) -> Board:
-        """A fresh firmware, handed the level of every input line a fault holds (before it boots)."""
+        """A fresh firmware, handed every input line a fault holds active (before it boots).
+
+        A new board's lines are all inactive, so only the active ones are set; with no fault
+        set the fault catalogue is not even needed (it is imported on first use).
+        """
         board = Board(self.profile, reset=reset)
-        for spec in FAULTS.values():
-            if spec.board_line is not None:
-                spec.board_line(board, spec.name in self.faults, 0)
+        if self.faults:
+            from esp32emu.faults import FAULTS
+
+            for spec in FAULTS.values():
+                if spec.board_line is not None and spec.name in self.faults:
+                    spec.board_line(board, True, 0)
         return board
 
     def _boot_new_board(self, reset: ResetKind) -> None:
@@ -302,6 +309,8 @@ class Emulator:
     # ================================================================== control API
     def set_fault(self, name: str, **params: Any) -> dict[str, Any]:
         """Activate a fault (validated first: a bad value raises and changes nothing)."""
+        from esp32emu.faults import FAULTS, validate_fault  # control plane: imported on first use
+
         full = validate_fault(name, params)
         spec = FAULTS[name]
         if not spec.momentary:
@@ -314,6 +323,8 @@ class Emulator:
 
     def clear_fault(self, name: str) -> bool:
         """Deactivate a fault; returns whether it was active."""
+        from esp32emu.faults import fault_spec
+
         spec = fault_spec(name)  # unknown: FaultError with a suggestion
         params = self.faults.pop(name, None)
         self.control_emission({"action": "fault", "fault": name, "set": False})
@@ -323,6 +334,8 @@ class Emulator:
 
     def set_rc(self, *, up: bool | None = None, channels: dict[int, int] | None = None) -> None:
         """Bring the RC link up/down and/or set channels (1-based number -> µs)."""
+        from esp32emu.control.actions import check_channel
+
         channels = dict(channels or {})
         for number, us in channels.items():  # check every channel before changing any
             check_channel(number, us)
@@ -334,6 +347,8 @@ class Emulator:
 
     def hold(self, angle_deg: float) -> None:
         """Pick the robot up and hold it still at ``angle_deg`` pitch."""
+        from esp32emu.control.actions import ACTIONS
+
         angle_deg = ACTIONS["hold"].arg("deg").check("hold", angle_deg)
         self.robot.hold(angle_deg)
         self.control_emission({"action": "hold", "deg": angle_deg})
@@ -353,6 +368,8 @@ class Emulator:
 
     def push(self, impulse_ns: float) -> None:
         """Horizontal impulse at the body's centre of mass (N·s, + forward)."""
+        from esp32emu.control.actions import ACTIONS
+
         impulse_ns = ACTIONS["push"].arg("ns").check("push", impulse_ns)
         self.robot.push(impulse_ns)
         self.control_emission({"action": "push", "ns": impulse_ns})
