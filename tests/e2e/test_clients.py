@@ -170,11 +170,23 @@ def _session_url(scheme: str) -> Callable[[Any, pytest.FixtureRequest], None]:
                 assert b'"st":"DISARMED"' in local.read(65536), "the pty client is served beside it"
         finally:
             d.stop()
-        objs, bad = json_lines(out)
+        objs, bad = json_lines(_after_open_artefact(scheme, out))
         assert not bad, bad[:3]
         check_session(objs)
 
     return session
+
+
+def _after_open_artefact(scheme: str, out: bytes) -> bytes:
+    """What a URL client read, less pyserial's own rfc2217 artefact at open.
+
+    pyserial's rfc2217 client ends ``open()`` by emptying its own queue, byte by byte, while
+    its reader thread is still filling it: what it reads first can start in the middle of a
+    line the board sent whole. That one leading piece is dropped; the rest must be whole.
+    """
+    if scheme == "rfc2217" and not out.startswith(b"{"):
+        return out.partition(b"\n")[2]
+    return out
 
 
 async def _asyncio_steps(reader: Any, writer: Any, steps: Iterable[str]) -> bytes:
@@ -342,12 +354,7 @@ def _reopen_url(scheme: str) -> Callable[[Any, pytest.FixtureRequest], None]:
                 out = run_steps(net, ["r:300"])
         finally:
             d.stop()
-        if scheme == "rfc2217" and not out.startswith(b"{"):
-            # pyserial's rfc2217 client ends open() by emptying its own queue, byte by byte,
-            # while its reader thread is still filling it: what it reads first can start in
-            # the middle of a line the board sent whole. The rest must be whole and fresh.
-            out = out.partition(b"\n")[2]
-        objs, bad = json_lines(out)
+        objs, bad = json_lines(_after_open_artefact(scheme, out))
         assert not bad
         _check_no_stale(objs, t_open)
 
