@@ -37,6 +37,18 @@ def arm(j: Jetson) -> None:
     j.wait_event("armed", 5, mark=mark)
 
 
+def hold_upright(d: BoardHandle, j: Jetson) -> None:
+    """Hold the robot at 0 deg and wait until the firmware believes it is upright.
+
+    Its attitude filter takes a moment to follow the robot back from the floor. A fixed pause
+    on the wall clock is not that moment on a loaded machine: a board starved of CPU may take
+    the hold and the next ``A`` in one go, and refuse the ``A`` for tilt.
+    """
+    mark = j.mark()
+    d.request("hold", deg=0)
+    j.wait_for(lambda m: "st" in m and abs(m["p"]) < 1.0 and abs(m["r"]) < 1.0, 5, mark=mark)
+
+
 def ok_ctl(d: BoardHandle, *args: str) -> str:
     r = ctl(d, *args)
     assert r.returncode == 0, r.stderr
@@ -222,9 +234,8 @@ def test_detectable_imu_fault_disarms_with_imu_fault(rig: tuple[BoardHandle, Jet
     refused = j.wait_event("arm_refused", 3, mark=mark)
     assert refused["why"] in ("imu_fault", "uncalibrated")
     d.request("clear", name=fault)
-    d.request("hold", deg=0)
+    hold_upright(d, j)
     mark = j.mark()
-    time.sleep(0.3)
     j.send("A")
     j.wait_event("armed", 5, mark=mark)
 
@@ -304,8 +315,7 @@ def test_remote_estop(rig: tuple[BoardHandle, Jetson]) -> None:
     mark = j.mark()
     j.send("Z")
     j.wait_event("estop_cleared", 3, mark=mark)
-    d.request("hold", deg=0)
-    time.sleep(0.2)
+    hold_upright(d, j)
     j.send("A")
     j.wait_event("armed", 5, mark=mark)
 

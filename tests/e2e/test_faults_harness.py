@@ -159,7 +159,11 @@ class Jetson:
                     return ln.msg
             if time.monotonic() > deadline:
                 tail = [ln.raw for ln in self.since(max(mark, seen - 8))]
-                raise AssertionError(f"timed out after {timeout}s (x{WALL_MARGIN:g}); last lines: {tail}")
+                events = self.events(mark)[-12:]
+                raise AssertionError(
+                    f"timed out after {timeout}s (x{WALL_MARGIN:g}); events since the mark: {events}; "
+                    f"last lines: {tail}"
+                )
             time.sleep(0.01)
 
     def wait_event(self, ev: str, timeout: float = 5.0, *, mark: int = 0, **fields: Any) -> dict[str, Any]:
