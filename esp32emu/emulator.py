@@ -13,9 +13,10 @@ import random
 from collections.abc import Callable
 from typing import Any
 
+from esp32emu.boundary import Emission
 from esp32emu.clock import Clock, VirtualClock
 from esp32emu.firmware.banner import ResetKind
-from esp32emu.firmware.board import Board, Emission
+from esp32emu.firmware.board import Board
 from esp32emu.plant.imu import Imu
 from esp32emu.plant.robot import Robot
 from esp32emu.profile import Profile, load_profile

@@ -28,8 +28,8 @@ from __future__ import annotations
 import math
 from typing import Any, Protocol
 
+from esp32emu.boundary import ImuSample
 from esp32emu.config import ImuConfig
-from esp32emu.plant.imu import ImuSample
 
 __all__ = [
     "AttitudeFilter",

@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
+from esp32emu.boundary import Emission, ImuSample
 from esp32emu.firmware.attitude import make_attitude_filter
 from esp32emu.firmware.balance import BalanceController
 from esp32emu.firmware.banner import ResetKind, boot_banner
@@ -23,33 +23,14 @@ from esp32emu.firmware.err_limit import ErrLimiter
 from esp32emu.firmware.mode import blend_drive, select_mode, stick_to_drive
 from esp32emu.firmware.protocol import Command, CommandKind, DecodeError
 from esp32emu.firmware.safety import ArmState, Conditions, Safety
-from esp32emu.plant.imu import ImuSample
 
 if TYPE_CHECKING:
     from esp32emu.profile import Profile
-    from esp32emu.streams import EmissionKind
 
 __all__ = ["Board", "Emission", "RC_CHANNELS"]
 
 _RC_DEFAULT_US = RC_CENTRE_US
 _CH1_STEER, _CH2_SPEED, _CH5_ARM, _CH6_MODE = 0, 1, 4, 5
-
-
-@dataclass(frozen=True, slots=True)
-class Emission:
-    """One thing the board put out.
-
-    Attributes:
-        kind: ``text`` (boot banner line), ``event``, ``telemetry`` or ``motor``.
-        t: board time in ms since boot.
-        data: the event/telemetry dict, the text line, or ``{"t","l","r"}`` for a motor frame.
-        wire: the bytes sent to the Jetson, or None for what never reaches the serial port.
-    """
-
-    kind: EmissionKind
-    t: int
-    data: Any
-    wire: bytes | None
 
 
 class Board:

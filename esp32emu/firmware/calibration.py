@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 
-from esp32emu.plant.imu import ImuSample
+from esp32emu.boundary import ImuSample
 
 __all__ = ["GyroCalibrator", "ACCEL_MOTION_MPS2"]
 

@@ -14,9 +14,9 @@ from __future__ import annotations
 
 import math
 import random
-from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
+from esp32emu.boundary import ImuSample
 from esp32emu.config import ImuConfig
 
 if TYPE_CHECKING:
@@ -26,31 +26,6 @@ __all__ = ["Imu", "ImuSample", "preload_noise"]
 
 _BLOCK = 4096
 _NAN = float("nan")
-
-
-@dataclass(slots=True)
-class ImuSample:
-    """One IMU reading in the body frame (x forward, y left, z up).
-
-    Treated as immutable by every reader. Not ``frozen``: a frozen dataclass costs 0.83 µs to
-    build against 0.20 µs, and two are built every control tick (measured, CPython 3.11).
-
-    Attributes:
-        ax, ay, az: specific force, m/s^2 (upright at rest about (0, 0, +9.81)).
-        gx, gy, gz: angular rate, deg/s: roll rate, pitch rate (+ pitching forward) and yaw
-            rate (+ turning left).
-    """
-
-    ax: float
-    ay: float
-    az: float
-    gx: float
-    gy: float
-    gz: float
-
-    def is_finite(self) -> bool:
-        """False if any axis is NaN or infinite (a faulted sensor)."""
-        return all(math.isfinite(v) for v in (self.ax, self.ay, self.az, self.gx, self.gy, self.gz))
 
 
 def preload_noise() -> None:

@@ -39,13 +39,7 @@ def test_importing_the_firmware_loads_no_emulator_or_io_module() -> None:
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     loaded = set(json.loads(out))
-    allowed_outside_firmware = {
-        "esp32emu",
-        "esp32emu.config",
-        "esp32emu.errors",
-        "esp32emu.plant",
-        "esp32emu.plant.imu",
-    }
+    allowed_outside_firmware = {"esp32emu", "esp32emu.boundary", "esp32emu.config", "esp32emu.errors"}
     extra = {m for m in loaded if not m.startswith("esp32emu.firmware")} - allowed_outside_firmware
     assert extra == set(), f"importing esp32emu.firmware.board also loaded {sorted(extra)}"
     code_io = (

@@ -1,0 +1,61 @@
+"""The types that cross the boundary between the firmware and the rest of esp32emu.
+
+The firmware (``esp32emu.firmware``) is pure logic: it is handed IMU samples and hands back
+what it put out. The plant makes the samples, the emulator and the transports carry the
+output. Those two types live here, in a module that imports neither side, so the firmware
+imports alone (``import esp32emu.firmware.board`` loads firmware, config and this module, and
+nothing of the plant, the emulator or the I/O).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from esp32emu.streams import EmissionKind
+
+__all__ = ["Emission", "ImuSample"]
+
+
+@dataclass(slots=True)
+class ImuSample:
+    """One IMU reading in the body frame (x forward, y left, z up).
+
+    Treated as immutable by every reader. Not ``frozen``: a frozen dataclass costs 0.83 µs to
+    build against 0.20 µs, and two are built every control tick (measured, CPython 3.11).
+
+    Attributes:
+        ax, ay, az: specific force, m/s^2 (upright at rest about (0, 0, +9.81)).
+        gx, gy, gz: angular rate, deg/s: roll rate, pitch rate (+ pitching forward) and yaw
+            rate (+ turning left).
+    """
+
+    ax: float
+    ay: float
+    az: float
+    gx: float
+    gy: float
+    gz: float
+
+    def is_finite(self) -> bool:
+        """False if any axis is NaN or infinite (a faulted sensor)."""
+        return all(math.isfinite(v) for v in (self.ax, self.ay, self.az, self.gx, self.gy, self.gz))
+
+
+@dataclass(frozen=True, slots=True)
+class Emission:
+    """One thing the board put out.
+
+    Attributes:
+        kind: ``text`` (boot banner line), ``event``, ``telemetry`` or ``motor``.
+        t: board time in ms since boot.
+        data: the event/telemetry dict, the text line, or ``{"t","l","r"}`` for a motor frame.
+        wire: the bytes sent to the Jetson, or None for what never reaches the serial port.
+    """
+
+    kind: EmissionKind
+    t: int
+    data: Any
+    wire: bytes | None
