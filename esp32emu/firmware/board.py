@@ -179,9 +179,7 @@ class Board:
         if self.rc_link == "LIVE":
             self._watch_rc(now_ms)
         if self.jetson_active:
-            last = self.last_jetson_ms  # _watch_jetson's early return, checked here: it runs every tick
-            if last is not None and now_ms - last >= self._heartbeat_timeout_ms:
-                self._watch_jetson(now_ms)
+            self._watch_jetson(now_ms)
         safety = self.safety
         if self.imu_fault and safety.active:
             safety.disarm("imu_fault")
@@ -194,11 +192,7 @@ class Board:
             safety.tick(now_ms, self._conditions())
             if safety.state is ArmState.ARMED:
                 self.controller.reset()
-        if self.rc_link != "LIVE":  # _update_mode()'s common case, inlined
-            self.mode = "AUTO"
-            self.drive = self._jetson_setpoint()
-        else:
-            self._update_mode()
+        self._update_mode()
         enabled = self._motors_enabled()
         if enabled:
             drive = self.drive
