@@ -130,7 +130,9 @@ class KalmanFilter:
         import numpy as np
         from filterpy.kalman import KalmanFilter as _KF  # lazily: pulls scipy
 
-        self._np = np
+        # Typed Any: numpy and filterpy are untyped here, and a compiled (mypyc) build keeps
+        # only attributes whose types it knows.
+        self._np: Any = np
         self._cfg = imu
         kf: Any = _KF(dim_x=2, dim_z=1, dim_u=1)
         kf.H = np.array([[1.0, 0.0]])

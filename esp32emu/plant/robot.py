@@ -66,9 +66,13 @@ class Robot:
         params: the profile's ``[robot]`` table.
         support: the profile's ``[support]`` table (starts held or not, at which angle).
         contact: False removes the ground (energy tests let the pendulum swing through).
+        skip_rest: False integrates every step, even at rest: the reference that the rest
+            skip of :meth:`step` is tested against.
     """
 
-    def __init__(self, params: RobotConfig, support: SupportConfig, *, contact: bool = True) -> None:
+    def __init__(
+        self, params: RobotConfig, support: SupportConfig, *, contact: bool = True, skip_rest: bool = True
+    ) -> None:
         self.params = params
         p = params
         self._m = p.body_mass_kg
@@ -103,6 +107,7 @@ class Robot:
         self._coast = p.esc_zero_coasts
         self._rk4 = p.integrator == "rk4"
         self._fast_motors = True
+        self._skip_rest = skip_rest
         self._accel = self._make_accel()
         self._rest_state: bytes | None = None
         self._rest_key: tuple[float, float, bool, frozenset[str] | None] | None = None
@@ -312,7 +317,7 @@ class Robot:
         self._fast_motors = not self.motor_dead
         dl = -1.0 if duty_left < -1.0 else (1.0 if duty_left > 1.0 else duty_left)
         dr = -1.0 if duty_right < -1.0 else (1.0 if duty_right > 1.0 else duty_right)
-        if dl == 0.0 and dr == 0.0:
+        if dl == 0.0 and dr == 0.0 and self._skip_rest:
             dead = self.motor_dead
             key = (dt, self.battery_sag_v, self.held, frozenset(dead) if dead else None)
             state = self._state_bytes()

@@ -96,7 +96,7 @@ def test_nan_sample_propagates_then_recovers(kind: str) -> None:
 
 
 def test_attitude_module_is_pure() -> None:
-    tree = ast.parse(Path(attitude.__file__).read_text())
+    tree = ast.parse(Path(attitude.__file__).with_name("attitude.py").read_text())
     banned = {"os", "socket", "threading", "select", "selectors", "time"}
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):

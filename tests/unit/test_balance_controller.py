@@ -102,7 +102,7 @@ def test_nan_input_gives_zero() -> None:
 
 
 def test_balance_module_is_pure() -> None:
-    tree = ast.parse(Path(balance.__file__).read_text())
+    tree = ast.parse(Path(balance.__file__).with_name("balance.py").read_text())
     banned = {"os", "socket", "threading", "select", "selectors", "time"}
     for node in ast.walk(tree):
         if isinstance(node, ast.Import | ast.ImportFrom):

@@ -13,21 +13,10 @@ from esp32emu.plant.robot import Robot
 HELD = SupportConfig(start_held=True)
 
 
-def always_integrating(robot: Robot) -> Robot:
-    """The same robot with the rest skip disabled."""
-
-    def step(dt: float, dl: float, dr: float) -> None:
-        robot._fast_motors = not robot.motor_dead
-        robot._integrate(dt, max(-1.0, min(1.0, dl)), max(-1.0, min(1.0, dr)))
-
-    robot.step = step  # type: ignore[method-assign]
-    return robot
-
-
 def pair() -> tuple[Robot, Robot]:
+    """A robot that skips its rests and one that always integrates."""
     params = RobotConfig()
-    a, b = Robot(params, HELD), always_integrating(Robot(params, HELD))
-    return a, b
+    return Robot(params, HELD), Robot(params, HELD, skip_rest=False)
 
 
 def same(a: Robot, b: Robot) -> bool:
@@ -85,22 +74,22 @@ def test_a_change_to_the_state_ends_the_rest() -> None:
 
 
 def test_a_motor_fault_is_an_input_of_the_rest() -> None:
+    """A step that integrates and proves a rest starts a new rest token; a skipped step keeps it.
+
+    (The token is compared by identity, not patched in: a compiled build's methods cannot be.)
+    """
     robot = Robot(RobotConfig(), HELD)
-    calls = []
-    integrate = robot._integrate
-
-    def counting(dt: float, dl: float, dr: float) -> None:
-        calls.append(dt)
-        integrate(dt, dl, dr)
-
-    robot._integrate = counting  # type: ignore[method-assign]
+    tokens = []
     for _ in range(5):
         robot.step(0.001, 0.0, 0.0)
-    assert len(calls) == 1  # the first step proved the rest, the next four were skipped
+        tokens.append(robot.rest_token)
+    assert tokens[0] is not None
+    assert all(t is tokens[0] for t in tokens)  # the first step proved the rest, the next four were skipped
     robot.motor_dead = {"left"}
     robot.step(0.001, 0.0, 0.0)
-    assert len(calls) == 2  # new inputs: integrated again
+    after_fault = robot.rest_token
+    assert after_fault is not None and after_fault is not tokens[0]  # new inputs: integrated again
     robot.step(0.001, 0.0, 0.0)
-    assert len(calls) == 2
+    assert robot.rest_token is after_fault
     robot.step(0.002, 0.0, 0.0)  # another dt is another input
-    assert len(calls) == 3
+    assert robot.rest_token is not None and robot.rest_token is not after_fault
