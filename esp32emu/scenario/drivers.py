@@ -51,6 +51,10 @@ class Driver(abc.ABC):
         """
         return self.now_ms()
 
+    def alive(self) -> bool:
+        """Whether the board still runs and reports: a board that is gone shows no more time."""
+        return True
+
     def act(self, requests: Sequence[Request]) -> None:
         """Send a step's control requests (``send``, ``fault``, ``clear``, ``rc``, ``push``, ...).
 
@@ -94,6 +98,9 @@ class RealtimeDriver(Driver):
 
     def board_time_ms(self) -> float:
         return float(self.board.board_time_ms)
+
+    def alive(self) -> bool:
+        return self.board.reader_alive and self.board.returncode is None
 
     def advance_to(self, ms: float) -> None:
         delay = (ms - self.now_ms()) / 1000

@@ -290,12 +290,13 @@ class _Run:
         if step.action == "expect":
             if met:
                 return StepResult(step, "pass", self.rel(t), elapsed, f"after {elapsed:.0f} ms")
+            gone = "" if self.d.alive() else " (the board stopped: its stream ended)"
             return StepResult(
                 step,
                 "fail",
                 self.rel(t),
                 elapsed,
-                f"not seen in {step.within:g} ms",
+                f"not seen in {step.within:g} ms{gone}",
                 self._context(cond.kind),
             )
         if met:
@@ -307,6 +308,8 @@ class _Run:
                 f"seen after {elapsed:.0f} ms: {found[0][1]}",
                 self._context(cond.kind),
             )
+        if not self.d.alive():  # nothing was seen because the board stopped: no verdict to pass
+            return StepResult(step, "fail", self.rel(t), elapsed, "the board stopped in the window: its stream ended")
         return StepResult(step, "pass", self.rel(t), elapsed, "not seen")
 
     def _wait_board_time(self, within: float, board0: float, cond: Callable[[], bool]) -> bool:
@@ -316,11 +319,13 @@ class _Run:
         late and then catches up, so a window that closed on the wall clock may not yet have
         happened on the board: an expectation must neither fail (``expect``) nor pass
         (``expect_not``) for the machine's sake. On a board keeping time this returns at once.
-        A hard cap of twice the window plus 30 s of wall time still ends the wait.
+        A hard cap of twice the window plus 30 s of wall time still ends the wait, and a board
+        that is gone (its daemon exited) ends it at once: no more of its time will be shown.
         """
         cap = time.monotonic() + 2 * within / 1000 + 30.0
-        while self.d.board_time_ms() - board0 < within and time.monotonic() < cap:
-            if self.wait(self.d.now_ms() + self.d.poll_ms, cond):
+        d = self.d
+        while d.board_time_ms() - board0 < within and time.monotonic() < cap and d.alive():
+            if self.wait(d.now_ms() + d.poll_ms, cond):
                 return True
         return False
 
