@@ -17,13 +17,13 @@ def process_cpu_seconds(pid: int) -> float:
 
 
 class BenchDaemon:
-    def __init__(self, *args: str) -> None:
+    def __init__(self, *args: str, env: dict[str, str] | None = None) -> None:
         self.tmp = tempfile.mkdtemp(prefix="esp32emu-bench-")
         self.control = os.path.join(self.tmp, "c.sock")
         t0 = time.perf_counter()
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "esp32emu", "--pty", "--control", self.control, *args],
-            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
+            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, env=env,
         )  # fmt: skip
         assert self.proc.stdout is not None
         self.port = self.proc.stdout.readline().strip()

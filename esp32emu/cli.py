@@ -96,9 +96,26 @@ def _daemon_parser() -> argparse.ArgumentParser:
 
 
 def _version() -> str:
+    """The version and which build runs (``pure Python`` or compiled, and whether stale)."""
     from esp32emu import __version__
+    from esp32emu.build import describe
 
-    return __version__
+    return f"{__version__} ({describe()})"
+
+
+def _warn_if_stale_build() -> None:
+    """A compiled module edited since its build runs its old code: say so before serving."""
+    from esp32emu.build import compiled_file, stale_modules
+
+    stale = stale_modules()
+    if stale:
+        files = ", ".join(str(compiled_file(m)) for m in stale)
+        print(
+            f"esp32emu: warning: {', '.join(stale)} changed since they were compiled, and the compiled "
+            f"code runs; rebuild (ESP32EMU_MYPYC=1 pip install --no-build-isolation ...) or delete {files}",
+            file=sys.stderr,
+            flush=True,
+        )
 
 
 def _profile_or_none(name: str) -> Profile | None:
@@ -132,6 +149,7 @@ def _run_daemon(argv: Sequence[str]) -> int:
         return 2
     if args.telemetry_hz is not None:
         profile = _with_telemetry_hz(parser, profile, args.telemetry_hz)
+    _warn_if_stale_build()
     from esp32emu.daemon import Daemon, DaemonOptions
 
     use_pty = args.pty or not (args.tcp or args.rfc2217)

@@ -1,0 +1,79 @@
+"""Which build of the board's hot path this interpreter runs: pure Python or compiled.
+
+``setup.py`` compiles the modules of :data:`HOT_PATH` with mypyc when ``ESP32EMU_MYPYC=1``
+(2-3x faster control steps, outputs bit-identical on the virtual clock). Python then imports
+each compiled module in place of the ``.py`` file beside it: its import system tries extension
+modules before source files in the same directory. So whether a module runs compiled is
+whether a compiled file for this interpreter lies next to its source, which this module checks
+without importing anything (``esp32emu --version`` stays instant).
+
+A compiled module does not change when its ``.py`` file is edited; until it is rebuilt or
+deleted the old code runs. :func:`stale_modules` finds those, and the daemon warns of them at
+start-up.
+
+Standard library only: ``setup.py`` reads :data:`HOT_PATH` from this file before any of the
+project's dependencies are installed.
+"""
+
+from __future__ import annotations
+
+import importlib.machinery
+from pathlib import Path
+
+__all__ = ["HOT_PATH", "compiled_file", "compiled_modules", "describe", "stale_modules"]
+
+#: The modules a compiled build compiles: the firmware's control tick and the plant it drives.
+HOT_PATH = (
+    "esp32emu.plant.robot",
+    "esp32emu.plant.imu",
+    "esp32emu.firmware.attitude",
+    "esp32emu.firmware.balance",
+    "esp32emu.firmware.safety",
+    "esp32emu.firmware.board",
+)
+
+_PACKAGE_ROOT = Path(__file__).resolve().parent.parent
+
+
+def source_file(module: str, root: Path | None = None) -> Path:
+    """The ``.py`` file of ``module`` under ``root`` (the directory holding ``esp32emu/``;
+    by default the one this package was imported from)."""
+    return (root or _PACKAGE_ROOT).joinpath(*module.split(".")).with_suffix(".py")
+
+
+def compiled_file(module: str, root: Path | None = None) -> Path | None:
+    """The compiled module this interpreter would import for ``module``, if there is one."""
+    source = source_file(module, root)
+    for suffix in importlib.machinery.EXTENSION_SUFFIXES:
+        candidate = source.with_suffix(suffix)
+        if candidate.is_file():
+            return candidate
+    return None
+
+
+def compiled_modules(root: Path | None = None) -> list[str]:
+    """The modules of :data:`HOT_PATH` that run compiled here."""
+    return [m for m in HOT_PATH if compiled_file(m, root) is not None]
+
+
+def stale_modules(root: Path | None = None) -> list[str]:
+    """Compiled modules whose ``.py`` file changed after they were built (the old code runs)."""
+    stale = []
+    for module in HOT_PATH:
+        compiled = compiled_file(module, root)
+        source = source_file(module, root)
+        if compiled is not None and source.is_file() and source.stat().st_mtime > compiled.stat().st_mtime:
+            stale.append(module)
+    return stale
+
+
+def describe(root: Path | None = None) -> str:
+    """One line for ``--version`` and bug reports: which build runs, and whether it is stale."""
+    compiled = compiled_modules(root)
+    if not compiled:
+        return "pure Python"
+    text = f"hot path compiled with mypyc ({len(compiled)} of {len(HOT_PATH)} modules)"
+    stale = stale_modules(root)
+    if stale:
+        text += f"; STALE, edited since the build: {', '.join(stale)}"
+    return text
