@@ -103,7 +103,7 @@ class FirmwareConfig:
         100,
         10,
         60_000,
-        "a host this far behind the clock halts the board (clock paused) instead of catching up",
+        "a host this much later than it meant to run the board halts it (clock paused) instead of catching up",
     )
     version: str = _text("esp32emu-balance 1.0.0", "firmware version reported in the boot event")
 

@@ -76,7 +76,12 @@ class Daemon:
         self.loop = Loop(self.emu)
         self.transports: list[Transport] = []
         self.control = ControlServer(self.emu, self.loop, opts.control)
+        self.loop.quiet = self._nobody_connected
         self._closers: list[Callable[[], None]] = []
+
+    def _nobody_connected(self) -> bool:
+        """No serial client on any port and no control client: outputs reach nobody now."""
+        return not self.emu.serial.clients and not self.control.clients
 
     def _report_stall(self, ms: float) -> None:
         print(

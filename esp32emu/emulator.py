@@ -148,18 +148,23 @@ class Emulator:
         target_us = int((self.clock.now() - self._t0) * 1_000_000)
         return max(0, (target_us - self.us) // self._dt_us)
 
-    def sync(self) -> int:
+    def sync(self, planned_s: float = 0.0) -> int:
         """Catch up with the clock; returns the steps run.
 
         A host that fell more than ``firmware.stall_halt_ms`` behind (a suspended process, a
         swapped-out machine) does not get the lost time replayed in a burst: the board halts
         like a CPU under a debugger. Its clock pauses where it was, nothing runs for the gap,
         and input that arrived meanwhile is decoded at the resume instant in arrival order.
+
+        ``planned_s``: how far behind the caller chose to let the board fall (the real-time
+        loop's sleep). That much is run as usual; only lateness beyond it counts as a stall,
+        and the board halts over that part of the gap.
         """
         lag_us = int((self.clock.now() - self._t0) * 1_000_000) - self.us
-        if lag_us > self._halt_us:
-            self._halt(lag_us)
-            return 0
+        late_us = lag_us - int(planned_s * 1_000_000) if planned_s > 0.0 else lag_us
+        if late_us > self._halt_us:
+            self._halt(late_us)
+            lag_us -= late_us
         n = lag_us // self._dt_us if lag_us > 0 else 0
         step = self.step
         for _ in range(n):

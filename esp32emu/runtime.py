@@ -31,6 +31,14 @@ Callback = Callable[[], None]
 #: loop wakes for outputs (50 Hz) and at least this often.
 KEEP_UP_S = 0.025
 
+#: The sleep between catch-ups while nobody is connected (no serial client on any port, no
+#: control client): the board's outputs reach nobody then, so they need not leave on time, and
+#: fewer, longer batches of steps run with warm caches. Measured on the idle daemon: a step cost
+#: 36 us at 50 wake-ups a second and 24 us at 10, the process 4.3 % of a core against 2.5 %. Any
+#: fd that becomes ready (a client opening the port, a control request) wakes the loop at once;
+#: it then runs the backlog (at most this long of board time) before acting on it.
+QUIET_SLEEP_S = 0.1
+
 
 class Loop:
     """Selector loop with timers, signal handling and emulator pacing.
@@ -56,8 +64,11 @@ class Loop:
         self._epoll_fd: int | None = fileno() if callable(fileno) else None
         self._epoll_list = [] if self._epoll_fd is None else [self._epoll_fd]
         self.on_tick: list[Callback] = []
-        # Wake at least this often, so a healthy loop never looks like a stalled host.
-        self.max_sleep_s = min(KEEP_UP_S, emu.profile.firmware.stall_halt_ms / 4000.0)
+        # Wake at least this often, to keep the catch-up in front of a command short.
+        self.max_sleep_s = KEEP_UP_S
+        #: Whether nobody is connected (set by the daemon); the loop then sleeps QUIET_SLEEP_S.
+        self.quiet: Callable[[], bool] | None = None
+        self.quiet_sleep_s = QUIET_SLEEP_S
 
     # ------------------------------------------------------------------ fds
     def _update(self, fd: int) -> None:
@@ -128,7 +139,10 @@ class Loop:
         emu = self.emu
         emu.resume_clock()
         while self.running:
-            timeout = min(emu.seconds_to_next_output(), self.max_sleep_s)
+            if self.quiet is not None and self.quiet():
+                timeout = min(self.quiet_sleep_s, emu.serial.seconds_to_next_release())
+            else:
+                timeout = min(emu.seconds_to_next_output(), self.max_sleep_s)
             if self._timers:
                 timeout = min(timeout, max(0.0, self._timers[0][0] - emu.clock.now()))
             events = self._wait(timeout)
@@ -137,7 +151,8 @@ class Loop:
                 for key, mask in events:
                     if key.fd in early and mask & selectors.EVENT_READ:
                         self._handlers[key.fd][selectors.EVENT_READ]()
-            emu.sync()
+            # The board fell behind by the sleep on purpose: only lateness beyond it is a stall.
+            emu.sync(planned_s=timeout)
             for key, mask in events:
                 if key.data is None:
                     with contextlib.suppress(OSError):

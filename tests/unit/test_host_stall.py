@@ -139,3 +139,34 @@ def test_bad_bound_names_key_and_range(value: int) -> None:
         profile_from_dict(raw)
     text = str(info.value)
     assert "firmware.stall_halt_ms" in text and "10" in text and "60000" in text.replace("_", "")
+
+
+def test_a_planned_sleep_runs_as_usual_and_only_lateness_beyond_it_halts() -> None:
+    """The real-time loop may choose to let the board fall behind (it sleeps 100 ms while nobody
+    is connected): that much is run as usual, and only what comes on top of it is a stall."""
+    emu, clock = calibrated()
+    before_ms = emu.board_ms
+    clock.advance(0.150)  # a 150 ms lag is a stall for an unplanned sync (bound 100 ms)...
+    assert emu.sync(planned_s=0.100) == 150  # ...but only 50 ms late for a planned 100 ms sleep
+    assert emu.board_ms == before_ms + 150
+    assert emu.state()["stalls"]["count"] == 0
+    clock.advance(0.100 + 3.0)  # a 3 s stall on top of the planned 100 ms
+    assert emu.sync(planned_s=0.100) == 100  # the planned part runs
+    assert emu.board_ms == before_ms + 250
+    stalls = emu.state()["stalls"]
+    assert stalls["count"] == 1
+    assert stalls["last_ms"] == pytest.approx(3000.0, abs=1.0)  # the board halted over the rest
+    clock.advance(0.010)
+    assert emu.sync() == 10  # and keeps the clock's pace from there
+
+
+def test_a_planned_sync_is_the_same_board_as_step_by_step() -> None:
+    """Batching 100 ms at a time changes when the host runs the steps, not what they do."""
+    a, clock_a = calibrated()
+    b, clock_b = calibrated()
+    for _ in range(20):
+        clock_a.advance(0.100)
+        a.sync(planned_s=0.100)
+    ticking(2.0, b, clock_b)
+    assert a.board_ms == b.board_ms
+    assert a.wire_bytes() == b.wire_bytes()

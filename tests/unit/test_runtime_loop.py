@@ -1,12 +1,18 @@
-"""The real-time loop's order of work after it wakes: notices that must not wait come first."""
+"""The real-time loop: its order of work after it wakes (notices that must not wait come first),
+and how long it sleeps (to the next output, or longer while nobody is connected)."""
 
 from __future__ import annotations
 
 import os
+import threading
+import time
 from types import SimpleNamespace
 from typing import Any
 
-from esp32emu.runtime import Loop
+from esp32emu.clock import MonotonicClock
+from esp32emu.emulator import Emulator
+from esp32emu.plant.imu import preload_noise
+from esp32emu.runtime import KEEP_UP_S, QUIET_SLEEP_S, Loop
 
 
 class _Board:
@@ -23,7 +29,7 @@ class _Board:
     def seconds_to_next_output(self) -> float:
         return 0.5
 
-    def sync(self) -> int:
+    def sync(self, planned_s: float = 0.0) -> int:
         self.order.append("steps")
         return 0
 
@@ -60,3 +66,84 @@ def test_re_adding_a_reader_without_the_flag_drops_it() -> None:
         loop.add_reader(fd, cb)
 
     assert _one_wake(register) == ["steps", "reader"]
+
+
+class _PacedBoard(_Board):
+    """Records the lag each catch-up was told was planned (the sleep before it)."""
+
+    def __init__(self) -> None:
+        super().__init__([])
+        self.planned: list[float] = []
+        self.serial = SimpleNamespace(seconds_to_next_release=lambda: 1.0)
+
+    def seconds_to_next_output(self) -> float:
+        return 0.020
+
+    def sync(self, planned_s: float = 0.0) -> int:
+        self.planned.append(planned_s)
+        return 0
+
+
+def _sleeps(quiet: bool) -> tuple[list[float], list[float]]:
+    """Three turns of the loop, without sleeping: the timeouts it waited with, and the lags
+    it then told the board were planned."""
+    board = _PacedBoard()
+    loop = Loop(board)  # type: ignore[arg-type]
+    waits: list[float] = []
+    loop._wait = lambda timeout: (waits.append(timeout), [])[1]  # type: ignore[method-assign]
+    loop.quiet = lambda: quiet
+    loop.on_tick.append(lambda: len(waits) >= 3 and loop.stop())
+    try:
+        loop.run()
+    finally:
+        loop.close()
+    return waits, board.planned
+
+
+def test_with_someone_connected_the_loop_wakes_for_the_next_output() -> None:
+    waits, planned = _sleeps(quiet=False)
+    assert waits == [0.020] * 3 and KEEP_UP_S > 0.020
+    assert planned == waits  # the sleep is no stall
+
+
+def test_with_nobody_connected_the_loop_sleeps_longer_and_says_so() -> None:
+    waits, planned = _sleeps(quiet=True)
+    assert waits == [QUIET_SLEEP_S] * 3 and QUIET_SLEEP_S > KEEP_UP_S
+    assert planned == waits
+
+
+def test_a_quiet_board_wakes_less_and_input_finds_it_caught_up() -> None:
+    """In real time: nobody connected, the loop wakes about 10 times a second (not 50), and an
+    fd that becomes ready is handled with the board already caught up to the moment it was
+    written (the backlog of up to 100 ms runs first). Both hold on a loaded machine: a late
+    loop only wakes less, and catches up further."""
+    preload_noise()  # as the daemon does: numpy's import in the first step would be a stall
+    emu = Emulator(clock=MonotonicClock(), seed=1)
+    loop = Loop(emu)
+    loop.quiet = lambda: True
+    wakes = [0]
+    loop.on_tick.append(lambda: wakes.__setitem__(0, wakes[0] + 1))
+    r, w = os.pipe()
+    board_ms_at_read: list[float] = []
+
+    def readable() -> None:
+        os.read(r, 16)
+        board_ms_at_read.append(emu.us / 1000.0)
+
+    loop.add_reader(r, readable)
+    runner = threading.Thread(target=loop.run)
+    try:
+        runner.start()
+        time.sleep(2.0)
+        written_ms = (emu.clock.now() - emu._t0) * 1000.0  # board time the byte arrives at
+        os.write(w, b"x")
+        time.sleep(0.3)
+    finally:
+        loop.stop()
+        runner.join(10)
+        loop.close()
+        os.close(r)
+        os.close(w)
+    assert 1 <= wakes[0] <= 40, wakes[0]  # ~23 expected; 50 Hz pacing would be ~115
+    assert len(board_ms_at_read) == 1
+    assert board_ms_at_read[0] >= written_ms - 1.0  # caught up first (to within a step)
