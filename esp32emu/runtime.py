@@ -34,7 +34,8 @@ KEEP_UP_S = 0.025
 #: The sleep between catch-ups while nobody is connected (no serial client on any port, no
 #: control client): the board's outputs reach nobody then, so they need not leave on time, and
 #: fewer, longer batches of steps run with warm caches. Measured on the idle daemon: a step cost
-#: 36 us at 50 wake-ups a second and 24 us at 10, the process 4.3 % of a core against 2.5 %. Any
+#: 36 us at 50 wake-ups a second and 24 us at 10 (bench_cpu, no client: 4.0 % of a core -> 3.3 %;
+#: compiled build 3.5 % -> 2.4 %). Any
 #: fd that becomes ready (a client opening the port, a control request) wakes the loop at once;
 #: it then runs the backlog (at most this long of board time) before acting on it.
 QUIET_SLEEP_S = 0.1
