@@ -38,7 +38,8 @@ def test_version_names_the_build() -> None:
     out = subprocess.run(
         [sys.executable, "-m", "esp32emu", "--version"], capture_output=True, text=True, check=True
     ).stdout
-    want = "hot path compiled with mypyc (6 of 6 modules)" if EXPECT_COMPILED else "pure Python"
+    n = len(build.HOT_PATH)
+    want = f"hot path compiled with mypyc ({n} of {n} modules)" if EXPECT_COMPILED else "pure Python"
     assert out.strip() == f"esp32emu 0.1.0 ({want})"
 
 
@@ -56,7 +57,7 @@ def test_a_compiled_file_beside_the_source_is_what_runs(tmp_path: Path) -> None:
     so = board.with_suffix(importlib.machinery.EXTENSION_SUFFIXES[0])
     so.write_bytes(b"")
     assert build.compiled_modules(tmp_path) == ["esp32emu.firmware.board"]
-    assert build.describe(tmp_path) == "hot path compiled with mypyc (1 of 6 modules)"
+    assert build.describe(tmp_path) == f"hot path compiled with mypyc (1 of {len(build.HOT_PATH)} modules)"
 
 
 def test_a_source_edited_after_its_build_is_stale(tmp_path: Path) -> None:
