@@ -161,7 +161,7 @@ class Emulator:
         and the board halts over that part of the gap.
         """
         lag_us = int((self.clock.now() - self._t0) * 1_000_000) - self.us
-        late_us = lag_us - int(planned_s * 1_000_000) if planned_s > 0.0 else lag_us
+        late_us = lag_us - int(planned_s * 1_000_000)
         if late_us > self._halt_us:
             self._halt(late_us)
             lag_us -= late_us
