@@ -127,8 +127,9 @@ def test_keys_inject_faults_seen_on_the_pty(board: tuple[BoardHandle, Jetson], t
     j.wait_event("rc", 5, mark=mark, link="live")
     tui.send("l")  # rc_loss
     j.wait_event("rc", 5, mark=mark, link="lost")
+    mark = j.mark()  # before the key: the board may answer before a mark taken after it
     tui.send("l")
-    j.wait_event("rc", 5, mark=j.mark(), link="live")
+    j.wait_event("rc", 5, mark=mark, link="live")
 
     before = j.last_telemetry()["bat"]
     tui.send("v")  # battery_sag
