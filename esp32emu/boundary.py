@@ -19,12 +19,13 @@ if TYPE_CHECKING:
 __all__ = ["Emission", "ImuSample"]
 
 
-@dataclass(slots=True)
 class ImuSample:
     """One IMU reading in the body frame (x forward, y left, z up).
 
-    Treated as immutable by every reader. Not ``frozen``: a frozen dataclass costs 0.83 µs to
-    build against 0.20 µs, and two are built every control tick (measured, CPython 3.11).
+    Treated as immutable by every reader. Two are built every control tick, so the class is
+    written out rather than made by ``dataclass``: a frozen dataclass costs 0.83 µs to build
+    against 0.20 µs (CPython 3.11), and in the compiled build (``esp32emu.build``) the
+    ``__init__`` a dataclass generates stays interpreted while this one compiles.
 
     Attributes:
         ax, ay, az: specific force, m/s^2 (upright at rest about (0, 0, +9.81)).
@@ -32,16 +33,33 @@ class ImuSample:
             rate (+ turning left).
     """
 
-    ax: float
-    ay: float
-    az: float
-    gx: float
-    gy: float
-    gz: float
+    __slots__ = ("ax", "ay", "az", "gx", "gy", "gz")
+
+    def __init__(self, ax: float, ay: float, az: float, gx: float, gy: float, gz: float) -> None:
+        self.ax = ax
+        self.ay = ay
+        self.az = az
+        self.gx = gx
+        self.gy = gy
+        self.gz = gz
+
+    def axes(self) -> tuple[float, float, float, float, float, float]:
+        """``(ax, ay, az, gx, gy, gz)``."""
+        return (self.ax, self.ay, self.az, self.gx, self.gy, self.gz)
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, ImuSample):
+            return NotImplemented
+        return self.axes() == other.axes()
+
+    __hash__ = None  # type: ignore[assignment]  # equal by value but not immutable
+
+    def __repr__(self) -> str:
+        return "ImuSample(ax={!r}, ay={!r}, az={!r}, gx={!r}, gy={!r}, gz={!r})".format(*self.axes())
 
     def is_finite(self) -> bool:
         """False if any axis is NaN or infinite (a faulted sensor)."""
-        return all(math.isfinite(v) for v in (self.ax, self.ay, self.az, self.gx, self.gy, self.gz))
+        return all(math.isfinite(v) for v in self.axes())
 
 
 @dataclass(frozen=True, slots=True)

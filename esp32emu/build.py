@@ -26,9 +26,14 @@ __all__ = ["HOT_PATH", "compiled_file", "compiled_modules", "describe", "stale_m
 #: the emulator's step that joins them (compiled to compiled calls skip the interpreter: 12.7 %
 #: fewer instructions per step than with the first six alone, callgrind, Python 3.13).
 HOT_PATH = (
+    "esp32emu.boundary",
     "esp32emu.plant.robot",
     "esp32emu.plant.imu",
     "esp32emu.firmware.attitude",
+    "esp32emu.firmware.calibration",
+    "esp32emu.firmware.err_limit",
+    "esp32emu.firmware.mode",
+    "esp32emu.firmware.rounding",
     "esp32emu.firmware.balance",
     "esp32emu.firmware.safety",
     "esp32emu.firmware.board",

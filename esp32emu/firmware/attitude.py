@@ -26,7 +26,7 @@ Pure module: no I/O, no clock; time arrives as ``dt``.
 from __future__ import annotations
 
 import math
-from typing import Any, Protocol
+from typing import Any, Final
 
 from esp32emu.boundary import ImuSample
 from esp32emu.config import ImuConfig
@@ -39,10 +39,11 @@ __all__ = [
     "make_attitude_filter",
 ]
 
-_DEG = 180.0 / math.pi
-_NAN = float("nan")
-_atan2 = math.atan2
-_hypot = math.hypot
+# Final: the compiled build (esp32emu.build) reads these as constants, not module globals.
+_DEG: Final = 180.0 / math.pi
+_NAN: Final = float("nan")
+_atan2: Final = math.atan2
+_hypot: Final = math.hypot
 
 
 def accel_pitch_roll(s: ImuSample) -> tuple[float, float]:
@@ -62,23 +63,29 @@ def _finite(s: ImuSample) -> bool:
     return v - v == 0.0  # False for NaN and +/-inf
 
 
-class AttitudeFilter(Protocol):
-    """What the board needs from an attitude estimator."""
+class AttitudeFilter:
+    """What the board needs from an attitude estimator.
 
-    pitch_deg: float
-    roll_deg: float
-    pitch_rate_dps: float
+    A base class rather than a protocol: the board's 1 kHz call then compiles to a direct call
+    in the compiled build (``esp32emu.build``), where a protocol goes through Python's generic
+    method lookup.
+    """
+
+    def __init__(self) -> None:
+        self.pitch_deg = 0.0
+        self.roll_deg = 0.0
+        self.pitch_rate_dps = 0.0
 
     def reset(self, pitch_deg: float, roll_deg: float) -> None:
         """Restart the estimate at the given attitude."""
-        ...
+        raise NotImplementedError
 
     def update(self, s: ImuSample, dt: float) -> None:
         """Fold in one bias-corrected sample taken ``dt`` seconds after the previous one."""
-        ...
+        raise NotImplementedError
 
 
-class ComplementaryFilter:
+class ComplementaryFilter(AttitudeFilter):
     """Gyro integration pulled towards the accelerometer angle with weight ``1 - alpha``.
 
     The accelerometer time constant is ``dt * alpha / (1 - alpha)``: 2 s at 1 kHz with the
@@ -88,10 +95,8 @@ class ComplementaryFilter:
     """
 
     def __init__(self, alpha: float) -> None:
+        super().__init__()
         self.alpha = alpha
-        self.pitch_deg = 0.0
-        self.roll_deg = 0.0
-        self.pitch_rate_dps = 0.0
         self._fresh = True
 
     def reset(self, pitch_deg: float, roll_deg: float) -> None:
@@ -118,7 +123,7 @@ class ComplementaryFilter:
         self.roll_deg = a * (self.roll_deg + s.gx * dt) + (1.0 - a) * ar
 
 
-class KalmanFilter:
+class KalmanFilter(AttitudeFilter):
     """Pitch from a filterpy Kalman filter over (angle, gyro bias); roll complementary.
 
     The gyro drives the prediction (``angle += (gy - bias) dt``), the accelerometer pitch is
@@ -130,6 +135,7 @@ class KalmanFilter:
         import numpy as np
         from filterpy.kalman import KalmanFilter as _KF  # lazily: pulls scipy
 
+        super().__init__()
         # Typed Any: numpy and filterpy are untyped here, and a compiled (mypyc) build keeps
         # only attributes whose types it knows.
         self._np: Any = np
@@ -140,9 +146,6 @@ class KalmanFilter:
         self._kf = kf
         self._dt = -1.0
         self._roll = ComplementaryFilter(imu.alpha)
-        self.pitch_deg = 0.0
-        self.roll_deg = 0.0
-        self.pitch_rate_dps = 0.0
         self.bias_dps = 0.0
         self._fresh = True
         self.reset(0.0, 0.0)

@@ -29,6 +29,7 @@ from __future__ import annotations
 import math
 
 from esp32emu.config import BalanceConfig
+from esp32emu.firmware.rounding import round_even
 
 __all__ = ["BalanceController"]
 
@@ -44,6 +45,26 @@ class BalanceController:
 
     def __init__(self, gains: BalanceConfig, *, motor_max: int, drive_max: int) -> None:
         self.gains = gains
+        # The gains as plain attributes: read every tick, and in the compiled build
+        # (esp32emu.build) an attribute of this class is a direct load where one of the
+        # profile's dataclass is a generic look-up.
+        self._accel_max_mps2 = float(gains.accel_max_mps2)
+        self._integral_limit = float(gains.integral_limit)
+        self._kd = float(gains.kd)
+        self._ki = float(gains.ki)
+        self._kp = float(gains.kp)
+        self._max_tilt_deg = float(gains.max_tilt_deg)
+        self._schedule_mps = float(gains.schedule_mps)
+        self._speed_ff = float(gains.speed_ff)
+        self._speed_filter_hz = float(gains.speed_filter_hz)
+        self._speed_i_band_mps = float(gains.speed_i_band_mps)
+        self._speed_ki = float(gains.speed_ki)
+        self._speed_kp = float(gains.speed_kp)
+        self._speed_max_mps = float(gains.speed_max_mps)
+        self._steer_ff = float(gains.steer_ff)
+        self._steer_kp = float(gains.steer_kp)
+        self._steer_max = float(gains.steer_max)
+        self._yaw_rate_max_dps = float(gains.yaw_rate_max_dps)
         self.motor_max = motor_max
         self.drive_max = drive_max
         #: Last target pitch from the speed loop, degrees (for telemetry / tests).
@@ -95,15 +116,14 @@ class BalanceController:
         chk = pitch_deg + pitch_rate_dps + speed_mps + yaw_rate_dps
         if chk - chk != 0.0:  # NaN or inf somewhere
             return (0, 0)
-        g = self.gains
         full = float(self.drive_max)
         x = drive_speed / full
-        v_cmd = g.speed_max_mps * (-1.0 if x < -1.0 else (1.0 if x > 1.0 else x))
+        v_cmd = self._speed_max_mps * (-1.0 if x < -1.0 else (1.0 if x > 1.0 else x))
         x = drive_steer / full
-        r_ref = g.yaw_rate_max_dps * (-1.0 if x < -1.0 else (1.0 if x > 1.0 else x))
+        r_ref = self._yaw_rate_max_dps * (-1.0 if x < -1.0 else (1.0 if x > 1.0 else x))
         v_ref = self._v_ref
-        if g.accel_max_mps2 > 0.0:
-            lim = g.accel_max_mps2 * dt
+        if self._accel_max_mps2 > 0.0:
+            lim = self._accel_max_mps2 * dt
             x = v_cmd - v_ref
             v_ref = v_ref + (-lim if x < -lim else (lim if x > lim else x))
         else:
@@ -113,43 +133,43 @@ class BalanceController:
         self.target_yaw_rate_dps = r_ref
 
         v_f = self._v_f
-        if g.speed_filter_hz > 0.0:
-            w = 2.0 * math.pi * g.speed_filter_hz * dt
+        if self._speed_filter_hz > 0.0:
+            w = 2.0 * math.pi * self._speed_filter_hz * dt
             v_f += (speed_mps - v_f) * (w / (1.0 + w))
         else:
             v_f = speed_mps
         self._v_f = v_f
         err_v = v_ref - v_f
 
-        tilt = g.max_tilt_deg
-        ki_v = g.speed_ki
+        tilt = self._max_tilt_deg
+        ki_v = self._speed_ki
         if ki_v > 0.0:
-            band = g.speed_i_band_mps
+            band = self._speed_i_band_mps
             if band <= 0.0 or -band < err_v < band:
                 lim = tilt / ki_v
                 x = self._i_speed + err_v * dt
                 self._i_speed = -lim if x < -lim else (lim if x > lim else x)
-        x = g.speed_kp * err_v + ki_v * self._i_speed
+        x = self._speed_kp * err_v + ki_v * self._i_speed
         target = -tilt if x < -tilt else (tilt if x > tilt else x)
         self.target_pitch_deg = target
 
         err = pitch_deg - target
-        u = g.kp * err + g.kd * pitch_rate_dps
-        if g.schedule_mps > 0.0:
-            u *= 1.0 + abs(v_f) / g.schedule_mps
-        u += g.speed_ff * v_ref
-        if g.ki > 0.0:
-            lim = g.integral_limit / g.ki
+        u = self._kp * err + self._kd * pitch_rate_dps
+        if self._schedule_mps > 0.0:
+            u *= 1.0 + abs(v_f) / self._schedule_mps
+        u += self._speed_ff * v_ref
+        if self._ki > 0.0:
+            lim = self._integral_limit / self._ki
             x = self._i_pitch + err * dt
             self._i_pitch = -lim if x < -lim else (lim if x > lim else x)
-            u += g.ki * self._i_pitch
+            u += self._ki * self._i_pitch
 
-        lim = g.steer_max
-        x = g.steer_ff * r_ref + g.steer_kp * (r_ref - yaw_rate_dps)
+        lim = self._steer_max
+        x = self._steer_ff * r_ref + self._steer_kp * (r_ref - yaw_rate_dps)
         d = -lim if x < -lim else (lim if x > lim else x)
         m = float(self.motor_max)
         x = u - d
         left = -m if x < -m else (m if x > m else x)
         x = u + d
         right = -m if x < -m else (m if x > m else x)
-        return (round(left), round(right))
+        return (round_even(left), round_even(right))

@@ -8,7 +8,6 @@ caller drains with :meth:`drain`. A board reset is a new ``Board``: nothing surv
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
@@ -22,6 +21,7 @@ from esp32emu.firmware.dialect import Dialect, make_dialect
 from esp32emu.firmware.err_limit import ErrLimiter
 from esp32emu.firmware.mode import blend_drive, select_mode, stick_to_drive
 from esp32emu.firmware.protocol import Command, CommandKind, DecodeError
+from esp32emu.firmware.rounding import round_even
 from esp32emu.firmware.safety import ArmState, Conditions, Safety
 
 if TYPE_CHECKING:
@@ -219,7 +219,7 @@ class Board:
         count = self._tick_count
         if count % self._motor_every == 0:
             n = self._acc_n
-            self.motor_cmd = (round(self._acc_l / n), round(self._acc_r / n))
+            self.motor_cmd = (round_even(self._acc_l / n), round_even(self._acc_r / n))
             self._acc_l = self._acc_r = 0
             self._acc_n = 0
             self._send_motor_frame(cut=False)
@@ -257,8 +257,10 @@ class Board:
             self.safety.clear_estop("jetson", remote_active=self.remote_estop)
 
     def _sense(self, s: ImuSample, wheels: tuple[float, float]) -> None:
-        # A sum is non-finite exactly when one of its terms is NaN or infinite.
-        finite = math.isfinite(s.ax + s.ay + s.az + s.gx + s.gy + s.gz)
+        # A sum is non-finite exactly when one of its terms is NaN or infinite, and then v - v
+        # is NaN (math.isfinite would be a generic call in the compiled build).
+        v = s.ax + s.ay + s.az + s.gx + s.gy + s.gz
+        finite = v - v == 0.0
         last = self._last_sample
         if last is not None and s.gy == last.gy and s.ax == last.ax and s == last:
             self._same_samples += 1
@@ -428,4 +430,4 @@ class Board:
 
 def _round(x: float, nd: int) -> float | None:
     """JSON has no NaN: a non-finite reading is sent as null."""
-    return round(x, nd) + 0.0 if math.isfinite(x) else None
+    return round(x, nd) + 0.0 if x - x == 0.0 else None  # x - x is NaN for NaN and +/-inf

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import math
 import random
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Final
 
 from esp32emu.boundary import ImuSample
 from esp32emu.config import ImuConfig
@@ -24,8 +24,9 @@ if TYPE_CHECKING:
 
 __all__ = ["Imu", "ImuSample", "preload_noise"]
 
-_BLOCK = 4096
-_NAN = float("nan")
+# Final: the compiled build (esp32emu.build) reads these as constants, not module globals.
+_BLOCK: Final = 4096
+_NAN: Final = float("nan")
 
 
 def preload_noise() -> None:
@@ -38,7 +39,7 @@ def preload_noise() -> None:
     import numpy.random  # noqa: F401
 
 
-NAN_SAMPLE = ImuSample(_NAN, _NAN, _NAN, _NAN, _NAN, _NAN)
+NAN_SAMPLE: Final = ImuSample(_NAN, _NAN, _NAN, _NAN, _NAN, _NAN)
 
 
 class Imu:
@@ -58,6 +59,11 @@ class Imu:
 
     def __init__(self, params: ImuConfig, rng: random.Random) -> None:
         self.params = params
+        # Read every sample: plain attributes are direct loads in the compiled build
+        # (esp32emu.build), where the profile's dataclass is a generic look-up.
+        self._gyro_noise_dps = float(params.gyro_noise_dps)
+        self._accel_noise_mps2 = float(params.accel_noise_mps2)
+        self._gyro_drift_dps_per_s = float(params.gyro_drift_dps_per_s)
         self._rng = rng
         self.noise_factor = 1.0
         self.extra_gyro_bias_dps = 0.0
@@ -65,7 +71,8 @@ class Imu:
         self.nan = False
         self._noise: list[float] = []
         self._k = 0
-        self._walk = [0.0, 0.0, 0.0]
+        # The gyro's random-walk drift on each axis, deg/s.
+        self._walk_x = self._walk_y = self._walk_z = 0.0
         self._last: ImuSample | None = None
         # Body-frame readings of a robot at rest, reused while the same rest lasts.
         self._rest_token: object | None = None
@@ -78,7 +85,7 @@ class Imu:
         sd = self.params.gyro_bias_dps
         g = self._rng.gauss
         self.bias_dps = (g(0.0, sd), g(0.0, sd), g(0.0, sd))
-        self._walk = [0.0, 0.0, 0.0]
+        self._walk_x = self._walk_y = self._walk_z = 0.0
         self._last = None
 
     def _refill(self) -> None:
@@ -100,16 +107,15 @@ class Imu:
             k = 0
         n = self._noise
         self._k = k + 6
-        p = self.params
-        sg = p.gyro_noise_dps * self.noise_factor
-        sa = p.accel_noise_mps2 * self.noise_factor
-        walk = self._walk
-        if p.gyro_drift_dps_per_s > 0.0 and dt > 0.0:
-            sw = p.gyro_drift_dps_per_s * math.sqrt(dt)
+        sg = self._gyro_noise_dps * self.noise_factor
+        sa = self._accel_noise_mps2 * self.noise_factor
+        drift = self._gyro_drift_dps_per_s
+        if drift > 0.0 and dt > 0.0:
+            sw = drift * math.sqrt(dt)
             g = self._rng.gauss
-            walk[0] += sw * g(0.0, 1.0)
-            walk[1] += sw * g(0.0, 1.0)
-            walk[2] += sw * g(0.0, 1.0)
+            self._walk_x += sw * g(0.0, 1.0)
+            self._walk_y += sw * g(0.0, 1.0)
+            self._walk_z += sw * g(0.0, 1.0)
         token = robot.rest_token
         if token is not None and token is self._rest_token:
             ax, ay, az, wx, wy, wz = self._rest_body
@@ -124,9 +130,9 @@ class Imu:
             ax + sa * n[k],
             ay + sa * n[k + 1],
             az + sa * n[k + 2],
-            wx + bx + walk[0] + e + sg * n[k + 3],
-            wy + by + walk[1] + e + sg * n[k + 4],
-            wz + bz + walk[2] + e + sg * n[k + 5],
+            wx + bx + self._walk_x + e + sg * n[k + 3],
+            wy + by + self._walk_y + e + sg * n[k + 4],
+            wz + bz + self._walk_z + e + sg * n[k + 5],
         )
         self._last = s
         return s

@@ -41,22 +41,23 @@ from __future__ import annotations
 
 import math
 import struct
-from collections.abc import Callable
+from typing import Final
 
 from esp32emu.config import RobotConfig, SupportConfig
 
 __all__ = ["GRAVITY", "Robot"]
 
 #: Standard gravity, m/s^2.
-GRAVITY = 9.80665
+GRAVITY: Final = 9.80665
 
-_DEG = 180.0 / math.pi
-_RAD = math.pi / 180.0
+# Final: the compiled build (esp32emu.build) reads these as constants, not module globals.
+_DEG: Final = 180.0 / math.pi
+_RAD: Final = math.pi / 180.0
 #: Speed over which Coulomb-like friction ramps from zero to full (regularises the sign()).
-_V_SLIP = 0.02
-_INV_SLIP = 1.0 / _V_SLIP
+_V_SLIP: Final = 0.02
+_INV_SLIP: Final = 1.0 / _V_SLIP
 #: Everything a step reads of the robot's state, packed for a bit-exact comparison.
-_STATE = struct.Struct("13d?")
+_STATE: Final = struct.Struct("13d?")
 
 
 class Robot:
@@ -108,7 +109,6 @@ class Robot:
         self._rk4 = p.integrator == "rk4"
         self._fast_motors = True
         self._skip_rest = skip_rest
-        self._accel = self._make_accel()
         self._rest_state: bytes | None = None
         self._rest_key: tuple[float, float, bool, frozenset[str] | None] | None = None
 
@@ -412,80 +412,77 @@ class Robot:
         k, cb = self._kt, self._cb
         return (k * il - cb * wl, k * ir - cb * wr)
 
-    def _make_accel(self) -> Callable[[float, float, float, float, float, float], tuple[float, float, float, float]]:
+    def _accel(
+        self, v: float, th: float, thd: float, psid: float, dl: float, dr: float
+    ) -> tuple[float, float, float, float]:
         """Equations of motion ``f(v, theta, theta', psi', dl, dr) -> (theta', s'', theta'', psi'')``.
 
         ``theta'`` is returned because the floor can hold it at zero (lying at the limit).
-
-        Built once per robot as a closure over its constants: evaluated twice per control
-        step (four times with RK4), it is the plant's hot path, and locals cost a fraction of
-        ``self`` attribute look-ups. Only what faults change (``battery_sag_v``, dead motors)
-        is read from the robot on each call.
+        Evaluated twice per control step (four times with RK4): the plant's hot path. A method
+        rather than a closure over the constants: in the compiled build (``esp32emu.build``) a
+        method call and its attribute reads are direct, a closure's call is a generic one.
         """
-        robot = self
-        r, b, ke, kt, cb = self._r, self._b, self._ke, self._kt, self._cb
-        coast, voc0, rb_r, res, imax = self._coast, self._voc, self._rb_r, self._res, self._imax
-        crr, cyaw, jd, jz0, jw = self._crr, self._cyaw, self._jd, self._jz0, self._jw
-        ml, a11, a22, mgl, lim, drag = self._ml, self._a11, self._a22, self._mgl, self._limit, self._drag
-        motors = self._motors
-        cos, sin = math.cos, math.sin
-
-        def accel(
-            v: float, th: float, thd: float, psid: float, dl: float, dr: float
-        ) -> tuple[float, float, float, float]:
-            bp = b * psid
-            vl = v - bp
-            vr = v + bp
-            if robot._fast_motors:
-                # _motors() inlined for the common case (no dead motor, no current limit hit).
-                wl = vl / r - thd
-                wr = vr / r - thd
-                el = ke * wl if dl != 0.0 or not coast else 0.0
-                er = ke * wr if dr != 0.0 or not coast else 0.0
-                voc = voc0 - robot.battery_sag_v
-                vbus = (voc + rb_r * (dl * el + dr * er)) / (1.0 + rb_r * (dl * dl + dr * dr))
-                il = (dl * vbus - el) / res
-                ir = (dr * vbus - er) / res
-                if -imax <= il <= imax and -imax <= ir <= imax:
-                    robot.battery_v = vbus
-                    robot.current_a = (il, ir)
-                    tl = kt * il - cb * wl
-                    tr = kt * ir - cb * wr
-                else:
-                    tl, tr = motors(dl, dr, wl, wr)
+        b, r, ke, coast = self._b, self._r, self._ke, self._coast
+        bp = b * psid
+        vl = v - bp
+        vr = v + bp
+        if self._fast_motors:
+            # _motors() inlined for the common case (no dead motor, no current limit hit).
+            wl = vl / r - thd
+            wr = vr / r - thd
+            el = ke * wl if dl != 0.0 or not coast else 0.0
+            er = ke * wr if dr != 0.0 or not coast else 0.0
+            voc = self._voc - self.battery_sag_v
+            rb_r = self._rb_r
+            vbus = (voc + rb_r * (dl * el + dr * er)) / (1.0 + rb_r * (dl * dl + dr * dr))
+            res, imax = self._res, self._imax
+            il = (dl * vbus - el) / res
+            ir = (dr * vbus - er) / res
+            if -imax <= il <= imax and -imax <= ir <= imax:
+                self.battery_v = vbus
+                self.current_a = (il, ir)
+                kt, cb = self._kt, self._cb
+                tl = kt * il - cb * wl
+                tr = kt * ir - cb * wr
             else:
-                tl, tr = motors(dl, dr, vl / r - thd, vr / r - thd)
-            c, sn = cos(th), sin(th)
-            # Rolling resistance, sign() regularised over _V_SLIP.
-            x = vl * _INV_SLIP
-            frl = -crr * (-1.0 if x < -1.0 else (1.0 if x > 1.0 else x))
-            x = vr * _INV_SLIP
-            frr = -crr * (-1.0 if x < -1.0 else (1.0 if x > 1.0 else x))
-            tsum = tl + tr
-            q_s = tsum / r + frl + frr
-            q_psi = b * ((tr - tl) / r + frr - frl) - cyaw * psid
-            jz = jz0 + jd * sn * sn + jw
-            djz = 2.0 * jd * sn * c
-            mlc = ml * c
-            mls = ml * sn
-            rhs1 = q_s + mls * (thd * thd + psid * psid)
-            rhs2 = mgl * sn - tsum + 0.5 * djz * psid * psid
-            # Centrifugal push on a CoM ahead of the axle while turning (above) and its
-            # gyroscopic partner in yaw (below): a power-neutral pair from the rolling constraint.
-            q_psi -= mls * v * psid
-            det = a11 * a22 - mlc * mlc
-            sdd = (a22 * rhs1 - mlc * rhs2) / det
-            thdd = (a11 * rhs2 - mlc * rhs1) / det
-            if (th >= lim and thdd >= 0.0) or (th <= -lim and thdd <= 0.0):
-                # Lying on the ground: the floor holds the pitch, the frame drags.
-                thd = thdd = 0.0
-                x = v * _INV_SLIP
-                sdd = (q_s - drag * (-1.0 if x < -1.0 else (1.0 if x > 1.0 else x))) / a11
-                x = bp * _INV_SLIP
-                q_psi -= drag * b * (-1.0 if x < -1.0 else (1.0 if x > 1.0 else x))
-            return thd, sdd, thdd, (q_psi - djz * thd * psid) / jz
-
-        return accel
+                tl, tr = self._motors(dl, dr, wl, wr)
+        else:
+            tl, tr = self._motors(dl, dr, vl / r - thd, vr / r - thd)
+        c, sn = math.cos(th), math.sin(th)
+        # Rolling resistance, sign() regularised over _V_SLIP.
+        crr = self._crr
+        x = vl * _INV_SLIP
+        frl = -crr * (-1.0 if x < -1.0 else (1.0 if x > 1.0 else x))
+        x = vr * _INV_SLIP
+        frr = -crr * (-1.0 if x < -1.0 else (1.0 if x > 1.0 else x))
+        tsum = tl + tr
+        q_s = tsum / r + frl + frr
+        q_psi = b * ((tr - tl) / r + frr - frl) - self._cyaw * psid
+        jd = self._jd
+        jz = self._jz0 + jd * sn * sn + self._jw
+        djz = 2.0 * jd * sn * c
+        ml = self._ml
+        mlc = ml * c
+        mls = ml * sn
+        rhs1 = q_s + mls * (thd * thd + psid * psid)
+        rhs2 = self._mgl * sn - tsum + 0.5 * djz * psid * psid
+        # Centrifugal push on a CoM ahead of the axle while turning (above) and its
+        # gyroscopic partner in yaw (below): a power-neutral pair from the rolling constraint.
+        q_psi -= mls * v * psid
+        a11, a22 = self._a11, self._a22
+        det = a11 * a22 - mlc * mlc
+        sdd = (a22 * rhs1 - mlc * rhs2) / det
+        thdd = (a11 * rhs2 - mlc * rhs1) / det
+        lim = self._limit
+        if (th >= lim and thdd >= 0.0) or (th <= -lim and thdd <= 0.0):
+            # Lying on the ground: the floor holds the pitch, the frame drags.
+            thd = thdd = 0.0
+            drag = self._drag
+            x = v * _INV_SLIP
+            sdd = (q_s - drag * (-1.0 if x < -1.0 else (1.0 if x > 1.0 else x))) / a11
+            x = bp * _INV_SLIP
+            q_psi -= drag * b * (-1.0 if x < -1.0 else (1.0 if x > 1.0 else x))
+        return thd, sdd, thdd, (q_psi - djz * thd * psid) / jz
 
     def _substep(self, h: float, dl: float, dr: float) -> None:
         if self.held:
@@ -504,16 +501,15 @@ class Robot:
                     self._th += h * self._thd
             return
         v, th, thd, psi, psid = self._v, self._th, self._thd, self._psi, self._psid
-        f = self._accel
         if self._rk4:
             h2 = 0.5 * h
-            d1, a1, b1, c1 = f(v, th, thd, psid, dl, dr)
+            d1, a1, b1, c1 = self._accel(v, th, thd, psid, dl, dr)
             v2, t2, w2, p2 = v + h2 * a1, th + h2 * d1, thd + h2 * b1, psid + h2 * c1
-            d2, a2, b2, c2 = f(v2, t2, w2, p2, dl, dr)
+            d2, a2, b2, c2 = self._accel(v2, t2, w2, p2, dl, dr)
             v3, t3, w3, p3 = v + h2 * a2, th + h2 * d2, thd + h2 * b2, psid + h2 * c2
-            d3, a3, b3, c3 = f(v3, t3, w3, p3, dl, dr)
+            d3, a3, b3, c3 = self._accel(v3, t3, w3, p3, dl, dr)
             v4, t4, w4, p4 = v + h * a3, th + h * d3, thd + h * b3, psid + h * c3
-            d4, a4, b4, c4 = f(v4, t4, w4, p4, dl, dr)
+            d4, a4, b4, c4 = self._accel(v4, t4, w4, p4, dl, dr)
             h6 = h / 6.0
             ds = h6 * (v + 2.0 * v2 + 2.0 * v3 + v4)
             dpsi = h6 * (psid + 2.0 * p2 + 2.0 * p3 + p4)
@@ -526,9 +522,9 @@ class Robot:
         else:
             # Explicit midpoint (RK2): second order, two evaluations per substep.
             h2 = 0.5 * h
-            d1, a1, b1, c1 = f(v, th, thd, psid, dl, dr)
+            d1, a1, b1, c1 = self._accel(v, th, thd, psid, dl, dr)
             v_mid, t2, w2, p2 = v + h2 * a1, th + h2 * d1, thd + h2 * b1, psid + h2 * c1
-            d2, sdd, thdd, c2 = f(v_mid, t2, w2, p2, dl, dr)
+            d2, sdd, thdd, c2 = self._accel(v_mid, t2, w2, p2, dl, dr)
             ds = h * v_mid
             dpsi = h * p2
             th_n = th + h * d2
