@@ -1,8 +1,8 @@
 """Optional compiled build: ``ESP32EMU_MYPYC=1`` compiles the board's hot path with mypyc.
 
 The strictly typed firmware and plant modules of ``esp32emu.build.HOT_PATH`` compile to C extensions that Python
-imports in place of the ``.py`` files (2-3x faster control steps, outputs bit-identical on
-the virtual clock). Without the variable this is a plain pure-Python install. Needs mypy in
+imports in place of the ``.py`` files (about 8x fewer instructions per control step, outputs
+bit-identical on the virtual clock). Without the variable this is a plain pure-Python install. Needs mypy in
 the build environment::
 
     pip install mypy setuptools wheel && ESP32EMU_MYPYC=1 pip install --no-build-isolation .

@@ -1,11 +1,11 @@
 """Which build of the board's hot path this interpreter runs: pure Python or compiled.
 
 ``setup.py`` compiles the modules of :data:`HOT_PATH` with mypyc when ``ESP32EMU_MYPYC=1``
-(2-3x faster control steps, outputs bit-identical on the virtual clock). Python then imports
-each compiled module in place of the ``.py`` file beside it: its import system tries extension
-modules before source files in the same directory. So whether a module runs compiled is
-whether a compiled file for this interpreter lies next to its source, which this module checks
-without importing anything (``esp32emu --version`` stays instant).
+(about 8x fewer instructions per control step, outputs bit-identical on the virtual clock).
+Python then imports each compiled module in place of the ``.py`` file beside it: its import
+system tries extension modules before source files in the same directory. So whether a module
+runs compiled is whether a compiled file for this interpreter lies next to its source, which
+this module checks without importing anything (``esp32emu --version`` stays instant).
 
 A compiled module does not change when its ``.py`` file is edited; until it is rebuilt or
 deleted the old code runs. :func:`stale_modules` finds those, and the daemon warns of them at
@@ -22,9 +22,12 @@ from pathlib import Path
 
 __all__ = ["HOT_PATH", "compiled_file", "compiled_modules", "describe", "stale_modules"]
 
-#: The modules a compiled build compiles: the firmware's control tick, the plant it drives, and
-#: the emulator's step that joins them (compiled to compiled calls skip the interpreter: 12.7 %
-#: fewer instructions per step than with the first six alone, callgrind, Python 3.13).
+#: The modules a compiled build compiles: the firmware's control tick, the plant it drives, the
+#: emulator's step that joins them, and the types and helpers they call every tick. A call or
+#: attribute read between compiled modules is direct; one into a pure-Python module (a dataclass
+#: ``__init__``, a ``round()``, a global) is generic and costs about as much as the arithmetic
+#: around it, so everything the step touches is here (callgrind, Python 3.11: 36.5 k
+#: instructions per step with the first eight, 12.7 k with these; 106 k pure Python).
 HOT_PATH = (
     "esp32emu.boundary",
     "esp32emu.plant.robot",
