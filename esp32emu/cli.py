@@ -44,12 +44,37 @@ examples:
 """
 
 
+def _terminal_columns() -> int:
+    """``shutil.get_terminal_size().columns``, without importing shutil (and its compressors)."""
+    try:
+        columns = int(os.environ["COLUMNS"])
+    except (KeyError, ValueError):
+        columns = 0
+    if columns <= 0:
+        try:
+            columns = os.get_terminal_size(sys.__stdout__.fileno()).columns  # type: ignore[union-attr]
+        except (AttributeError, ValueError, OSError):
+            columns = 0
+    return columns or 80
+
+
+class _DaemonHelpFormatter(argparse.RawDescriptionHelpFormatter):
+    """argparse's formatter at the width argparse would pick, found without importing shutil.
+
+    argparse makes a formatter for every ``add_argument`` and sizes it with ``shutil``, whose
+    import (bz2, lzma, zlib) costs the daemon milliseconds before it can print its port.
+    """
+
+    def __init__(self, prog: str, indent_increment: int = 2, max_help_position: int = 24, width: int | None = None):
+        super().__init__(prog, indent_increment, max_help_position, _terminal_columns() - 2 if width is None else width)
+
+
 def _daemon_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="esp32emu",
         description="Emulate the ESP32-S3 BALANCE board of a self-balancing robot on a pseudo-terminal.",
         epilog=_EPILOG,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
+        formatter_class=_DaemonHelpFormatter,
     )
     p.add_argument("--pty", action="store_true", help="serve the serial port on a pty (the default transport)")
     p.add_argument("--link", metavar="PATH", help="keep a symlink PATH pointing at the pty (e.g. /tmp/esp32)")

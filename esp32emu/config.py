@@ -8,6 +8,8 @@ the allowed range without any section-specific code.
 
 from __future__ import annotations
 
+import dataclasses
+import reprlib
 from dataclasses import dataclass, field
 from typing import Any, Literal, get_args
 
@@ -30,6 +32,51 @@ __all__ = [
     "TelemetryConfig",
     "SECTIONS",
 ]
+
+
+class FieldwiseMethods:
+    """``repr``, ``==`` and ``hash`` of a dataclass, written once instead of generated per class.
+
+    ``@dataclass`` compiles every method it writes, a quarter of a millisecond each, and the
+    daemon builds every section class below before it can print its port. A section declared
+    ``@dataclass(frozen=True, slots=True, repr=False, eq=False)`` on this base keeps the
+    generated ``__init__`` and frozen ``__setattr__``/``__delattr__`` and takes these three,
+    which behave as the generated ones do: the same repr text, equality of same-class instances
+    field by field (``NotImplemented`` otherwise), and the hash of the fields' tuple.
+    """
+
+    __slots__ = ()
+
+    @reprlib.recursive_repr()
+    def __repr__(self) -> str:
+        names = _field_names(type(self))[0]
+        return f"{type(self).__qualname__}({', '.join(f'{n}={getattr(self, n)!r}' for n in names)})"
+
+    def __eq__(self, other: object) -> bool:
+        if other.__class__ is not self.__class__:
+            return NotImplemented
+        names = _field_names(type(self))[1]
+        return tuple(getattr(self, n) for n in names) == tuple(getattr(other, n) for n in names)
+
+    def __hash__(self) -> int:
+        return hash(tuple(getattr(self, n) for n in _field_names(type(self))[2]))
+
+
+#: Class -> the names its repr, == and hash use (in declaration order), found on first use.
+_FIELD_NAMES: dict[type, tuple[tuple[str, ...], tuple[str, ...], tuple[str, ...]]] = {}
+
+
+def _field_names(cls: type) -> tuple[tuple[str, ...], tuple[str, ...], tuple[str, ...]]:
+    names = _FIELD_NAMES.get(cls)
+    if names is None:
+        fields = dataclasses.fields(cls)
+        names = (
+            tuple(f.name for f in fields if f.repr),
+            tuple(f.name for f in fields if f.compare),
+            tuple(f.name for f in fields if (f.compare if f.hash is None else f.hash)),
+        )
+        _FIELD_NAMES[cls] = names
+    return names
 
 
 def _num(default: float | int, lo: float, hi: float, doc: str) -> Any:
@@ -62,8 +109,8 @@ def _text(default: str, doc: str) -> Any:
     return field(default=default, metadata={"doc": doc})
 
 
-@dataclass(frozen=True, slots=True)
-class SerialConfig:
+@dataclass(frozen=True, slots=True, repr=False, eq=False)
+class SerialConfig(FieldwiseMethods):
     """The USB serial link to the Jetson (SPEC §2)."""
 
     kind: SerialKind = _choice("ch343", SerialKind, "USB-UART bridge or native USB CDC")
@@ -93,8 +140,8 @@ class SerialConfig:
     )
 
 
-@dataclass(frozen=True, slots=True)
-class FirmwareConfig:
+@dataclass(frozen=True, slots=True, repr=False, eq=False)
+class FirmwareConfig(FieldwiseMethods):
     """Fixed-rate loops of the firmware (SPEC §5)."""
 
     control_hz: int = _num(1000, 100, 10_000, "IMU, filter and safety loop rate")
@@ -108,8 +155,8 @@ class FirmwareConfig:
     version: str = _text("esp32emu-balance 1.0.0", "firmware version reported in the boot event")
 
 
-@dataclass(frozen=True, slots=True)
-class TelemetryConfig:
+@dataclass(frozen=True, slots=True, repr=False, eq=False)
+class TelemetryConfig(FieldwiseMethods):
     """Telemetry stream (SPEC §4)."""
 
     hz: int = _num(50, 0, 1000, "telemetry lines per second (0: none)")
@@ -118,8 +165,8 @@ class TelemetryConfig:
     )
 
 
-@dataclass(frozen=True, slots=True)
-class JetsonConfig:
+@dataclass(frozen=True, slots=True, repr=False, eq=False)
+class JetsonConfig(FieldwiseMethods):
     """The Jetson command link (SPEC §3, §5, §9)."""
 
     heartbeat_timeout_ms: int = _num(500, 1, 60_000, "link inactive after this long without H or C")
@@ -129,8 +176,8 @@ class JetsonConfig:
     arm_allowed: bool = _flag(True, "false: 'A' is refused with why rc_required (legacy)")
 
 
-@dataclass(frozen=True, slots=True)
-class SafetyConfig:
+@dataclass(frozen=True, slots=True, repr=False, eq=False)
+class SafetyConfig(FieldwiseMethods):
     """Arming gates (SPEC §5)."""
 
     arm_tilt_deg: float = _num(10.0, 0.0, 90.0, "arming needs |pitch| and |roll| at most this")
@@ -139,15 +186,15 @@ class SafetyConfig:
     imu_stuck_ms: int = _num(50, 0, 10_000, "identical IMU samples this long are an IMU fault (0: off)")
 
 
-@dataclass(frozen=True, slots=True)
-class EstopConfig:
+@dataclass(frozen=True, slots=True, repr=False, eq=False)
+class EstopConfig(FieldwiseMethods):
     """Emergency stop (SPEC §5, §9)."""
 
     disarms: bool = _flag(True, "E also disarms (false: cut and latch, state kept)")
 
 
-@dataclass(frozen=True, slots=True)
-class RcConfig:
+@dataclass(frozen=True, slots=True, repr=False, eq=False)
+class RcConfig(FieldwiseMethods):
     """ELRS / CRSF receiver (SPEC §5, §7, §9)."""
 
     frame_hz: int = _num(150, 1, 1000, "CRSF frame rate while the link is up")
@@ -157,8 +204,8 @@ class RcConfig:
     failsafe_action: FailsafeAction = _choice("disarm", FailsafeAction, "what an RC failsafe does")
 
 
-@dataclass(frozen=True, slots=True)
-class ModeConfig:
+@dataclass(frozen=True, slots=True, repr=False, eq=False)
+class ModeConfig(FieldwiseMethods):
     """RC / Jetson blend (SPEC §5)."""
 
     rc_below_us: int = _num(1300, RC_MIN_US, RC_MAX_US, "CH6 below this selects RC mode")
@@ -166,15 +213,15 @@ class ModeConfig:
     assist_steer_rc_weight: float = _num(0.5, 0.0, 1.0, "ASSIST: share of steer from the RC stick")
 
 
-@dataclass(frozen=True, slots=True)
-class MotorConfig:
+@dataclass(frozen=True, slots=True, repr=False, eq=False)
+class MotorConfig(FieldwiseMethods):
     """Motor frames (SPEC §5)."""
 
     max: int = _num(1000, 1, 100_000, "motor frame values are clamped to +/- this")
 
 
-@dataclass(frozen=True, slots=True)
-class ImuConfig:
+@dataclass(frozen=True, slots=True, repr=False, eq=False)
+class ImuConfig(FieldwiseMethods):
     """IMU sensor model and the firmware's use of it (SPEC §6).
 
     Noise figures are of the order of an MPU6050/ICM-42688-class MEMS IMU sampled at 1 kHz
@@ -194,8 +241,8 @@ class ImuConfig:
     kalman_r_angle: float = _num(0.5, 1e-9, 1000.0, "Kalman: accelerometer pitch measurement noise, deg^2")
 
 
-@dataclass(frozen=True, slots=True)
-class RobotConfig:
+@dataclass(frozen=True, slots=True, repr=False, eq=False)
+class RobotConfig(FieldwiseMethods):
     """Physical parameters of the robot (SPEC §6).
 
     Defaults describe a hoverboard-wheel balance base carrying a Jetson: two 6.5-inch hoverboard
@@ -230,8 +277,8 @@ class RobotConfig:
     substep_hz: int = _num(1000, 100, 100_000, "physics integration rate (at least control_hz)")
 
 
-@dataclass(frozen=True, slots=True)
-class BalanceConfig:
+@dataclass(frozen=True, slots=True, repr=False, eq=False)
+class BalanceConfig(FieldwiseMethods):
     """Balance controller gains (SPEC §6): speed loop -> target pitch -> pitch PID -> motors."""
 
     kp: float = _num(28.0, 0.0, 100_000.0, "pitch proportional gain, motor units per degree")
@@ -253,8 +300,8 @@ class BalanceConfig:
     schedule_mps: float = _num(0.0, 0.0, 100.0, "gain schedule: pitch gains +100 % per this speed (0: off)")
 
 
-@dataclass(frozen=True, slots=True)
-class SupportConfig:
+@dataclass(frozen=True, slots=True, repr=False, eq=False)
+class SupportConfig(FieldwiseMethods):
     """The operator's hand or stand that holds the robot (SPEC §6)."""
 
     start_held: bool = _flag(True, "the robot starts held upright")
@@ -263,8 +310,8 @@ class SupportConfig:
     hold_rate_dps: float = _num(120.0, 0.0, 100_000.0, "hand speed turning a held robot, deg/s (0: at once)")
 
 
-@dataclass(frozen=True, slots=True)
-class BootConfig:
+@dataclass(frozen=True, slots=True, repr=False, eq=False)
+class BootConfig(FieldwiseMethods):
     """What the board prints when it boots."""
 
     banner: bool = _flag(True, "print the ESP32-S3 ROM boot banner before the boot event")

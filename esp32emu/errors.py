@@ -6,7 +6,6 @@ Malformed serial input never raises: it becomes an ``err`` event on the wire ins
 
 from __future__ import annotations
 
-import difflib
 from collections.abc import Iterable
 
 __all__ = [
@@ -17,6 +16,8 @@ __all__ = [
 
 def did_you_mean(name: str, known: Iterable[str]) -> str:
     """``" (did you mean 'x'?)"`` for the closest known name, or ``""`` when none is close."""
+    import difflib  # only a bad name needs it: not imported while the daemon starts
+
     close = difflib.get_close_matches(name, list(known), n=1, cutoff=0.6)
     return f" (did you mean {close[0]!r}?)" if close else ""
 
