@@ -25,7 +25,6 @@ import os
 import select
 import stat
 import sys
-import threading
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, TextIO
@@ -117,6 +116,8 @@ class Daemon:
         return endpoints
 
     def serve(self) -> None:
+        import threading  # not before the port line: nothing until here needs it
+
         if threading.current_thread() is threading.main_thread():
             self.loop.install_signal_handlers()
         self.loop.run()

@@ -16,11 +16,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from esp32emu import _shipped_profiles
 from esp32emu import config as cfg
-from esp32emu._toml import tomllib
 from esp32emu.errors import ProfileError, did_you_mean
 from esp32emu.firmware.dialect import validate_dialect_table
-from esp32emu.tomlfile import TomlFileError, decode_text, parse_text
 
 __all__ = ["Profile", "PROFILE_DIR", "SCHEMA_VERSION", "available_profiles", "load_profile"]
 
@@ -104,14 +103,22 @@ def _resolve_path(name_or_path: str, relative_to: Path | None) -> Path:
 
 def _read(path: Path) -> dict[str, Any]:
     try:
-        return parse_text(decode_text(path.read_bytes()))
+        data = path.read_bytes()
+    except OSError as exc:
+        raise ProfileError(f"{path}: cannot read: {exc.strerror}", value=str(path)) from None
+    shipped = _shipped_profiles.parsed(data)  # a shipped file, parsed ahead of time (profile_memo)
+    if shipped is not None:
+        return shipped
+    from esp32emu._toml import tomllib
+    from esp32emu.tomlfile import TomlFileError, decode_text, parse_text
+
+    try:
+        return parse_text(decode_text(data))
     except tomllib.TOMLDecodeError as exc:
         raise ProfileError(f"{path}: not valid TOML: {exc}", value=str(path)) from None
     except TomlFileError as exc:
         where = f"{path}:{exc.line}" if exc.line else str(path)
         raise ProfileError(f"{where}: {exc}", key=exc.key, value=str(path)) from None
-    except OSError as exc:
-        raise ProfileError(f"{path}: cannot read: {exc.strerror}", value=str(path)) from None
 
 
 def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
