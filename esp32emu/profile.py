@@ -9,16 +9,17 @@ dotted key, the value and what is allowed, and nothing half-loaded escapes.
 from __future__ import annotations
 
 import dataclasses
+import inspect
+import sys
 import typing
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from esp32emu import _shipped_profiles
 from esp32emu import config as cfg
-from esp32emu._toml import tomllib
 from esp32emu.errors import ProfileError, did_you_mean
 from esp32emu.firmware.dialect import validate_dialect_table
-from esp32emu.tomlfile import TomlFileError, decode_text, parse_text
 
 __all__ = ["Profile", "PROFILE_DIR", "SCHEMA_VERSION", "available_profiles", "load_profile"]
 
@@ -34,8 +35,8 @@ PROFILE_DIR = Path(__file__).resolve().parent / "profiles"
 _TOP_KEYS = {"name", "version", "description", "extends"}
 
 
-@dataclass(frozen=True, slots=True)
-class Profile:
+@dataclass(frozen=True, slots=True, repr=False, eq=False)
+class Profile(cfg.FieldwiseMethods):
     """A fully resolved, validated profile."""
 
     name: str
@@ -102,14 +103,22 @@ def _resolve_path(name_or_path: str, relative_to: Path | None) -> Path:
 
 def _read(path: Path) -> dict[str, Any]:
     try:
-        return parse_text(decode_text(path.read_bytes()))
+        data = path.read_bytes()
+    except OSError as exc:
+        raise ProfileError(f"{path}: cannot read: {exc.strerror}", value=str(path)) from None
+    shipped = _shipped_profiles.parsed(data)  # a shipped file, parsed ahead of time (profile_memo)
+    if shipped is not None:
+        return shipped
+    from esp32emu._toml import tomllib
+    from esp32emu.tomlfile import TomlFileError, decode_text, parse_text
+
+    try:
+        return parse_text(decode_text(data))
     except tomllib.TOMLDecodeError as exc:
         raise ProfileError(f"{path}: not valid TOML: {exc}", value=str(path)) from None
     except TomlFileError as exc:
         where = f"{path}:{exc.line}" if exc.line else str(path)
         raise ProfileError(f"{where}: {exc}", key=exc.key, value=str(path)) from None
-    except OSError as exc:
-        raise ProfileError(f"{path}: cannot read: {exc.strerror}", value=str(path)) from None
 
 
 def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
@@ -188,12 +197,38 @@ def _coerce(key: str, value: Any, tp: Any, meta: typing.Mapping[str, Any]) -> An
     raise ProfileError(f"{key}: unsupported type {tp!r}", key=key, value=value)  # pragma: no cover
 
 
+#: Annotations a section field may spell with a builtin type's name.
+_BUILTIN_TYPES: dict[str, type] = {"bool": bool, "int": int, "float": float, "str": str}
+
+
+def _field_types(cls: type) -> dict[str, Any]:
+    """The class's annotations resolved as ``typing.get_type_hints`` resolves them, only cheaper.
+
+    The section classes' annotations are strings (``from __future__ import annotations``): a
+    builtin's name or a ``Literal`` alias defined in the class's module. ``get_type_hints`` compiles
+    each one as an expression, milliseconds per profile before the daemon can print its port;
+    looking the names up where it would (the declaring module, then builtins) gives the same
+    objects. Any other annotation, or a name the class itself also defines, goes to it.
+    """
+    types: dict[str, Any] = {}
+    for base in reversed(cls.__mro__):
+        module_names = vars(sys.modules[base.__module__])
+        for name, annotation in inspect.get_annotations(base).items():
+            tp = None
+            if isinstance(annotation, str) and annotation not in base.__dict__:
+                tp = module_names.get(annotation, _BUILTIN_TYPES.get(annotation))
+            if tp is None or isinstance(tp, str):
+                return typing.get_type_hints(cls)
+            types[name] = tp
+    return types
+
+
 def build_section(section: str, table: Any, *, cls: type | None = None) -> Any:
     """Validate one TOML table into its section dataclass."""
     cls = cls or cfg.SECTIONS[section]
     if not isinstance(table, dict):
         raise ProfileError(f"[{section}] must be a table, got {table!r}", key=section, value=table)
-    hints = typing.get_type_hints(cls)
+    hints = _field_types(cls)
     fields = {f.name: f for f in dataclasses.fields(cls)}
     kwargs: dict[str, Any] = {}
     for key, value in table.items():
