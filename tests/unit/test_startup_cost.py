@@ -1,20 +1,16 @@
-"""What ``esp32emu --pty`` leaves out before its port line, and that leaving it out changes nothing.
+"""The cheaper ways ``esp32emu --pty`` starts give exactly what the ordinary ways give.
 
-The daemon prints its port after importing only what serving needs: no TOML parser for a
-shipped profile (parsed ahead of time), no shutil for argparse's width, no difflib, no
-threading. The cheaper ways to the same results (shared dataclass methods, field types found
-by name, the parsed shipped profiles) must give exactly what the ordinary ways give.
+The daemon prints its port after importing only what serving needs (what it leaves out is
+checked in ``test_startup_imports.py``). What stands in for the rest: shared dataclass methods,
+field types found by name, the shipped profiles parsed ahead of time, argparse's width without
+shutil.
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
-import os
 import shutil
-import subprocess
-import sys
 import typing
 from pathlib import Path
 
@@ -24,43 +20,7 @@ from esp32emu import _shipped_profiles, cli, config, profile_memo
 from esp32emu.profile import PROFILE_DIR, available_profiles, load_profile
 from esp32emu.profile import _field_types as field_types
 
-NOT_BEFORE_THE_PORT = {"tomllib", "tomli", "esp32emu.tomlfile", "shutil", "difflib", "threading"}
 
-_PROBE = r"""
-import json, os, sys
-import esp32emu.daemon as d
-real_print = print
-
-def spy_print(*args, **kwargs):
-    if kwargs.get("file") is not sys.stderr:
-        sys.stderr.write("PROBE " + json.dumps(sorted(sys.modules)) + "\n")
-        sys.stderr.flush()
-        os._exit(0)
-    real_print(*args, **kwargs)
-
-d.print = spy_print
-from esp32emu.cli import main
-main(["--pty", "--foreground", "--control", sys.argv[1]])
-"""
-
-
-def test_the_port_is_printed_before_the_toml_parser_shutil_difflib_and_threading_are_imported(
-    tmp_path: Path,
-) -> None:
-    proc = subprocess.run(
-        [sys.executable, "-c", _PROBE, str(tmp_path / "c.sock")],
-        capture_output=True,
-        text=True,
-        timeout=120,
-        env={**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[2])},
-    )
-    line = next(ln for ln in proc.stderr.splitlines() if ln.startswith("PROBE "))
-    loaded = set(json.loads(line[len("PROBE ") :]))
-    assert "esp32emu.emulator" in loaded  # the probe saw a real start-up
-    assert NOT_BEFORE_THE_PORT & loaded == set()
-
-
-# ---------------------------------------------------------------- the parsed shipped profiles
 def test_the_parsed_shipped_profiles_are_current() -> None:
     """Fails after a shipped profile is edited until ``python -m esp32emu.profile_memo`` is run."""
     assert profile_memo.stale() == []

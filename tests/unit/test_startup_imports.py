@@ -15,6 +15,11 @@ from pathlib import Path
 
 CONTROL_PLANE = {"esp32emu.control.actions", "esp32emu.control.protocol", "esp32emu.faults"}
 
+#: Not needed to print the port: the TOML parser (a shipped profile is parsed ahead of time,
+#: esp32emu.profile_memo), shutil (argparse's width), difflib (only for a did-you-mean),
+#: threading (imported when serving starts).
+NOT_BEFORE_THE_PORT = {"tomllib", "tomli", "esp32emu.tomlfile", "shutil", "difflib", "threading"}
+
 #: Runs the daemon's start-up in a fresh interpreter and reports what was imported when the port
 #: line was printed and once the daemon is ready to serve (it exits instead of serving).
 _PROBE = r"""
@@ -26,7 +31,7 @@ real_print = print
 def spy_print(*args, **kwargs):
     if kwargs.get("file") is not sys.stderr and "port" not in seen:
         seen["port"] = sorted(m for m in sys.modules if m.startswith("esp32emu"))
-        seen["port_stdlib"] = sorted({"subprocess", "tempfile", "ctypes.util", "ctypes"} & set(sys.modules))
+        seen["port_stdlib"] = sorted(m for m in sys.modules if not m.startswith("esp32emu"))
     real_print(*args, **kwargs)
 
 d.print = spy_print
@@ -58,6 +63,12 @@ def test_port_is_printed_before_the_control_plane_is_imported(tmp_path: Path) ->
     seen = _probe(tmp_path)
     assert "esp32emu.emulator" in seen["port"]  # the probe saw a real start-up
     assert CONTROL_PLANE & set(seen["port"]) == set()
+
+
+def test_the_port_is_printed_before_the_toml_parser_shutil_difflib_and_threading(tmp_path: Path) -> None:
+    seen = _probe(tmp_path)
+    assert "esp32emu.emulator" in seen["port"]  # the probe saw a real start-up
+    assert NOT_BEFORE_THE_PORT & set(seen["port"] + seen["port_stdlib"]) == set()
 
 
 def test_the_pty_client_watch_needs_no_subprocess_before_the_port(tmp_path: Path) -> None:
