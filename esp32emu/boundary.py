@@ -10,7 +10,6 @@ nothing of the plant, the emulator or the I/O).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
@@ -62,9 +61,13 @@ class ImuSample:
         return all(math.isfinite(v) for v in self.axes())
 
 
-@dataclass(frozen=True, slots=True)
 class Emission:
     """One thing the board put out.
+
+    Treated as immutable by every reader (the serial link, the control server, recorders and
+    the TUI share one). Written out rather than a frozen dataclass for the same reason as
+    :class:`ImuSample`: one is built for every line and motor frame, and a frozen dataclass's
+    ``__init__`` is slow and stays interpreted in the compiled build.
 
     Attributes:
         kind: ``text`` (boot banner line), ``event``, ``telemetry`` or ``motor``.
@@ -73,7 +76,20 @@ class Emission:
         wire: the bytes sent to the Jetson, or None for what never reaches the serial port.
     """
 
-    kind: EmissionKind
-    t: int
-    data: Any
-    wire: bytes | None
+    __slots__ = ("data", "kind", "t", "wire")
+
+    def __init__(self, kind: EmissionKind, t: int, data: Any, wire: bytes | None) -> None:
+        self.kind = kind
+        self.t = t
+        self.data = data
+        self.wire = wire
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, Emission):
+            return NotImplemented
+        return (self.kind, self.t, self.data, self.wire) == (other.kind, other.t, other.data, other.wire)
+
+    __hash__ = None  # type: ignore[assignment]  # its data is a dict
+
+    def __repr__(self) -> str:
+        return f"Emission(kind={self.kind!r}, t={self.t!r}, data={self.data!r}, wire={self.wire!r})"

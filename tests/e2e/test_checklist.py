@@ -16,7 +16,7 @@ import pytest
 
 from esp32emu.testing import BoardHandle
 from tests.e2e.conftest import BoardFactory
-from tests.e2e.wire import WALL_MARGIN, ctl, ev, lines, open_port, tel, wait_line, wait_state
+from tests.e2e.wire import WALL_MARGIN, ask, ctl, ev, lines, open_port, tel, wait_line, wait_state
 
 pytestmark = pytest.mark.e2e
 
@@ -170,14 +170,12 @@ def test_remote_estop_and_imu_uncal_through_ctl(ready_board: BoardHandle) -> Non
     b = ready_board
     with open_port(b) as port:
         assert _ctl_reading(b, port, ev("estop"), "fault", "remote_estop")["src"] == "remote"
-        port.write(b"A\n")
-        assert wait_line(port, ev("arm_refused"))["why"] == "remote_estop"
+        assert ask(port, b"A\n", ev("arm_refused"))["why"] == "remote_estop"
         _ctl_reading(b, port, lambda d: d.get("es") == 1 or "ev" not in d, "clear", "remote_estop")
         port.write(b"Z\n")
         wait_line(port, ev("estop_cleared"))
         assert _ctl_reading(b, port, tel(cal=0), "fault", "imu_uncal")["st"] == "CAL"
-        port.write(b"A\n")
-        assert wait_line(port, ev("arm_refused"))["why"] == "uncalibrated"
+        assert ask(port, b"A\n", ev("arm_refused"))["why"] == "uncalibrated"
         _ctl_reading(b, port, ev("ready"), "clear", "imu_uncal")
 
 

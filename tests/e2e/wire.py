@@ -96,6 +96,31 @@ def wait_line(
     raise AssertionError(f"no matching line within {limit}s ({timeout}s x {WALL_MARGIN:g}); last lines: {seen[-8:]}")
 
 
+def ask(
+    port: serial.Serial,
+    command: bytes,
+    pred: Callable[[dict[str, Any]], bool],
+    *,
+    attempts: int = 5,
+    timeout: float = 1.0,
+) -> dict[str, Any]:
+    """Write ``command`` and wait for its answer, writing it again if the answer does not come.
+
+    For commands that may be repeated without changing anything (an ``A`` the board refuses).
+    The board drops whole lines for a client that does not read, as the USB-serial bridge
+    does; a test process starved of CPU for a moment on a loaded CI machine is such a client,
+    and its answer would be lost with the telemetry around it.
+    """
+    for attempt in range(attempts):
+        port.write(command)
+        try:
+            return wait_line(port, pred, timeout=timeout)
+        except AssertionError:
+            if attempt == attempts - 1:
+                raise
+    raise AssertionError("attempts must be at least 1")
+
+
 def ev(name: str, **fields: Any) -> Callable[[dict[str, Any]], bool]:
     """Predicate: an event called ``name`` with these fields."""
     return lambda d: d.get("ev") == name and all(d.get(k) == v for k, v in fields.items())
