@@ -27,7 +27,7 @@ __all__ = ["HOT_PATH", "compiled_file", "compiled_modules", "describe", "stale_m
 #: attribute read between compiled modules is direct; one into a pure-Python module (a dataclass
 #: ``__init__``, a ``round()``, a global) is generic and costs about as much as the arithmetic
 #: around it, so everything the step touches is here (callgrind, Python 3.11: 36.5 k
-#: instructions per step with the first eight, 12.7 k with these; 106 k pure Python).
+#: instructions per step with the first eight, 12.3 k with these; 107 k pure Python).
 HOT_PATH = (
     "esp32emu.boundary",
     "esp32emu.plant.robot",
