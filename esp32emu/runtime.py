@@ -55,6 +55,7 @@ class Loop:
         self._seq = itertools.count()
         self._handlers: dict[int, dict[int, Callback]] = {}
         self._before_steps: set[int] = set()
+        self._after_input: set[int] = set()
         self.running = False
         self.stop_requested = False
         self._wake_r, self._wake_w = os.pipe()
@@ -90,23 +91,29 @@ class Loop:
         if not handlers:
             self._handlers.pop(fd, None)
 
-    def add_reader(self, fd: int, callback: Callback, *, before_steps: bool = False) -> None:
+    def add_reader(self, fd: int, callback: Callback, *, before_steps: bool = False, after_input: bool = False) -> None:
         """Call ``callback`` when ``fd`` is readable.
 
         ``before_steps``: call it as soon as the loop wakes, before the board runs the steps
         that fell due while it slept (up to a millisecond of work). Only for callbacks that
         must not wait and do not touch the board (the pty's close notice flushes the port).
+
+        ``after_input``: call it after every other ready fd of the same wake-up. For requests
+        about the board (the control socket): a client that wrote to the port and then asks
+        ``state`` gets an answer that counts what it wrote, even when one wake-up found both.
         """
         self._handlers.setdefault(fd, {})[selectors.EVENT_READ] = callback
-        if before_steps:
-            self._before_steps.add(fd)
-        else:
-            self._before_steps.discard(fd)
+        for flag, fds in ((before_steps, self._before_steps), (after_input, self._after_input)):
+            if flag:
+                fds.add(fd)
+            else:
+                fds.discard(fd)
         self._update(fd)
 
     def remove_reader(self, fd: int) -> None:
         self._handlers.get(fd, {}).pop(selectors.EVENT_READ, None)
         self._before_steps.discard(fd)
+        self._after_input.discard(fd)
         self._update(fd)
 
     def add_writer(self, fd: int, callback: Callback) -> None:
@@ -154,18 +161,25 @@ class Loop:
                         self._handlers[key.fd][selectors.EVENT_READ]()
             # The board fell behind by the sleep on purpose: only lateness beyond it is a stall.
             emu.sync(planned_s=timeout)
+            late = self._after_input
+            deferred: list[int] = []
             for key, mask in events:
+                fd = key.fd
                 if key.data is None:
                     with contextlib.suppress(OSError):
                         os.read(self._wake_r, 64)
                     continue
-                handlers = self._handlers.get(key.fd, {})
-                for event in (selectors.EVENT_READ, selectors.EVENT_WRITE):
-                    if event == selectors.EVENT_READ and key.fd in early:
-                        continue
-                    cb = handlers.get(event)
-                    if cb is not None and mask & event:
+                handlers = self._handlers.get(fd, {})
+                if mask & selectors.EVENT_READ and fd not in early:
+                    if fd in late:
+                        deferred.append(fd)
+                    elif (cb := handlers.get(selectors.EVENT_READ)) is not None:
                         cb()
+                if mask & selectors.EVENT_WRITE and (cb := handlers.get(selectors.EVENT_WRITE)) is not None:
+                    cb()
+            for fd in deferred:
+                if (cb := self._handlers.get(fd, {}).get(selectors.EVENT_READ)) is not None:
+                    cb()
             now = emu.clock.now()
             while self._timers and self._timers[0][0] <= now:
                 _, _, cb = heapq.heappop(self._timers)

@@ -153,7 +153,7 @@ class ControlServer:
     def _resume_accept(self) -> None:
         if self.sock is not None and not self._accepting:
             self._accepting = True
-            self.loop.add_reader(self.sock.fileno(), self._accept)
+            self.loop.add_reader(self.sock.fileno(), self._accept, after_input=True)
 
     def _accept(self) -> None:
         assert self.sock is not None
@@ -177,7 +177,7 @@ class ControlServer:
             self._watch(client)
 
     def _watch(self, client: _Client) -> None:
-        self.loop.add_reader(client.fd, lambda: self._readable(client))
+        self.loop.add_reader(client.fd, lambda: self._readable(client), after_input=True)
 
     def _drop(self, fd: int) -> None:
         client = self.clients.pop(fd, None)

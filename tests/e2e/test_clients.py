@@ -265,9 +265,12 @@ def _check_no_stale(objs: list[dict[str, Any]], t_open: int) -> None:
 
 
 def _left_unread(rboard: BoardHandle) -> None:
-    """The first session's E and Z reached the board (their replies were left unread)."""
-    s = rboard.state()
-    assert s["es"] == 0 and s["serial"]["rx_bytes"] >= 4, s["serial"]
+    """The first session's E and Z reached the board (their replies were left unread).
+
+    Waited for, not read once: the client has exited, but on a loaded machine the kernel may
+    not yet have moved its bytes from the slave to the master, where the board reads them.
+    """
+    wait_state(rboard, lambda s: s["es"] == 0 and s["serial"]["rx_bytes"] >= 4, timeout=20)
 
 
 def _reopen_c(rboard: BoardHandle, request: pytest.FixtureRequest) -> None:

@@ -60,6 +60,29 @@ def test_an_ordinary_reader_runs_at_board_time_after_the_catch_up() -> None:
     assert order == ["steps", "reader"]
 
 
+def test_an_after_input_reader_runs_after_the_other_readers_of_its_wake_up() -> None:
+    """A control request found with port input in one wake-up is answered after that input."""
+    order: list[str] = []
+    loop = Loop(_Board(order))  # type: ignore[arg-type]
+    pipes = [os.pipe() for _ in range(3)]
+    try:
+        # registered first, so the selector would hand it over first
+        loop.add_reader(pipes[0][0], lambda: (order.append("control"), os.read(pipes[0][0], 16)), after_input=True)
+        loop.add_reader(pipes[1][0], lambda: (order.append("port"), os.read(pipes[1][0], 16)))
+        loop.add_reader(pipes[2][0], lambda: (order.append("tcp"), os.read(pipes[2][0], 16)))
+        loop.on_tick.append(loop.stop)
+        for _, w in pipes:
+            os.write(w, b"x")
+        loop.run()
+    finally:
+        loop.close()
+        for r, w in pipes:
+            os.close(r)
+            os.close(w)
+    assert order[0] == "steps" and order[-1] == "control"
+    assert sorted(order[1:3]) == ["port", "tcp"]
+
+
 def test_re_adding_a_reader_without_the_flag_drops_it() -> None:
     def register(loop: Loop, fd: int, cb: Any) -> None:
         loop.add_reader(fd, cb, before_steps=True)
