@@ -18,9 +18,10 @@ project's dependencies are installed.
 from __future__ import annotations
 
 import importlib.machinery
+import re
 from pathlib import Path
 
-__all__ = ["HOT_PATH", "compiled_file", "compiled_modules", "describe", "stale_modules"]
+__all__ = ["HOT_PATH", "built_at", "compiled_file", "compiled_modules", "describe", "stale_modules"]
 
 #: The modules a compiled build compiles: the firmware's control tick, the plant it drives, the
 #: emulator's step that joins them, and the types and helpers they call every tick. A call or
@@ -68,13 +69,35 @@ def compiled_modules(root: Path | None = None) -> list[str]:
     return [m for m in HOT_PATH if compiled_file(m, root) is not None]
 
 
+#: How a compiled module names the shared library holding its code (``<hash>__mypyc``).
+_GROUP_NAME = re.compile(rb"([0-9a-f]{20}__mypyc)\x00")
+
+
+def built_at(compiled: Path, root: Path | None = None) -> float:
+    """When the code behind ``compiled`` was built (its mtime, or its library's if later).
+
+    mypyc puts a module's code in one shared library for the whole group (beside the package)
+    and leaves in the module's own file a small shim that loads it. The shim does not change
+    when the code does, so a rebuild that reuses ``build/`` (``setup.py build_ext --inplace``)
+    keeps the shim with its old time and replaces only the library.
+    """
+    built = compiled.stat().st_mtime
+    found = _GROUP_NAME.search(compiled.read_bytes())
+    if found is not None:
+        suffix = compiled.name.partition(".")[2]  # cpython-311-x86_64-linux-gnu.so
+        library = (root or _PACKAGE_ROOT) / f"{found.group(1).decode()}.{suffix}"
+        if library.is_file():
+            built = max(built, library.stat().st_mtime)
+    return built
+
+
 def stale_modules(root: Path | None = None) -> list[str]:
     """Compiled modules whose ``.py`` file changed after they were built (the old code runs)."""
     stale = []
     for module in HOT_PATH:
         compiled = compiled_file(module, root)
         source = source_file(module, root)
-        if compiled is not None and source.is_file() and source.stat().st_mtime > compiled.stat().st_mtime:
+        if compiled is not None and source.is_file() and source.stat().st_mtime > built_at(compiled, root):
             stale.append(module)
     return stale
 

@@ -73,6 +73,27 @@ def test_a_source_edited_after_its_build_is_stale(tmp_path: Path) -> None:
     assert build.describe(tmp_path).endswith("; STALE, edited since the build: esp32emu.plant.robot")
 
 
+def test_a_rebuild_that_keeps_the_shim_is_not_stale(tmp_path: Path) -> None:
+    """``build_ext --inplace`` reusing ``build/`` replaces only the group library: the module's
+    own file (a shim naming that library) keeps its old time, the code behind it is new."""
+    _fake_tree(tmp_path)
+    suffix = importlib.machinery.EXTENSION_SUFFIXES[0]
+    robot = build.source_file("esp32emu.plant.robot", tmp_path)
+    shim = robot.with_suffix(suffix)
+    shim.write_bytes(b"\x7fELF...0123456789abcdef0123__mypyc\x00...init_esp32emu___plant___robot\x00")
+    library = tmp_path / f"0123456789abcdef0123__mypyc{suffix}"
+    library.write_bytes(b"")
+    os.utime(shim, (1_000_000, 1_000_000))
+    os.utime(robot, (1_000_100, 1_000_100))  # edited after the first build
+    os.utime(library, (1_000_200, 1_000_200))  # and rebuilt since
+    assert build.stale_modules(tmp_path) == []
+    os.utime(robot, (1_000_300, 1_000_300))  # edited again, not rebuilt
+    assert build.stale_modules(tmp_path) == ["esp32emu.plant.robot"]
+    library.unlink()  # a shim whose library is gone: its own time is all there is
+    os.utime(robot, (1_000_100, 1_000_100))
+    assert build.stale_modules(tmp_path) == ["esp32emu.plant.robot"]
+
+
 def test_setup_compiles_exactly_the_hot_path() -> None:
     import runpy
 
