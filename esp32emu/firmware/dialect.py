@@ -35,6 +35,7 @@ from __future__ import annotations
 import json
 import re
 import string
+from collections.abc import Callable
 from typing import Any, Protocol
 
 from esp32emu.errors import ProfileError
@@ -129,8 +130,37 @@ class JsonDialect:
 #: One compact encoder for every line (``json.dumps`` would build one per call).
 _ENCODER = json.JSONEncoder(separators=(",", ":"), allow_nan=True)
 
+#: A line like every board line, to check the fast encoder against the ordinary one.
+_PROBE: dict[str, Any] = {**_TELEMETRY_SAMPLE, "p": -0.0, "r": None, "st": 'é"\\\n', "bat": 1e300, "gz": 2.5e-7}
+
+
+def _c_encoder() -> Callable[[Any, int], Any] | None:
+    """The C encoder that ``JSONEncoder.encode`` builds for each call, built once.
+
+    ``encode`` runs two Python frames and builds a C encoder for each line (a fifth of a
+    line's JSON cost at 50 Hz). Its constructor is the interpreter's own (``json.encoder``
+    calls it with these arguments on every Python from 3.10 to 3.13), so it is used only if it
+    exists and encodes a probe line exactly as ``encode`` does; anything else keeps ``encode``.
+    ``markers`` is None: a board line is a flat dict, never a cycle.
+    """
+    make = getattr(json.encoder, "c_make_encoder", None)
+    if make is None:
+        return None
+    try:
+        enc = make(None, _ENCODER.default, json.encoder.encode_basestring_ascii, None, ":", ",", False, False, True)
+        if "".join(enc(_PROBE, 0)) != _ENCODER.encode(_PROBE):
+            return None
+    except Exception:  # any surprise means the ordinary encoder
+        return None
+    return enc  # type: ignore[no-any-return]
+
+
+_C_ENCODE = _c_encoder()
+
 
 def _dump(obj: dict[str, Any]) -> bytes:
+    if _C_ENCODE is not None:
+        return "".join(_C_ENCODE(obj, 0)).encode("ascii") + b"\n"
     return _ENCODER.encode(obj).encode("ascii") + b"\n"
 
 

@@ -3,11 +3,14 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 from pathlib import Path
 from typing import Any
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from esp32emu import Emulator, VirtualClock, load_profile
 from esp32emu.errors import ProfileError
@@ -164,3 +167,36 @@ def test_a_csv_board_arms_from_aliases_and_prints_csv() -> None:
     last = [line for line in wire.split("\r\n") if line.startswith("T,")][-1].split(",")
     assert last[2] == "ARMED" and len(last) == 18 and not math.isnan(float(last[5]))
     assert "{" not in wire.split("ESP-ROM")[0]  # no JSON anywhere before the banner either
+
+
+# ====================================================================== the JSON line
+_JSON_VALUES = st.one_of(
+    st.none(), st.booleans(), st.integers(), st.floats(allow_nan=True, allow_infinity=True), st.text()
+)
+
+
+@settings(max_examples=300, derandomize=True)
+@given(st.dictionaries(st.text(), _JSON_VALUES, max_size=20))
+def test_a_json_line_is_exactly_what_json_dumps_prints(line: dict[str, Any]) -> None:
+    """The encoder built once gives the bytes ``json.dumps`` gives (any keys, values, floats)."""
+    want = (json.dumps(line, separators=(",", ":")) + "\n").encode("ascii")
+    assert JsonDialect().telemetry(line) == want
+    assert JsonDialect().event(line) == want
+
+
+def test_without_the_c_encoder_a_json_line_is_the_same(monkeypatch: pytest.MonkeyPatch) -> None:
+    from esp32emu.firmware import dialect
+
+    assert dialect._C_ENCODE is not None  # CPython 3.10 to 3.13 have it
+    want = JsonDialect().telemetry(TELEMETRY)
+    monkeypatch.setattr(dialect, "_C_ENCODE", None)
+    assert JsonDialect().telemetry(TELEMETRY) == want
+    real = dialect.json.encoder.c_make_encoder
+    monkeypatch.setattr(dialect.json.encoder, "c_make_encoder", None)
+    assert dialect._c_encoder() is None
+
+    def disagreeing(markers: Any, *args: Any) -> Any:  # json's own call passes markers={}
+        return real(markers, *args) if markers is not None else (lambda obj, level: ["{}"])
+
+    monkeypatch.setattr(dialect.json.encoder, "c_make_encoder", disagreeing)
+    assert dialect._c_encoder() is None  # an encoder that disagrees with json is not used
