@@ -39,10 +39,6 @@ from esp32emu.transports.base import Transport, make_transport
 
 __all__ = ["DaemonOptions", "Daemon"]
 
-#: How often a piped stdout is checked for a reader that went away (one poll(0): cheap, and it
-#: bounds how long `PORT=$(esp32emu --pty | head -1)` waits after `head` exits).
-STDOUT_CHECK_S = 0.05
-
 
 @dataclass
 class DaemonOptions:
@@ -124,22 +120,32 @@ class Daemon:
 
     # ------------------------------------------------------------------ detaching
     def _watch_stdout_reader(self) -> None:
+        """Detach the moment the reader of a piped stdout goes away (``head -1`` took its line).
+
+        A pipe's write end reports an error once its read end has closed. A private epoll that
+        holds only that fd (asking for no events: errors are always reported) is itself readable
+        exactly then, so the loop watches it like any other reader and never wakes for it
+        before. Polling the pipe on a timer instead woke an idle daemon 20 times a second
+        (measured: 1.0-1.1 % of a core, against 0.6-0.7 % with stdout in a file).
+        """
         try:
             fd = self.out.fileno()
         except (AttributeError, OSError, ValueError):
             return
         if not stat.S_ISFIFO(os.fstat(fd).st_mode):
             return
-        poller = select.poll()
-        poller.register(fd, 0)  # POLLERR is always reported: the read end has closed
+        watch = select.epoll()
+        watch.register(fd, 0)
+        self._closers.append(watch.close)
 
-        def check() -> None:
-            if poller.poll(0):
-                self._detach(fd)
-            else:
-                self.loop.call_later(STDOUT_CHECK_S, check)
+        def reader_gone() -> None:
+            if not watch.poll(0):
+                return
+            self.loop.remove_reader(watch.fileno())
+            watch.close()
+            self._detach(fd)
 
-        self.loop.call_later(STDOUT_CHECK_S, check)
+        self.loop.add_reader(watch.fileno(), reader_gone)
 
     def _detach(self, fd: int) -> None:
         """Leave the pipeline: the parent exits 0 at once, the child serves on.

@@ -193,6 +193,36 @@ def test_port_capture_idiom_returns_and_the_board_serves_on(tmp_path: Path) -> N
         time.sleep(0.05)
 
 
+def _sleeps_so_far(pid: int) -> int:
+    """How many times the process's main thread has gone to sleep (its loop's waits)."""
+    with open(f"/proc/{pid}/status") as fh:
+        return next(int(line.split()[1]) for line in fh if line.startswith("voluntary_ctxt_switches"))
+
+
+def test_an_idle_daemon_with_a_piped_stdout_wakes_only_for_its_batches(tmp_path: Path) -> None:
+    """Nobody connected, stdout a pipe whose reader stays (a harness that read the port line):
+    the daemon wakes four times a second for its batches of steps. Its watch for the reader
+    leaving costs no wake-up; a 50 ms poll of the pipe alone woke it 60 times in 3 s."""
+    import subprocess
+    import sys
+
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "esp32emu", "--pty", "--control", str(tmp_path / "c.sock")],
+        stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
+    )  # fmt: skip
+    try:
+        assert proc.stdout is not None and proc.stdout.readline().startswith("/dev/pts/")
+        time.sleep(1.5)  # past the start (numpy's import, the first batch)
+        before = _sleeps_so_far(proc.pid)
+        time.sleep(3.0)
+        woke = _sleeps_so_far(proc.pid) - before
+        assert woke <= 30, f"{woke} wake-ups in 3 s of idling (12 expected)"
+        assert proc.poll() is None
+    finally:
+        proc.terminate()
+        proc.wait(timeout=10)
+
+
 def test_sigterm_right_after_the_port_line_is_still_clean(start_board: BoardFactory) -> None:
     for _ in range(5):
         d = start_board(watch=False)  # no subscription: SIGTERM as soon after the port line as can be
