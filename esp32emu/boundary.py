@@ -9,7 +9,6 @@ nothing of the plant, the emulator or the I/O).
 
 from __future__ import annotations
 
-import math
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
@@ -57,8 +56,15 @@ class ImuSample:
         return "ImuSample(ax={!r}, ay={!r}, az={!r}, gx={!r}, gy={!r}, gz={!r})".format(*self.axes())
 
     def is_finite(self) -> bool:
-        """False if any axis is NaN or infinite (a faulted sensor)."""
-        return all(math.isfinite(v) for v in self.axes())
+        """False if any axis is NaN or infinite (a faulted sensor).
+
+        Asked twice every control tick (the board's sensor check, the attitude filter), so it
+        is arithmetic: a sum is non-finite exactly when one of its terms is NaN or infinite,
+        and then ``v - v`` is NaN (``math.isfinite`` would be a generic call in the compiled
+        build).
+        """
+        v = self.ax + self.ay + self.az + self.gx + self.gy + self.gz
+        return v - v == 0.0
 
 
 class Emission:

@@ -58,11 +58,6 @@ def accel_pitch_roll(s: ImuSample) -> tuple[float, float]:
     )
 
 
-def _finite(s: ImuSample) -> bool:
-    v = s.ax + s.ay + s.az + s.gx + s.gy + s.gz
-    return v - v == 0.0  # False for NaN and +/-inf
-
-
 class AttitudeFilter:
     """What the board needs from an attitude estimator.
 
@@ -106,12 +101,11 @@ class ComplementaryFilter(AttitudeFilter):
         self._fresh = False
 
     def update(self, s: ImuSample, dt: float) -> None:
-        ax, ay, az, gy = s.ax, s.ay, s.az, s.gy
-        v = ax + ay + az + s.gx + gy + s.gz
-        if v - v != 0.0:  # NaN or inf on some axis
+        if not s.is_finite():
             self.pitch_deg = self.roll_deg = self.pitch_rate_dps = _NAN
             self._fresh = True
             return
+        ax, ay, az, gy = s.ax, s.ay, s.az, s.gy
         # accel_pitch_roll(s), inlined: this runs at the control rate
         ap = _atan2(-ax, _hypot(ay, az)) * _DEG
         ar = _atan2(ay, az) * _DEG
@@ -171,7 +165,7 @@ class KalmanFilter(AttitudeFilter):
         self._fresh = False
 
     def update(self, s: ImuSample, dt: float) -> None:
-        if not _finite(s):
+        if not s.is_finite():
             self.pitch_deg = self.roll_deg = self.pitch_rate_dps = _NAN
             self._fresh = True
             return

@@ -257,10 +257,7 @@ class Board:
             self.safety.clear_estop("jetson", remote_active=self.remote_estop)
 
     def _sense(self, s: ImuSample, wheels: tuple[float, float]) -> None:
-        # A sum is non-finite exactly when one of its terms is NaN or infinite, and then v - v
-        # is NaN (math.isfinite would be a generic call in the compiled build).
-        v = s.ax + s.ay + s.az + s.gx + s.gy + s.gz
-        finite = v - v == 0.0
+        finite = s.is_finite()
         last = self._last_sample
         if last is not None and s.gy == last.gy and s.ax == last.ax and s == last:
             self._same_samples += 1
