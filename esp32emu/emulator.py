@@ -74,6 +74,7 @@ class Emulator:
             err_suppressed=lambda: self.board.err_limit.total,
             board=self,
         )
+        self._serial_queue = self.serial.queue
         self.board_on_us: int | None = None  # board held in reset until then (brownout)
         self.board = self._new_board("poweron")
         self.boots = 1
@@ -124,7 +125,7 @@ class Emulator:
         inv = self._inv_motor_max
         robot.step(dt, left * inv, right * inv)
         self.us = us + self._dt_us
-        if self.serial.queued:
+        if self._serial_queue:
             self.serial.poll()
 
     def run_for(self, seconds: float) -> None:

@@ -157,7 +157,11 @@ class SerialLink:
         self.board_taps: list[Callable[[bytes], None]] = []
         #: The serial_* faults' effect on each direction (set by :meth:`set_line_fault`).
         self.line_faults = {"rx": LineFaults(), "tx": LineFaults()}
-        self._queue: list[tuple[float, int, str, bytes]] = []
+        #: Delayed bytes, a heap of (due us, sequence, direction, bytes). One list for the link's
+        #: life (:meth:`purge` edits it in place), so the emulator's step keeps a reference and
+        #: tests it for emptiness directly: a property call there costs an interpreted frame
+        #: every step.
+        self.queue: list[tuple[float, int, str, bytes]] = []
         self._seq = 0
         self._wire_free = {"rx": 0.0, "tx": 0.0}  # emulator us at which each wire is idle
         self._last_due = {"rx": 0.0, "tx": 0.0}  # keeps each direction FIFO under changing latency
@@ -358,7 +362,7 @@ class SerialLink:
             self._release(direction, data)
             return
         self._seq += 1
-        heapq.heappush(self._queue, (due, self._seq, direction, data))
+        heapq.heappush(self.queue, (due, self._seq, direction, data))
 
     def _release(self, direction: str, data: bytes) -> None:
         if direction == "rx":
@@ -385,12 +389,12 @@ class SerialLink:
 
     @property
     def queued(self) -> bool:
-        """Whether delayed bytes wait for :meth:`poll` (checked every step, so kept cheap)."""
-        return bool(self._queue)
+        """Whether delayed bytes wait for :meth:`poll`."""
+        return bool(self.queue)
 
     def poll(self) -> None:
         """Release delayed bytes whose time has come (called every emulator step)."""
-        q = self._queue
+        q = self.queue
         while q and q[0][0] <= self._now_us():
             _, _, direction, data = heapq.heappop(q)
             self._release(direction, data)
@@ -401,10 +405,10 @@ class SerialLink:
         Several pending releases (a paced flood) are coalesced into one wake-up every few ms:
         each emulator step still releases at its exact board time, the loop just sleeps longer.
         """
-        if not self._queue:
+        if not self.queue:
             return 1.0
-        wait = max(0.0, (self._queue[0][0] - self._now_us()) / 1_000_000)
-        if len(self._queue) > 1:
+        wait = max(0.0, (self.queue[0][0] - self._now_us()) / 1_000_000)
+        if len(self.queue) > 1:
             wait = max(wait, _COALESCE_S)
         return wait
 
@@ -439,8 +443,8 @@ class SerialLink:
 
     def purge(self, direction: str) -> None:
         """Discard bytes in flight one way (``rx``: towards the firmware, ``tx``: to the client)."""
-        self._queue = [item for item in self._queue if item[2] != direction]
-        heapq.heapify(self._queue)
+        self.queue[:] = [item for item in self.queue if item[2] != direction]
+        heapq.heapify(self.queue)
         self._wire_free[direction] = self._last_due[direction] = float(self._now_us())
 
     # ------------------------------------------------------------------ faults
