@@ -21,7 +21,7 @@ from esp32emu.firmware.dialect import Dialect, make_dialect
 from esp32emu.firmware.err_limit import ErrLimiter
 from esp32emu.firmware.mode import blend_drive, select_mode, stick_to_drive
 from esp32emu.firmware.protocol import Command, CommandKind, DecodeError
-from esp32emu.firmware.rounding import round_even
+from esp32emu.firmware.rounding import round_decimals, round_even
 from esp32emu.firmware.safety import ArmState, Conditions, Safety
 
 if TYPE_CHECKING:
@@ -427,4 +427,4 @@ class Board:
 
 def _round(x: float, nd: int) -> float | None:
     """JSON has no NaN: a non-finite reading is sent as null."""
-    return round(x, nd) + 0.0 if x - x == 0.0 else None  # x - x is NaN for NaN and +/-inf
+    return round_decimals(x, nd) + 0.0 if x - x == 0.0 else None  # x - x is NaN for NaN and +/-inf
