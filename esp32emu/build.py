@@ -24,11 +24,12 @@ from pathlib import Path
 __all__ = ["HOT_PATH", "built_at", "compiled_file", "compiled_modules", "describe", "stale_modules"]
 
 #: The modules a compiled build compiles: the firmware's control tick, the plant it drives, the
-#: emulator's step that joins them, and the types and helpers they call every tick. A call or
-#: attribute read between compiled modules is direct; one into a pure-Python module (a dataclass
-#: ``__init__``, a ``round()``, a global) is generic and costs about as much as the arithmetic
-#: around it, so everything the step touches is here (callgrind, Python 3.11: 36.5 k
-#: instructions per step with the first eight, 12.3 k with these; 107 k pure Python).
+#: emulator's step that joins them, the types and helpers they call every tick, and the serial
+#: link every line crosses. A call or attribute read between compiled modules is direct; one
+#: into a pure-Python module (a dataclass ``__init__``, a ``round()``, a global) is generic and
+#: costs about as much as the arithmetic around it, so everything the step touches is here
+#: (callgrind, Python 3.11, a client attached: 36.5 k instructions per step with the first
+#: eight, 10.35 k with these; 107 k pure Python).
 HOT_PATH = (
     "esp32emu.boundary",
     "esp32emu.plant.robot",
@@ -43,6 +44,7 @@ HOT_PATH = (
     "esp32emu.firmware.board",
     "esp32emu.emulator",
     "esp32emu.rc_link",
+    "esp32emu.serial_link",
 )
 
 _PACKAGE_ROOT = Path(__file__).resolve().parent.parent
