@@ -5,9 +5,19 @@
 * ``disarmed``: the same client, the board disarmed (held on its stand);
 * ``no client``: nobody has the port open, the board disarmed on its stand.
 
-Floor: a bare Python pty board (:mod:`_floor`) printing 50 Hz telemetry-length lines, read by
-the same client (for ``no client``: with nobody reading). Targets (issue 12): armed ≤ 1.5 %,
-disarmed ≤ 1 %, no client ≤ 0.5 % of a core.
+Two same-run references for each:
+
+* ``floor``: a bare Python pty board (:mod:`_floor`) printing 50 Hz telemetry-length lines,
+  read by the same client (for ``no client``: with nobody reading);
+* ``steps``: the emulator's own control steps in a child process, with no port and no loop
+  (its lines go to a function that drops them), in the daemon's rhythm: 20 steps then a
+  20 ms sleep while a client reads 50 Hz telemetry, 250 steps then 250 ms with nobody
+  connected (``runtime.QUIET_SLEEP_S``).
+  What the daemon costs above it is its shell (loop, port, control server); the rest is the
+  steps themselves, which cost more after each sleep than in a tight loop (the ``burst``
+  lines print by how much on this machine).
+
+Targets (issue 12): armed ≤ 1.5 %, disarmed ≤ 1 %, no client ≤ 0.5 % of a core.
 
 Usage: ``python bench/bench_cpu.py [--seconds 10]``.
 """
@@ -15,15 +25,19 @@ Usage: ``python bench/bench_cpu.py [--seconds 10]``.
 from __future__ import annotations
 
 import argparse
+import math
 import os
+import subprocess
 import sys
 import time
 from collections.abc import Callable
 
 import serial
 
+from esp32emu import Emulator, VirtualClock
+
 sys.path.insert(0, os.path.dirname(__file__))
-from _daemon import BenchDaemon
+from _daemon import BenchDaemon, process_cpu_seconds
 from _floor import FloorBoard
 
 
@@ -42,6 +56,69 @@ def with_client(port_path: str, cpu: Callable[[], float], seconds: float, *, arm
                 next_hb = time.perf_counter() + 0.1
             lines += len(port.read(port.in_waiting or 1).splitlines())
         return (cpu() - c0) / (time.perf_counter() - t0), lines
+
+
+_STEPS_CHILD = r"""
+import sys, time
+from esp32emu import Emulator, VirtualClock
+from esp32emu.runtime import QUIET_SLEEP_S
+arm, client = sys.argv[1] == "1", sys.argv[2] == "1"
+emu = Emulator(clock=VirtualClock(), seed=1)
+if client:
+    emu.serial.attach(lambda line: None, probe=lambda: 115200)
+emu.run_for(1.5)
+emu.feed(b"H\nA\n" if arm else b"H\n")
+batch = 20 if client else round(QUIET_SLEEP_S * 1000)
+print("ready", flush=True)
+k = 0
+while True:
+    for _ in range(batch):
+        emu.step()
+    k += batch
+    if client and k % 100 == 0:
+        emu.feed(b"H\n")  # the client's 10 Hz heartbeat
+    time.sleep(batch / 1000)
+"""
+
+
+def steps_alone(seconds: float, *, arm: bool, client: bool) -> float:
+    """CPU share of the emulator's steps alone, in the daemon's rhythm (module docstring)."""
+    proc = subprocess.Popen(
+        [sys.executable, "-c", _STEPS_CHILD, str(int(arm)), str(int(client))], stdout=subprocess.PIPE, text=True
+    )
+    try:
+        assert proc.stdout is not None
+        proc.stdout.readline()
+        return alone(lambda: process_cpu_seconds(proc.pid), seconds)
+    finally:
+        proc.terminate()
+        proc.wait(timeout=10)
+
+
+def burst_penalty(work: Callable[[], object], batch: int) -> float:
+    """Thread CPU per call of ``work`` in batches of ``batch`` calls, each followed by a
+    ``batch`` ms sleep (the sleeps not counted), over its cost in a tight loop.
+
+    The tight loop's cost is the least of five runs: on a shared machine the same loop runs
+    at up to half speed in some runs, and the ratio is to the machine at full speed.
+    """
+    for _ in range(200):
+        work()
+    hot = math.inf
+    for _ in range(5):
+        c0 = time.thread_time()
+        for _ in range(1000):
+            work()
+        hot = min(hot, (time.thread_time() - c0) / 1000)
+    rounds = max(1, 3000 // batch)
+    spent = 0.0
+    for _ in range(rounds):
+        c0 = time.thread_time()
+        for _ in range(batch):
+            work()
+        spent += time.thread_time() - c0
+        time.sleep(batch / 1000)
+    return spent / (rounds * batch) / hot
 
 
 def alone(cpu: Callable[[], float], seconds: float) -> float:
@@ -74,10 +151,40 @@ def main() -> None:
                 share, lines = alone(d.cpu_seconds, args.seconds), 0
         finally:
             d.stop()
-        rows.append((name, share, ref, lines))
-    print(f"{'situation':12} {'esp32emu':>10} {'floor':>8} {'ratio':>7}  lines read")
-    for name, share, ref, lines in rows:
-        print(f"{name:12} {share * 100:9.2f}% {ref * 100:7.2f}% {share / max(ref, 1e-9):6.1f}x  {lines}")
+        steps = steps_alone(args.seconds, arm=arm, client=client)
+        rows.append((name, share, ref, steps, lines))
+    print(f"{'situation':12} {'esp32emu':>10} {'floor':>8} {'ratio':>7} {'steps':>8} {'ratio':>7}  lines read")
+    for name, share, ref, steps, lines in rows:
+        print(
+            f"{name:12} {share * 100:9.2f}% {ref * 100:7.2f}% {share / max(ref, 1e-9):6.1f}x "
+            f"{steps * 100:7.2f}% {share / max(steps, 1e-9):6.1f}x  {lines}"
+        )
+    step = _armed_steps()
+    for batch in (20, 250):
+        print(
+            f"burst: {batch} steps then {batch} ms asleep: CPU per step "
+            f"{burst_penalty(step, batch):.2f}x a tight loop's"
+        )
+
+
+def _armed_steps() -> Callable[[], None]:
+    """One control step of a balancing board on a virtual clock, a client attached and
+    heartbeating at 10 Hz, as in the armed daemon."""
+    emu = Emulator(clock=VirtualClock(), seed=1)
+    emu.serial.attach(lambda line: None, probe=lambda: 115200)
+    emu.run_for(1.5)
+    emu.feed(b"H\nA\n")
+    emu.run_for(1.0)
+    count = 0
+
+    def step() -> None:
+        nonlocal count
+        count += 1
+        if count % 100 == 0:
+            emu.feed(b"H\n")
+        emu.step()
+
+    return step
 
 
 if __name__ == "__main__":
