@@ -58,6 +58,8 @@ _V_SLIP: Final = 0.02
 _INV_SLIP: Final = 1.0 / _V_SLIP
 #: Everything a step reads of the robot's state, packed for a bit-exact comparison.
 _STATE: Final = struct.Struct("13d?")
+#: The same, as plain values: what a rest's steps compare (natively, item by item, compiled).
+_State = tuple[float, float, float, float, float, float, float, float, float, float, float, float, float, bool]
 
 
 class Robot:
@@ -109,8 +111,13 @@ class Robot:
         self._rk4 = p.integrator == "rk4"
         self._fast_motors = True
         self._skip_rest = skip_rest
-        self._rest_state: bytes | None = None
-        self._rest_key: tuple[float, float, bool, frozenset[str] | None] | None = None
+        # The current rest (see step()): its token, the state it holds and the inputs it
+        # was proven for. The token is None while moving.
+        self._rest_token: object | None = None
+        self._rest_dt = 0.0
+        self._rest_sag = 0.0
+        self._rest_held = False
+        self._rest_dead: frozenset[str] | None = None
 
         # State (SI): travel, forward speed, pitch, pitch rate, heading, yaw rate.
         self._s = 0.0
@@ -143,6 +150,7 @@ class Robot:
         self._hold_target = 0.0
         if support.start_held:
             self.hold(support.start_angle_deg, instant=True)
+        self._rest_state: _State = self._state()
 
     # ------------------------------------------------------------------ truth
     @property
@@ -259,6 +267,7 @@ class Robot:
         The hand turns the body there at ``support.hold_rate_dps`` (the gyro sees that motion,
         as it would on the bench) unless ``instant`` or the rate is 0.
         """
+        self._rest_token = None
         if not self.held:
             r = self._r
             self._wl = (self._v - self._b * self._psid) / r - self._thd
@@ -283,6 +292,7 @@ class Robot:
     def release(self) -> None:
         """Let go: the wheels touch the ground and skid to rest, the body is free."""
         if self.held:
+            self._rest_token = None
             self.held = False
             self._v = self._thd = self._psid = 0.0
             self._wl = self._wr = 0.0
@@ -295,6 +305,7 @@ class Robot:
         """
         if self.held:
             return
+        self._rest_token = None
         c = math.cos(self._th)
         mlc = self._ml * c
         det = self._a11 * self._a22 - mlc * mlc
@@ -309,8 +320,13 @@ class Robot:
         With both duties zero the step is skipped while the robot is provably at rest: a
         step is a pure function of the state and its inputs, so once one left the state
         bit-for-bit unchanged (held still on the stand, lying still on the floor), every
-        further step with the same state and inputs would too. Any change (a push, a hold, a
-        fault, a test poking the state) shows in the compared state and ends the rest.
+        further step with the same state and inputs would too.
+
+        That proof compares the packed state bit for bit; the skipped steps compare plain
+        values, a tenth of the cost. Only a write that flips a zero's sign and changes no
+        value could pass that unseen, so the supports and the push, which write the state,
+        end the rest themselves. Any other change (a fault's input, a test poking the
+        state) shows in the compared values and ends it too.
         """
         if dt <= 0.0:
             return
@@ -318,18 +334,27 @@ class Robot:
         dl = -1.0 if duty_left < -1.0 else (1.0 if duty_left > 1.0 else duty_left)
         dr = -1.0 if duty_right < -1.0 else (1.0 if duty_right > 1.0 else duty_right)
         if dl == 0.0 and dr == 0.0 and self._skip_rest:
-            dead = self.motor_dead
-            key = (dt, self.battery_sag_v, self.held, frozenset(dead) if dead else None)
-            state = self._state_bytes()
-            if state == self._rest_state and key == self._rest_key:
+            dead = frozenset(self.motor_dead) if self.motor_dead else None
+            sag, held = self.battery_sag_v, self.held
+            if (
+                self._rest_token is not None
+                and dt == self._rest_dt
+                and sag == self._rest_sag
+                and held == self._rest_held
+                and dead == self._rest_dead
+                and self._state() == self._rest_state
+            ):
                 return
+            before = self._state_bytes()
             self._integrate(dt, dl, dr)
-            if self._state_bytes() == state:
-                self._rest_state, self._rest_key = state, key
+            if self._state_bytes() == before:
+                self._rest_token = object()
+                self._rest_state = self._state()
+                self._rest_dt, self._rest_sag, self._rest_held, self._rest_dead = dt, sag, held, dead
             else:
-                self._rest_state = None
+                self._rest_token = None
             return
-        self._rest_state = None
+        self._rest_token = None
         if dt * self._sub_hz <= 1.000001:  # one substep: _integrate()'s common case, inlined
             self._substep(dt, dl, dr)
         else:
@@ -338,16 +363,16 @@ class Robot:
     @property
     def at_rest(self) -> bool:
         """Whether the last step found the robot at a fixed point (and skipped integrating)."""
-        return self._rest_state is not None
+        return self._rest_token is not None
 
     @property
     def rest_token(self) -> object | None:
         """The same object for as long as one rest lasts (None while moving): lets sensors
         reuse what they derived from the state instead of deriving it again."""
-        return self._rest_state
+        return self._rest_token
 
-    def _state_bytes(self) -> bytes:
-        return _STATE.pack(
+    def _state(self) -> _State:
+        return (
             self._s,
             self._v,
             self._th,
@@ -363,6 +388,9 @@ class Robot:
             self._hold_target,
             self._contact,
         )
+
+    def _state_bytes(self) -> bytes:
+        return _STATE.pack(*self._state())
 
     def _integrate(self, dt: float, dl: float, dr: float) -> None:
         n = dt * self._sub_hz

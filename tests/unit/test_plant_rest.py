@@ -93,3 +93,23 @@ def test_a_motor_fault_is_an_input_of_the_rest() -> None:
     assert robot.rest_token is after_fault
     robot.step(0.002, 0.0, 0.0)  # another dt is another input
     assert robot.rest_token is not None and robot.rest_token is not after_fault
+
+
+def test_the_supports_and_a_push_end_the_rest_they_write() -> None:
+    """A skipped step compares values, which cannot see a zero's sign flip: the methods that
+    write the state end the rest themselves, so the next step integrates and proves it again."""
+    robots = pair()
+    run(robots, 5)
+    a = robots[0]
+    for act in (Robot.stand, lambda r: r.hold(0.0), Robot.release):
+        assert a.at_rest
+        for r in robots:
+            act(r)
+        assert not a.at_rest
+        run(robots, 3000)  # back at rest: on the stand, or fallen and lying still
+    assert a.at_rest and not a.held
+    for r in robots:
+        r.push(0.0)  # no value changes; a -0.0 speed would become +0.0
+    assert not a.at_rest
+    run(robots, 5)
+    assert a.at_rest
