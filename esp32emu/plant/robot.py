@@ -150,7 +150,7 @@ class Robot:
         self._hold_target = 0.0
         if support.start_held:
             self.hold(support.start_angle_deg, instant=True)
-        self._rest_state: _State = self._state()
+        self._rest_state: _State = self._state()  # the rest's state: read only while a token is set
 
     # ------------------------------------------------------------------ truth
     @property
