@@ -258,8 +258,11 @@ class PtyTransport(Transport):
         if self._watch.count == 0:
             return  # the client left while the board was in reset
         self._flush_stale()
-        self._attach_client()
+        # Catch the old board up to now before the client is attached: what it printed while
+        # the chip was in reset is no output of the new session (a loaded host can leave a
+        # telemetry line due there, which the client then read before the ROM banner).
         self.board.sync()
+        self._attach_client()
         self.board.reset("poweron")
 
     def _unread(self) -> int:
