@@ -17,6 +17,11 @@ Two same-run references for each:
   steps themselves, which cost more after each sleep than in a tight loop (the ``burst``
   lines print by how much on this machine).
 
+The ``wake`` line is a property of the machine, not of esp32emu: what a call to an empty
+Python function costs right after a 20 ms sleep, over what it costs the next time. On a
+virtual machine whose caches are cold after every sleep, all the code a wake-up runs pays
+that factor, so the daemon's 50 wake-ups a second cost several times their instructions.
+
 Targets (issue 12): armed ≤ 1.5 %, disarmed ≤ 1 %, no client ≤ 0.5 % of a core.
 
 Usage: ``python bench/bench_cpu.py [--seconds 10]``.
@@ -27,6 +32,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import statistics
 import subprocess
 import sys
 import time
@@ -121,6 +127,26 @@ def burst_penalty(work: Callable[[], object], batch: int) -> float:
     return spent / (rounds * batch) / hot
 
 
+def wake_penalty(rounds: int = 200) -> tuple[float, float]:
+    """Median wall time of an empty call right after a 20 ms sleep, and of the next call (s)."""
+    pc = time.perf_counter
+    cold, hot = [], []
+
+    def nothing() -> None:
+        return None
+
+    for _ in range(rounds):
+        time.sleep(0.02)
+        t0 = pc()
+        nothing()
+        t1 = pc()
+        nothing()
+        t2 = pc()
+        cold.append(t1 - t0)
+        hot.append(t2 - t1)
+    return statistics.median(cold), statistics.median(hot)
+
+
 def alone(cpu: Callable[[], float], seconds: float) -> float:
     time.sleep(1.0)
     c0, t0 = cpu(), time.perf_counter()
@@ -159,6 +185,11 @@ def main() -> None:
             f"{name:12} {share * 100:9.2f}% {ref * 100:7.2f}% {share / max(ref, 1e-9):6.1f}x "
             f"{steps * 100:7.2f}% {share / max(steps, 1e-9):6.1f}x  {lines}"
         )
+    cold, hot = wake_penalty()
+    print(
+        f"wake: an empty Python call right after a 20 ms sleep {cold * 1e6:.1f} us, "
+        f"the next one {hot * 1e6:.1f} us ({cold / max(hot, 1e-9):.0f}x)"
+    )
     step = _armed_steps()
     for batch in (20, 250):
         print(

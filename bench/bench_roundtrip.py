@@ -5,12 +5,19 @@ board (:mod:`_floor`) that prints 50 Hz telemetry-length lines and answers ``E``
 as long as the ``estop`` event. The ratio is what esp32emu adds over a program that only moves
 the same bytes. Targets (issue 12): p50 ≤ 1.5× the floor, p99 ≤ 1 ms.
 
+Each figure is also split by what the client read first. A telemetry line that falls due
+between the client's ``E`` and the board's reply is read in front of the reply, and pyserial's
+``readline`` reads byte by byte (about 15 µs a byte here), so those round trips carry a
+whole telemetry line's read. The share of them is the reply's delay over the 20 ms telemetry
+period, board and floor alike; once it passes 1 %, it is what the p99 measures.
+
 Usage: ``python bench/bench_roundtrip.py [--n 400]``.
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import sys
 import time
@@ -22,18 +29,32 @@ from _daemon import BenchDaemon, percentile
 from _floor import FloorBoard
 
 
-def roundtrips(port: serial.Serial, n: int) -> list[float]:
-    """Milliseconds from writing ``E`` to reading the line that answers it."""
-    out = []
+def roundtrips(port: serial.Serial, n: int) -> tuple[list[float], list[bool]]:
+    """Milliseconds from writing ``E`` to reading the line that answers it, and for each
+    whether another line was read in front of the reply."""
+    out: list[float] = []
+    behind: list[bool] = []
     for _ in range(n):
         port.reset_input_buffer()
         t0 = time.perf_counter()
         port.write(b"E\n")
+        lines = 1
         while b'"estop"' not in port.readline():
-            pass
+            lines += 1
         out.append((time.perf_counter() - t0) * 1000)
+        behind.append(lines > 1)
         time.sleep(0.002 + 0.003 * (len(out) % 7) / 7)  # spread over the telemetry phase
-    return out
+    return out, behind
+
+
+def report(name: str, times: list[float], behind: list[bool]) -> None:
+    first = [t for t, b in zip(times, behind, strict=True) if not b]
+    share = 100 * sum(behind) / len(behind)
+    print(
+        f"{name:24s} p50 {percentile(times, 0.5):.3f} ms  p99 {percentile(times, 0.99):.3f} ms  "
+        f"max {max(times):.3f} ms  | behind a line: {share:.1f} %  reply first: p99 "
+        f"{percentile(first, 0.99) if first else math.nan:.3f} ms"
+    )
 
 
 def main() -> None:
@@ -44,18 +65,18 @@ def main() -> None:
     try:
         with serial.Serial(floor.port, 115200, timeout=1) as p:
             time.sleep(0.3)
-            ref = roundtrips(p, args.n)
+            ref, ref_behind = roundtrips(p, args.n)
     finally:
         floor.stop()
     d = BenchDaemon()
     try:
         with serial.Serial(d.port, 115200, timeout=1) as p:
             time.sleep(1.5)
-            emu = roundtrips(p, args.n)
+            emu, emu_behind = roundtrips(p, args.n)
     finally:
         d.stop()
-    for name, v in (("floor (bare pty board)", ref), ("esp32emu E->estop", emu)):
-        print(f"{name:24s} p50 {percentile(v, 0.5):.3f} ms  p99 {percentile(v, 0.99):.3f} ms  max {max(v):.3f} ms")
+    report("floor (bare pty board)", ref, ref_behind)
+    report("esp32emu E->estop", emu, emu_behind)
     p50 = percentile(emu, 0.5) / percentile(ref, 0.5)
     p99 = percentile(emu, 0.99) / percentile(ref, 0.99)
     print(f"ratio to floor: p50 {p50:.2f}x  p99 {p99:.2f}x")
