@@ -6,15 +6,21 @@ noise, a per-boot gyro bias (a real MEMS gyro comes up with a different zero-rat
 every power-up, which is why the board calibrates at boot), and an optional bias random walk.
 Every random number comes from the ``random.Random`` handed in, so a seed reproduces a run.
 
-Noise is drawn in blocks with numpy (imported on first use, to keep start-up fast) and served
-as plain floats, which is much cheaper per sample than six ``random.gauss`` calls.
+Noise is drawn with numpy (imported on first use, to keep start-up fast) and served as plain
+floats, which is much cheaper per sample than six ``random.gauss`` calls. Every block of
+:data:`_BLOCK` samples has its own generator, seeded from the board's random source; the block
+is drawn in chunks of :data:`_CHUNK` samples as they are needed. numpy's normal draws are
+sequential, so the chunks are the block's numbers exactly (a seeded run is unchanged), while the
+work a refill puts into one control step is a sixteenth of the block's: drawing and converting
+the whole block in one step took 2.4-5 ms (a late telemetry line, a late reply to a command
+that arrived then), a chunk takes about 0.2 ms, and a board holds 1536 floats instead of 24576.
 """
 
 from __future__ import annotations
 
 import math
 import random
-from typing import TYPE_CHECKING, Final
+from typing import TYPE_CHECKING, Any, Final
 
 from esp32emu.boundary import ImuSample
 from esp32emu.config import ImuConfig
@@ -26,6 +32,7 @@ __all__ = ["Imu", "ImuSample", "preload_noise"]
 
 # Final: the compiled build (esp32emu.build) reads these as constants, not module globals.
 _BLOCK: Final = 4096
+_CHUNK: Final = 256
 _NAN: Final = float("nan")
 
 
@@ -71,6 +78,8 @@ class Imu:
         self.nan = False
         self._noise: list[float] = []
         self._k = 0
+        self._gen: Any = None  # the current block's numpy Generator
+        self._block_left = 0  # numbers of the current block not drawn yet
         # The gyro's random-walk drift on each axis, deg/s.
         self._walk_x = self._walk_y = self._walk_z = 0.0
         self._last: ImuSample | None = None
@@ -89,10 +98,14 @@ class Imu:
         self._last = None
 
     def _refill(self) -> None:
-        from numpy.random import default_rng  # lazily: keeps `import esp32emu` fast
+        if self._block_left <= 0:
+            from numpy.random import default_rng  # lazily: keeps `import esp32emu` fast
 
-        gen = default_rng(self._rng.getrandbits(64))
-        self._noise = gen.standard_normal(_BLOCK * 6).tolist()
+            self._gen = default_rng(self._rng.getrandbits(64))
+            self._block_left = _BLOCK * 6
+        n = min(_CHUNK * 6, self._block_left)
+        self._noise = self._gen.standard_normal(n).tolist()
+        self._block_left -= n
         self._k = 0
 
     def sample(self, robot: Robot, dt: float) -> ImuSample:

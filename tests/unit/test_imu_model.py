@@ -56,6 +56,28 @@ def test_seeded_and_per_boot_bias() -> None:
     assert Imu(ImuConfig(), random.Random(8)).bias_dps != first
 
 
+def test_noise_is_each_blocks_seeded_normals_in_order() -> None:
+    """The noise comes in chunks, but it is the stream of whole blocks: block i's numbers are
+    numpy's ``standard_normal`` from a generator seeded with the board's i-th 64-bit draw, so a
+    seeded run reads what it read when each block was drawn at once."""
+    from numpy.random import default_rng
+
+    block = 4096 * 6
+    cfg = dataclasses.replace(ImuConfig(), accel_noise_mps2=1.0, gyro_noise_dps=1.0, gyro_drift_dps_per_s=0.0)
+    imu = Imu(cfg, random.Random(5))
+    imu.bias_dps = (0.0, 0.0, 0.0)  # every axis but az then reads exactly its noise number
+    got = samples(imu, held(), 10_000)
+    shadow = random.Random(5)
+    for _ in range(3):  # the boot bias, drawn as Imu.reboot draws it
+        shadow.gauss(0.0, 1.0)
+    expected: list[float] = []
+    while len(expected) < 6 * len(got):
+        expected += default_rng(shadow.getrandbits(64)).standard_normal(block).tolist()
+    for i, s in enumerate(got):
+        n = expected[6 * i : 6 * i + 6]
+        assert (s.ax, s.ay, s.gx, s.gy, s.gz) == (n[0], n[1], n[3], n[4], n[5]), f"sample {i}"
+
+
 def test_bias_sigma_matches_config() -> None:
     rng = random.Random(11)
     cfg = ImuConfig()
