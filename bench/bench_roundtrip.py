@@ -5,11 +5,13 @@ board (:mod:`_floor`) that prints 50 Hz telemetry-length lines and answers ``E``
 as long as the ``estop`` event. The ratio is what esp32emu adds over a program that only moves
 the same bytes. Targets (issue 12): p50 ≤ 1.5× the floor, p99 ≤ 1 ms.
 
-Each figure is also split by what the client read first. A telemetry line that falls due
-between the client's ``E`` and the board's reply is read in front of the reply, and pyserial's
-``readline`` reads byte by byte (about 15 µs a byte here), so those round trips carry a
-whole telemetry line's read. The share of them is the reply's delay over the 20 ms telemetry
-period, board and floor alike; once it passes 1 %, it is what the p99 measures.
+Each figure is also split by what the client read first. The board decodes a command after
+the steps that were due before it, so a telemetry line that falls due between the client's
+``E`` and the reply leaves first, and pyserial's ``readline`` reads it byte by byte (about
+15 µs a byte on a 2-core VM) before it reaches the reply. The share of such round trips is about the
+board's reaction time over the 20 ms telemetry period; once it passes 1 %, it is what the p99
+measures. The floor answers a command before a line that is due, so few of its replies
+have a line in front.
 
 Usage: ``python bench/bench_roundtrip.py [--n 400]``.
 """
