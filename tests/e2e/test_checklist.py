@@ -150,20 +150,31 @@ def test_bad_lines_are_err_events(ready_board: BoardHandle) -> None:
 
 
 def _ctl_reading(b: BoardHandle, port: object, pred: Callable[[dict[str, Any]], bool], *args: str) -> dict[str, Any]:
-    """Run ``esp32emu ctl ARGS`` while reading the port for the line it causes.
+    """Run ``esp32emu ctl ARGS`` while reading the port; returns the first line matching ``pred``.
 
-    A `ctl` subprocess can take seconds to start on a loaded machine; reading meanwhile keeps
-    the port drained, as a Jetson does, so the line the action causes is not lost.
+    A `ctl` subprocess can take seconds to start on a loaded machine. The port is read, and
+    heartbeats sent, until it has exited, as a Jetson would go on reading: a client that
+    stops reading fills the pty's buffer (about 20 KB, 2.5 s of telemetry), and the board then
+    drops whole lines, such as the event the test's next command causes.
     """
     done: list[int] = []
     runner = threading.Thread(target=lambda: done.append(ctl(b, *args).returncode))
     runner.start()
+    found: dict[str, Any] | None = None
+    seen: list[Any] = []
     try:
-        line = wait_line(port, pred, timeout=60)  # type: ignore[arg-type]
+        for item in lines(port, 60 * WALL_MARGIN, keepalive=b"H\n"):
+            if found is None and isinstance(item, dict) and pred(item):
+                found = item
+            elif found is None:
+                seen.append(item)
+            if found is not None and not runner.is_alive():
+                break
     finally:
         runner.join(60)
     assert done == [0], f"esp32emu ctl {' '.join(args)} exited {done}"
-    return line
+    assert found is not None, f"no matching line while esp32emu ctl {' '.join(args)} ran; last lines: {seen[-8:]}"
+    return found
 
 
 def test_remote_estop_and_imu_uncal_through_ctl(ready_board: BoardHandle) -> None:
