@@ -35,7 +35,6 @@ What passes through, and how:
 
 from __future__ import annotations
 
-import array
 import contextlib
 import errno
 import fcntl
@@ -48,7 +47,6 @@ import struct
 import sys
 import termios
 import time
-import tty
 from dataclasses import dataclass
 from typing import Any, TextIO
 
@@ -56,7 +54,7 @@ from esp32emu.errors import TransportError
 from esp32emu.line_gate import LineGate
 from esp32emu.owned_paths import OwnedSymlink
 from esp32emu.record import FORMAT_VERSION, Record, open_sink
-from esp32emu.transports.pty import baud_from_termios
+from esp32emu.transports.pty import baud_from_termios, flush_unread, set_raw
 from esp32emu.transports.tty_watch import OpenWatch
 
 __all__ = ["Tap", "TapOptions", "main"]
@@ -129,15 +127,6 @@ def _classify(text: str) -> tuple[str, Any]:
     return "text", text
 
 
-def _set_raw(fd: int, baud: int) -> None:
-    """Raw mode at ``baud``, as ``esp32emu --pty`` sets its slave (the Jetson sees the same port)."""
-    tty.setraw(fd)
-    attrs = termios.tcgetattr(fd)
-    code = getattr(termios, f"B{baud}", termios.B115200)
-    attrs[4] = attrs[5] = code
-    termios.tcsetattr(fd, termios.TCSANOW, attrs)
-
-
 def _modem_lines(fd: int, up: bool) -> bool:
     """Raise or drop DTR and RTS together (one ioctl, as the kernel's open/HUPCL does)."""
     bits = struct.pack("I", termios.TIOCM_DTR | termios.TIOCM_RTS)
@@ -188,7 +177,7 @@ class Tap:
         if self.opts.record:
             self.sink = open_sink(self.opts.record)
         master, slave = os.openpty()
-        _set_raw(slave, self.opts.baud)
+        set_raw(slave, self.opts.baud)
         self.path = os.ttyname(slave)
         os.set_blocking(master, False)
         self.master = master
@@ -301,24 +290,9 @@ class Tap:
         if self.opts.modem and self.board_fd is not None:
             self._control({"action": "modem", "dtr": True, "rts": True, "applied": _modem_lines(self.board_fd, True)})
 
-    def _unread(self) -> int:
-        """Bytes in the pty's input queue the Jetson has not read."""
-        if self._held is None:
-            return 0
-        buf = array.array("i", [0])
-        try:
-            fcntl.ioctl(self._held, termios.FIONREAD, buf)
-        except OSError:
-            return 0
-        return buf[0]
-
     def _flush_stale(self) -> None:
         """Board output the Jetson left unread is not for the next opener (a serial driver drops it)."""
-        if self._held is None:
-            return
-        self.stale_flushed += self._unread()
-        with contextlib.suppress(termios.error, OSError):
-            termios.tcflush(self._held, termios.TCIFLUSH)
+        self.stale_flushed += flush_unread(self._held)
 
     def _client_left(self) -> None:
         self._from_jetson()  # what it wrote before closing still reaches the board

@@ -47,7 +47,7 @@ from esp32emu.owned_paths import OwnedSymlink, PathInUseError
 from esp32emu.transports.base import Transport
 from esp32emu.transports.tty_watch import OpenWatch
 
-__all__ = ["AUTO_RESET_S", "PtyTransport", "baud_from_termios"]
+__all__ = ["AUTO_RESET_S", "PtyTransport", "baud_from_termios", "flush_unread", "set_raw"]
 
 #: ``serial.reset_on_open``: from the client's open to the board's reset and ROM banner. The
 #: auto-reset circuit fires when the client sets DTR/RTS, just before a pyserial client
@@ -72,12 +72,28 @@ def baud_from_termios(fd: int) -> int | None:
     return _SPEEDS.get(attrs[5])
 
 
-def _set_raw(fd: int, baud: int) -> None:
+def set_raw(fd: int, baud: int) -> None:
+    """Raw mode at ``baud`` (115200 where termios has no such rate), as a serial port opens."""
     tty.setraw(fd)
     attrs = termios.tcgetattr(fd)
     code = _BY_RATE.get(baud, termios.B115200)
     attrs[4] = attrs[5] = code
     termios.tcsetattr(fd, termios.TCSANOW, attrs)
+
+
+def flush_unread(fd: int | None) -> int:
+    """Discard what a held slave's input queue holds unread, as a serial driver does on the
+    last close (so the next opener reads no stale lines); the number of bytes discarded."""
+    if fd is None:
+        return 0
+    buf = array.array("i", [0])
+    try:
+        fcntl.ioctl(fd, termios.FIONREAD, buf)
+    except OSError:
+        buf[0] = 0
+    with contextlib.suppress(termios.error, OSError):
+        termios.tcflush(fd, termios.TCIFLUSH)
+    return buf[0]
 
 
 class PtyTransport(Transport):
@@ -125,7 +141,7 @@ class PtyTransport(Transport):
 
     def _open_pair(self) -> None:
         master, slave = os.openpty()
-        _set_raw(slave, self.line.config.baud)
+        set_raw(slave, self.line.config.baud)
         self.path = os.ttyname(slave)
         os.set_blocking(master, False)
         self.master = master
@@ -265,24 +281,9 @@ class PtyTransport(Transport):
         self._attach_client()
         self.board.reset("poweron")
 
-    def _unread(self) -> int:
-        """Bytes in the slave's input queue the client has not read yet."""
-        if self._held is None:
-            return 0
-        buf = array.array("i", [0])
-        try:
-            fcntl.ioctl(self._held, termios.FIONREAD, buf)
-        except OSError:
-            return 0
-        return buf[0]
-
     def _flush_stale(self) -> None:
         """Discard board output no client will read (what a serial driver does on last close)."""
-        if self._held is None:
-            return
-        self.stale_flushes += self._unread()
-        with contextlib.suppress(termios.error, OSError):
-            termios.tcflush(self._held, termios.TCIFLUSH)
+        self.stale_flushes += flush_unread(self._held)
 
     def _termios_baud(self) -> int | None:
         return None if self.master is None else baud_from_termios(self.master)
