@@ -181,9 +181,11 @@ class VirtualDriver(Driver):
         return float(self.emu.now_ms)
 
     def advance_to(self, ms: float) -> None:
-        ahead_ms = round(ms - self.emu.now_ms)
-        if ahead_ms > 0:
-            self.emu.run_for(ahead_ms / 1000)
+        ahead_s = (ms - self.emu.now_ms) / 1000
+        if ahead_s > 0:
+            # At least one control step: a wait shorter than a step (``wait = 0.1``, or 1 ms on
+            # a 500 Hz profile) rounded to no step at all, and the runner spun at one instant.
+            self.emu.run_for(max(ahead_s, self.emu.dt))
 
     def request(self, cmd: str, fields: dict[str, Any]) -> dict[str, Any]:
         from esp32emu.control.protocol import handle_request

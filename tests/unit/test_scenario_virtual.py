@@ -132,3 +132,15 @@ def test_main_virtual_writes_junit_and_recording(tmp_path: Path, capsys: pytest.
 def test_main_virtual_refuses_a_client(capsys: pytest.CaptureFixture[str]) -> None:
     assert main([str(EXAMPLES / "autonomous.toml"), "--virtual"]) == 2
     assert "--virtual cannot run a client" in capsys.readouterr().err
+
+
+@pytest.mark.timeout(60)
+@pytest.mark.parametrize("wait_ms", [0.1, 0.5, 1.4])
+def test_a_wait_shorter_than_a_control_step_still_moves_the_clock(wait_ms: float) -> None:
+    """A wait that rounds to no step at all used to leave the virtual clock where it was, and
+    the runner looped at one instant forever (past its own timeout, which never came)."""
+    text = f'[scenario]\nname = "short"\ntimeout_s = 5\n\n[[step]]\nwait = {wait_ms}\n\n[[step]]\nwait = {wait_ms}\n'
+    out = io.StringIO()
+    res = run(parse_scenario(text, path="short.toml"), virtual=True, out=out)
+    assert res.exit_code == EXIT_PASS, out.getvalue()
+    assert "PASS short" in out.getvalue()
