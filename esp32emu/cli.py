@@ -217,7 +217,9 @@ def _ctl_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--control", metavar="PATH", default=None, help=f"socket (default: {default_control_path()})")
     p.add_argument("action", help="what to do (see below)")
-    p.add_argument("args", nargs="*", help="arguments of the action")
+    # default=[]: without a default argparse counts a "*" positional as required and, when the
+    # action is missing, says "required: action, args" although an action needs no arguments.
+    p.add_argument("args", nargs="*", default=[], help="arguments of the action")
     return p
 
 
@@ -250,6 +252,14 @@ def _run_ctl(argv: Sequence[str]) -> int:
 
 
 def _watch(path: str | None, streams: list[str]) -> int:
+    """``ctl watch [STREAM ...]``: the streams are checked here first, as the daemon checks them.
+
+    So ``watch bogus`` names the bad stream whether or not a daemon is running.
+    """
+    from esp32emu.control.actions import build_request
+
+    if streams:
+        build_request("subscribe", streams=streams)
     with ControlClient(path, timeout=None) as client:  # type: ignore[arg-type]
         client.subscribe(streams or None)
         try:

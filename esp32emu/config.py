@@ -1,7 +1,8 @@
 """Profile sections as frozen dataclasses, with the allowed range of every value.
 
 Each section of a profile TOML file maps to one dataclass below. A field's metadata says what
-values it accepts (``range`` for numbers, ``choices`` for strings); ``profile.py`` validates a
+values it accepts (``range`` for numbers, ``choices`` for strings, ``max_chars`` for free text,
+which is also one line of printable ASCII); ``profile.py`` validates a
 file against these declarations, so the error for a bad value can name the key, the value and
 the allowed range without any section-specific code.
 """
@@ -31,6 +32,8 @@ __all__ = [
     "SupportConfig",
     "TelemetryConfig",
     "SECTIONS",
+    "MAX_TEXT_CHARS",
+    "MAX_DESCRIPTION_CHARS",
 ]
 
 
@@ -107,8 +110,23 @@ def _flag(default: bool, doc: str) -> Any:
     return field(default=default, metadata={"doc": doc})
 
 
-def _text(default: str, doc: str) -> Any:
-    return field(default=default, metadata={"doc": doc})
+#: Longest value of a free-text profile field (``firmware.version``, ``boot.*``, ``name``).
+#: These are printed into lines on the wire (boot event, ROM banner); a real build's strings
+#: are a few dozen characters, and a bound keeps a typo from filling every boot with junk.
+MAX_TEXT_CHARS = 64
+#: Longest profile ``description`` (one line in ``esp32emu profiles``, never on the wire).
+MAX_DESCRIPTION_CHARS = 256
+
+
+def _text(default: str, doc: str, max_chars: int = MAX_TEXT_CHARS) -> Any:
+    """A free-text string field: one line of printable ASCII, at most ``max_chars`` long.
+
+    The board prints these verbatim inside its own lines, so a ``\\n`` or ``\\r`` in one would
+    let a profile forge whole lines on the wire (a fake ``{"ev":"armed"}`` after a reset);
+    ``profile.py`` refuses such a value at load, naming the key.
+    """
+    assert len(default) <= max_chars and default.isascii() and default.isprintable(), default
+    return field(default=default, metadata={"doc": doc, "max_chars": max_chars})
 
 
 @dataclass(frozen=True, slots=True, repr=False, eq=False)

@@ -73,6 +73,7 @@ class Daemon:
         self.control = ControlServer(self.emu, self.loop, opts.control)
         self.loop.quiet = self._nobody_connected
         self._closers: list[Callable[[], None]] = []
+        self._endpoints: list[str] = []  # what clients open, pty first; kept current by _pty_moved
 
     def _nobody_connected(self) -> bool:
         """No serial client on any port and no control client: outputs reach nobody now."""
@@ -91,7 +92,7 @@ class Daemon:
         self.control.start()
         endpoints: list[str] = []
         if self.opts.pty:
-            t = make_transport("pty", self.emu.serial, self.loop, link=self.opts.link)
+            t = make_transport("pty", self.emu.serial, self.loop, link=self.opts.link, on_path=self._pty_moved)
             endpoints.append(t.start())
             self.transports.append(t)
         if self.opts.tcp:
@@ -107,9 +108,24 @@ class Daemon:
 
             recorder = open_recorder(self.opts.record, self.emu)
             self._closers.append(recorder.close)
-        # The port a dashboard shows: the pty through its link when there is one.
+        self._endpoints = endpoints
+        self._publish_ports()
+        return list(endpoints)
+
+    def _publish_ports(self) -> None:
+        """``state``'s ``ports``: the pty through its link when there is one, then the endpoints."""
+        endpoints = self._endpoints
         self.emu.ports = [self.opts.link, *endpoints] if self.opts.link and self.opts.pty else list(endpoints)
-        return endpoints
+
+    def _pty_moved(self, path: str) -> None:
+        """The pty (re)appeared at ``path``: a ``hangup`` fault or a USB reset opens a new pair.
+
+        The link follows it by itself; ``ports`` must too, or ``state`` names a ``/dev/pts/N``
+        that no longer exists (or is another program's now).
+        """
+        if self._endpoints:  # the first call comes from the transport's start(), before the list exists
+            self._endpoints[0] = path
+            self._publish_ports()
 
     def serve(self) -> None:
         import threading  # not before the port line: nothing until here needs it

@@ -102,6 +102,8 @@ def _profile() -> str:
                 allowed = ", ".join(f"`{c}`" for c in meta["choices"])
             elif f.type in ("bool", bool):
                 allowed = "true, false"
+            elif "max_chars" in meta:
+                allowed = f"text: one line, printable ASCII, at most {meta['max_chars']} characters"
             else:
                 allowed = "text"
             default = f.default
@@ -143,7 +145,8 @@ def _streams() -> str:
         "telemetry": '`{"type":"telemetry","t":MS,"data":{...telemetry...}}`',
         "event": '`{"type":"event","t":MS,"data":{"ev":...}}`, and `{"type":"text",...}` for banner lines',
         "motor": '`{"type":"motor","t":MS,"l":L,"r":R}` (`"cut":true` on an immediate cut)',
-        "serial": '`{"type":"serial","t":MS,"dir":"rx"|"tx","data":"..."}` (latin-1 text of the bytes)',
+        "serial": '`{"type":"serial","t":MS,"dir":"in"|"out","data":"..."}`: `in` what a client wrote, '
+        "`out` what the board sent (latin-1 text of the bytes)",
         "control": '`{"type":"control","t":MS,"data":{"action":...}}`: faults, RC, supports, resets',
     }
     return _table(["stream", "message"], [(f"`{s}`", shapes.get(s, "UNDOCUMENTED")) for s in SUBSCRIBABLE])

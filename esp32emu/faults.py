@@ -48,21 +48,41 @@ class Param:
         return f"{self.lo:g} to {self.hi:g}"
 
     def parse(self, fault: str, raw: Any) -> Any:
-        """Convert and check one value (string from the CLI, or JSON scalar)."""
+        """Check one value (a JSON scalar, a TOML value or a Python argument) and normalise it.
+
+        A number must be a number: ``"5"`` is refused as every other control field refuses a
+        string where a number goes (``hold`` with ``"deg": "5"``), so a typo in a client's
+        JSON cannot pass as a different value. ``esp32emu ctl fault NAME key=value`` turns its
+        words into numbers itself (:meth:`from_word`) before the request is sent.
+        """
         where = f"{fault} {self.name}={raw!r}"
         if self.choices:
             if not isinstance(raw, str) or raw not in self.choices:
                 raise FaultError(f"{where}: allowed {self.allowed()}")
             return raw
         try:
-            if isinstance(raw, bool):
+            if isinstance(raw, bool) or not isinstance(raw, (int, float)):
                 raise ValueError
             value = self.kind(raw)
-        except (TypeError, ValueError):
+        except (TypeError, ValueError, OverflowError):
             raise FaultError(f"{where}: expected a number, allowed {self.allowed()}") from None
         if value != value or (self.lo is not None and value < self.lo) or (self.hi is not None and value > self.hi):
             raise FaultError(f"{where}: out of range, allowed {self.allowed()}")
         return value
+
+    def from_word(self, fault: str, word: str) -> Any:
+        """A ``ctl`` word (``volts=4`` gives ``"4"``) as this parameter's JSON value.
+
+        A number parameter's word becomes a float here, on the command line's side, so the
+        socket can refuse strings where a number goes; a word that is no number is refused
+        with the message :meth:`parse` gives. Other words stay strings for :meth:`parse`.
+        """
+        if self.choices:
+            return word
+        try:
+            return float(word)
+        except ValueError:
+            raise FaultError(f"{fault} {self.name}={word!r}: expected a number, allowed {self.allowed()}") from None
 
 
 def _no_effect(emu: Emulator, params: dict[str, Any], active: bool) -> None:
@@ -123,7 +143,7 @@ def _gyro_bias(emu: Emulator, p: dict[str, Any], active: bool) -> None:
 
 
 def _battery_sag(emu: Emulator, p: dict[str, Any], active: bool) -> None:
-    emu.robot.battery_sag_v = p["volts"] if active else 0.0
+    emu.robot.sag_battery(p["volts"] if active else 0.0)  # at most the pack's voltage: never below 0 V
 
 
 def _motor_dead(emu: Emulator, p: dict[str, Any], active: bool) -> None:
@@ -221,7 +241,7 @@ FAULTS: dict[str, FaultSpec] = {
         FaultSpec(
             "battery_sag",
             "battery voltage drops",
-            (Param("volts", float, 3.0, 0.0, 100.0, doc="extra drop in volts"),),
+            (Param("volts", float, 3.0, 0.0, 100.0, doc="extra drop in volts (beyond the pack's voltage: 0 V)"),),
             effect=_battery_sag,
         ),
         FaultSpec(

@@ -93,6 +93,13 @@ def _resolve_path(name_or_path: str, relative_to: Path | None) -> Path:
         if candidate.is_file():
             return candidate
     known = ", ".join(shipped) or "none"
+    if any(candidate.is_dir() for candidate in candidates):  # "not found" would send them looking for it
+        raise ProfileError(
+            f"profile {name_or_path!r} is a directory, not a profile file "
+            f"(shipped profiles: {known}; or give a path to a .toml file)",
+            key="profile",
+            value=name_or_path,
+        )
     raise ProfileError(
         f"profile {name_or_path!r} not found{did_you_mean(name_or_path, shipped)} "
         f"(shipped profiles: {known}; or give a path to a .toml file)",
@@ -170,6 +177,33 @@ def _type_name(tp: Any) -> str:
     return {bool: "true/false", int: "integer", float: "number", str: "string"}.get(tp, str(tp))
 
 
+def _check_text(key: str, value: str, max_chars: int, *, hint: str = "") -> str:
+    """``value`` if it is one line of printable ASCII of at most ``max_chars``, else ProfileError.
+
+    Free-text profile values (``name``, ``firmware.version``, ``boot.*``) are printed verbatim
+    inside the board's lines: a ``\\n`` or ``\\r`` in one would forge whole lines on the wire (a
+    fake ``{"ev":"armed"}`` in the boot banner), another control character or a non-ASCII
+    one would reach a terminal or a parser the real firmware never feeds it, and a huge one
+    would fill every boot. The length is checked first so the message never echoes a huge value.
+    """
+    if len(value) > max_chars:
+        raise ProfileError(
+            f"{key}: text of {len(value)} characters, allowed at most {max_chars}{hint}",
+            key=key,
+            value=value[:80],
+        )
+    if "\n" in value or "\r" in value:
+        raise ProfileError(f"{key} = {value!r}: a text value is one line (no \\n or \\r){hint}", key=key, value=value)
+    bad = next((c for c in value if not " " <= c <= "~"), None)
+    if bad is not None:
+        raise ProfileError(
+            f"{key} = {value!r}: {bad!r} not allowed, text is printable ASCII (space to ~){hint}",
+            key=key,
+            value=value,
+        )
+    return value
+
+
 def _coerce(key: str, value: Any, tp: Any, meta: typing.Mapping[str, Any]) -> Any:
     if tp is bool:
         if not isinstance(value, bool):
@@ -193,6 +227,9 @@ def _coerce(key: str, value: Any, tp: Any, meta: typing.Mapping[str, Any]) -> An
         if choices is not None and value not in choices:
             allowed = ", ".join(choices)
             raise ProfileError(f"{key} = {value!r}: allowed values are {allowed}", key=key, value=value)
+        max_chars = meta.get("max_chars")
+        if max_chars is not None:
+            _check_text(key, value, max_chars)
         return value
     raise ProfileError(f"{key}: unsupported type {tp!r}", key=key, value=value)  # pragma: no cover
 
@@ -274,6 +311,10 @@ def profile_from_dict(raw: dict[str, Any], *, source: str = "<dict>") -> Profile
     for key, value in (("name", name), ("description", description)):
         if not isinstance(value, str):
             raise ProfileError(f"{key} = {value!r}: expected a string", key=key, value=value)
+    # the name goes out in the boot event, the description in `esp32emu profiles`: both one line
+    hint = "" if "name" in raw else f' (taken from the file name {Path(source).name!r}: set name = "...")'
+    _check_text("name", name, cfg.MAX_TEXT_CHARS, hint=hint)
+    _check_text("description", description, cfg.MAX_DESCRIPTION_CHARS)
     profile = Profile(name=name, description=description, source=source, extra=extra, **sections)
     _cross_check(profile)
     return profile

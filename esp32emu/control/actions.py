@@ -21,7 +21,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Literal
 
 from esp32emu.errors import ControlRefused, did_you_mean
-from esp32emu.faults import describe_faults, fault_spec, validate_fault
+from esp32emu.faults import FAULTS, describe_faults, fault_spec, validate_fault
 from esp32emu.firmware.banner import ResetKind
 from esp32emu.firmware.crsf import RC_CHANNELS, RC_MAX_US, RC_MIN_US
 from esp32emu.rc_link import RcLink
@@ -134,8 +134,12 @@ class Arg:
         if kind == "channels":
             return _channels(verb, value)
         # streams
-        if not isinstance(value, list) or not all(s in SUBSCRIBABLE for s in value):
+        if not isinstance(value, list):
             raise ControlRefused(f"{verb}: {self.name!r} must be a list drawn from {', '.join(SUBSCRIBABLE)}")
+        for s in value:  # the bad one is named: "must be drawn from" alone leaves the reader to spot it
+            if s not in SUBSCRIBABLE:
+                hint = did_you_mean(s, [str(x) for x in SUBSCRIBABLE]) if isinstance(s, str) else ""
+                raise ControlRefused(f"{verb}: unknown stream {s!r}{hint}; streams: {', '.join(SUBSCRIBABLE)}")
         return list(value)
 
     def from_word(self, verb: str, word: str) -> Any:
@@ -203,7 +207,13 @@ class ActionSpec:
 
     # ------------------------------------------------------------------ validation
     def validate(self, req: Mapping[str, Any]) -> Fields:
-        """The request's fields checked and normalised (raises ControlRefused; fields not named are ignored)."""
+        """The request's fields checked and normalised (raises ControlRefused).
+
+        A field the verb does not take is refused, not ignored: a misspelt or misplaced field
+        (``"knd"``, ``"chanels"``, a fault's ``"factor"`` outside ``"params"``) would otherwise
+        leave its default in force and the request would quietly do something else.
+        """
+        self._refuse_unknown(req)
         out: Fields = {}
         for a in self.args:
             value = req.get(a.name)
@@ -215,6 +225,18 @@ class ActionSpec:
         if self.check is not None:
             self.check(out)
         return out
+
+    def _refuse_unknown(self, req: Mapping[str, Any]) -> None:
+        """ControlRefused naming the first field (besides ``cmd``) that this verb does not take."""
+        names = [a.name for a in self.args]
+        for key in req:
+            if key == "cmd" or key in names:
+                continue
+            takes = f"{self.name} takes {', '.join(names)}" if names else f"{self.name} takes no fields"
+            hint = did_you_mean(str(key), names)
+            if not hint and self.name == "fault":  # a fault's parameter given beside "params"
+                hint = _fault_param_hint(req, str(key))
+            raise ControlRefused(f"{self.name}: unknown field {key!r}{hint}; {takes}")
 
     def run(self, emu: Emulator, fields: Fields) -> Fields:
         """Apply validated fields; returns the reply (``ok`` included). EmuError if the board refuses."""
@@ -265,9 +287,31 @@ class ActionSpec:
 
 # ---------------------------------------------------------------------- verb specifics
 def _fault_words(spec: ActionSpec, words: list[str]) -> Fields:
+    """``fault NAME key=value ...``: number parameters' words become numbers here.
+
+    The socket refuses a string where a number goes (``{"volts": "4"}``), so the command line
+    converts its words itself; an unknown fault or parameter is left for the daemon to name.
+    """
     if not words:
         raise spec.usage_error()
-    return {"name": words[0], "params": _kv(words[1:], f"fault {words[0]}")}
+    name = words[0]
+    params: dict[str, Any] = dict(_kv(words[1:], f"fault {name}"))
+    known = FAULTS.get(name)
+    if known is not None:
+        for key, word in params.items():
+            param = known.param(key)
+            if param is not None:
+                params[key] = param.from_word(name, word)
+    return {"name": name, "params": params}
+
+
+def _fault_param_hint(req: Mapping[str, Any], key: str) -> str:
+    """``" (a parameter of imu_noise: put it in "params")"`` when ``key`` is one of the fault's."""
+    name = req.get("name")
+    known = FAULTS.get(name) if isinstance(name, str) else None
+    if known is None or known.param(key) is None:
+        return ""
+    return f' (a parameter of {name}: put it in "params", e.g. "params": {{"{key}": ...}})'
 
 
 def _kv(items: Sequence[str], what: str) -> dict[str, str]:
@@ -337,14 +381,30 @@ def _send_step(spec: ActionSpec, value: Any, step: Mapping[str, Any]) -> list[Fi
     lines = [value] if isinstance(value, str) else value
     if not isinstance(lines, list) or not lines or not all(isinstance(x, str) for x in lines):
         raise ValueError('expected a line or a list of lines, e.g. send = "C200,0"')
-    if any("\n" in x for x in lines):
-        raise ValueError("give lines without '\\n' (a list sends several)")
+    if any("\n" in x or "\r" in x for x in lines):
+        raise ValueError("give lines without '\\n' or '\\r' (a list sends several)")
     return [{"line": line} for line in lines]
 
 
+def _send_check(fields: Fields) -> None:
+    """One request sends one line: a ``\\n`` or ``\\r`` inside would end it and start another.
+
+    The firmware ends a command at either byte, so ``"H\\nA"`` would be two commands (it armed
+    the board) from a request that reads as one; scenarios refuse it the same way.
+    """
+    if "\n" in fields["line"] or "\r" in fields["line"]:
+        raise ControlRefused(
+            f"send: 'line' must be one line, without \\n or \\r, got {fields['line']!r} (one request per line)"
+        )
+
+
 def _send(emu: Emulator, f: Fields) -> Fields:
-    data = f["line"].encode("latin-1", "replace")
-    emu.feed(data if data.endswith(b"\n") else data + b"\n")
+    """Feed the line's UTF-8 bytes and its newline, as a terminal sends what is typed.
+
+    UTF-8 because that is what ``ctl send €`` on a command line and the same text typed into the
+    pty produce, so the board answers both alike (``err non_ascii``).
+    """
+    emu.feed(f["line"].encode("utf-8", "surrogatepass") + b"\n")
     return {}
 
 
@@ -456,10 +516,11 @@ ACTIONS: dict[str, ActionSpec] = {
         ActionSpec(
             "send",
             "send a line to the board as the Jetson would",
-            (Arg("line", "text", "the line (a newline is added)", "LINE", required=True),),
+            (Arg("line", "text", "the line, without \\n or \\r (a newline is added)", "LINE", required=True),),
             apply=_send,
             words=_send_words,
             step=_send_step,
+            check=_send_check,
         ),
         ActionSpec(
             "subscribe",

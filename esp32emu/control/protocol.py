@@ -16,18 +16,43 @@ from esp32emu.emulator import Emulator
 from esp32emu.errors import ControlRefused, EmuError
 from esp32emu.streams import SUBSCRIBABLE
 
-__all__ = ["COMMANDS", "handle_request", "parse_request", "STREAMS"]
+__all__ = ["COMMANDS", "MAX_INT_DIGITS", "handle_request", "parse_request", "STREAMS"]
 
 #: What a subscriber can ask for.
 STREAMS = SUBSCRIBABLE
 
 COMMANDS = tuple(ACTIONS)
 
+#: Most digits a whole number in a request may have. No field needs more than a few (channels
+#: are 4-digit microseconds); the bound also keeps every integer convertible to a float.
+MAX_INT_DIGITS = 64
+
+
+class _NumberTooLong(Exception):
+    def __init__(self, digits: int) -> None:
+        super().__init__(digits)
+        self.digits = digits
+
+
+def _parse_int(text: str) -> int:
+    """``json``'s integer conversion, refusing a number too long before converting it.
+
+    Without it a 5000-digit number fails inside ``int()`` with Python's advice to call
+    ``sys.set_int_max_str_digits()``, meaningless to a client (and on interpreters without
+    that limit the conversion is quadratic in the length).
+    """
+    digits = len(text) - text.startswith("-")
+    if digits > MAX_INT_DIGITS:
+        raise _NumberTooLong(digits)
+    return int(text)
+
 
 def parse_request(line: bytes) -> dict[str, Any]:
     """Decode one request line (raises ControlRefused with a readable reason)."""
     try:
-        req = json.loads(line)
+        req = json.loads(line, parse_int=_parse_int)
+    except _NumberTooLong as exc:
+        raise ControlRefused(f"number too long: {exc.digits} digits, allowed at most {MAX_INT_DIGITS}") from None
     except (ValueError, UnicodeDecodeError) as exc:
         raise ControlRefused(f"not a JSON object: {exc}") from None
     except RecursionError:

@@ -312,6 +312,9 @@ class ControlServer:
                     self._enqueue(client, data, force=True)
                 return
             elif req["cmd"] == "shutdown":  # the daemon stops as on SIGTERM, after this reply
+                from esp32emu.control.actions import ACTIONS
+
+                ACTIONS["shutdown"].validate(req)  # a field it does not take is refused, not a stop
                 self.loop.stop()
                 reply = {"ok": True, "shutdown": True}
             else:

@@ -313,6 +313,18 @@ class Robot:
         self._v += (self._a22 * j_s - mlc * j_th) / det
         self._thd += (self._a11 * j_th - mlc * j_s) / det
 
+    def sag_battery(self, volts: float) -> None:
+        """Drop the pack's open-circuit voltage by ``volts`` (0: no sag), down to 0 V at most.
+
+        A pack cannot sag below empty: a drop larger than its open-circuit voltage
+        (``robot.battery_v``) leaves it at 0 V, a dead pack, rather than a negative voltage no
+        battery produces. Clamping the fault's range instead would make ``battery_sag volts=30``
+        valid on one profile and refused on another, and the catalogue's range is one per
+        fault. The clamp is applied here, once, where the sag is set: the per-step equations
+        read ``battery_sag_v`` as they always did, and a run without sag is bit-identical.
+        """
+        self.battery_sag_v = volts if volts < self._voc else self._voc
+
     # ---------------------------------------------------------------- physics
     def step(self, dt: float, duty_left: float, duty_right: float) -> None:
         """Advance ``dt`` seconds with the given motor duties in [-1, 1] (held constant).

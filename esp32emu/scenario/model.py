@@ -256,7 +256,8 @@ def _check_profile(profile: str, fail: Any) -> None:
     try:
         load_profile(profile)
     except ProfileError as exc:
-        raise fail(str(exc)) from None
+        msg = str(exc)  # "profile 'x' not found": the caller already says "profile: "
+        raise fail(msg.removeprefix("profile ") if msg.startswith("profile '") else msg) from None
 
 
 def _parse_client(raw: Any, where: _Lines, fail: Any, path: str) -> Client | None:
@@ -330,16 +331,29 @@ def _parse_step(index: int, raw: Any, span: tuple[int, int], fail: Any) -> Step:
     try:
         value, params, every, duration, requests = _action_value(action, raw[action], raw)
     except ValueError as exc:
-        key = action
-        msg = str(exc)
-        for k in ("params", "every", "for"):
-            if msg.startswith(k + ":"):
-                key, msg = k, msg.split(": ", 1)[1]
+        key, msg = _step_key(action, str(exc))
         raise bad(key, msg) from None
     name = raw.get("name", "")
     if not isinstance(name, str):
         raise bad("name", "expected a string")
     return Step(index, span[0], action, value, at, after, params, within, every, duration, name, requests)
+
+
+def _step_key(action: str, msg: str) -> tuple[str, str]:
+    """The key a step's value error is about, and the message without that key in front.
+
+    ``bad()`` writes ``<key>: <msg>``; the helpers that raise also start with the name of what
+    they checked (``wait: must be ≥ 0``, ``every: ...``, the catalogue's ``hold deg=91: ...``).
+    Left there, the message names its key twice (``wait: wait: must be ≥ 0``).
+    """
+    for k in ("params", "every", "for"):
+        if msg.startswith(k + ": "):
+            return k, msg[len(k) + 2 :]
+    if msg.startswith(action + ": "):
+        return action, msg[len(action) + 2 :]
+    if re.match(rf"{re.escape(action)} \w+=", msg):  # "hold deg=91: ..." -> "deg=91: ..."
+        return action, msg[len(action) + 1 :]
+    return action, msg
 
 
 def _action_value(

@@ -49,6 +49,9 @@ __all__ = ["POLL_HZ", "REFRESH_HZ", "TuiApp", "main", "run_with_daemon"]
 #: Frames per second drawn by rich's refresh thread (rich sleeps this period between frames,
 #: so the drawn rate is ~10 % lower).
 REFRESH_HZ = 15.0
+#: The ``--fps`` a user may ask for. Below 1 the dashboard is too stale to steer a board by;
+#: above 60 frames outrun any terminal and only take CPU from the board (rich redraws in a thread).
+FPS_RANGE = (1.0, 60.0)
 #: The combined mode draws less often: its frames share the interpreter with the board's loop.
 COMBINED_REFRESH_HZ = 12.0
 #: ``state`` polls per second (hold progress, link ages, faults, RC transmitter).
@@ -360,7 +363,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         epilog="Keys are listed at the foot of the screen; q quits the dashboard (the board keeps running).",
     )
     p.add_argument("--control", metavar="PATH", default=None, help=f"socket (default: {default_control_path()})")
-    p.add_argument("--fps", type=float, default=REFRESH_HZ, help="frames per second (default: %(default)s)")
+    p.add_argument(
+        "--fps",
+        type=_fps,
+        default=REFRESH_HZ,
+        help=f"frames per second, {FPS_RANGE[0]:g} to {FPS_RANGE[1]:g} (default: %(default)s)",
+    )
     args = p.parse_args(list(sys.argv[1:] if argv is None else argv))
     path = args.control or default_control_path()
     try:
@@ -371,4 +379,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not sys.stdin.isatty() or not sys.stdout.isatty():
         print("esp32emu tui: needs a terminal (stdin and stdout)", file=sys.stderr)
         return 2
-    return TuiApp(path, refresh_hz=max(1.0, args.fps)).run()
+    return TuiApp(path, refresh_hz=args.fps).run()
+
+
+def _fps(word: str) -> float:
+    """``--fps``'s value, refused with the allowed range rather than clamped.
+
+    A silent clamp ran ``--fps 0`` at 1 fps (and ``--fps inf`` with no pause between frames);
+    a usage error tells the user what they will get.
+    """
+    lo, hi = FPS_RANGE
+    try:
+        fps = float(word)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {word!r}") from None
+    if not lo <= fps <= hi:  # NaN included
+        raise argparse.ArgumentTypeError(f"{word}: out of range, allowed {lo:g} to {hi:g} frames per second")
+    return fps

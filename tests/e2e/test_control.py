@@ -120,7 +120,7 @@ def test_pipelined_requests_all_answered_in_order(rig: tuple[BoardHandle, Jetson
     d, j = rig
     s = _raw(d)
     try:
-        s.sendall(b"".join(b'{"cmd":"ping","n":%d}\n' % i for i in range(2000)))
+        s.sendall(b'{"cmd":"ping"}\n' * 2000)  # ping takes no fields: a numbering field is refused
         replies = _lines(s, 2000)
         assert len(replies) == 2000 and all(r["ok"] for r in replies)
     finally:

@@ -100,3 +100,45 @@ def test_malformed_control_requests_get_error_replies(ready_board: BoardHandle) 
     finally:
         s.close()
     assert ready_board.state()["st"] == "DISARMED"
+
+
+@pytest.mark.parametrize("text", ["\u20ac", "\u00e9"])
+def test_ctl_send_gives_the_err_the_same_bytes_on_the_pty_give(ready_board: BoardHandle, text: str) -> None:
+    b = ready_board
+    assert ctl(b, "send", text).returncode == 0
+    by_ctl = b.wait_for("err")
+    with b.serial() as ser:
+        ser.write(text.encode("utf-8") + b"\n")  # what a terminal sends for the typed text
+        by_pty = b.wait_for("err")
+    assert by_ctl["why"] == by_pty["why"] == "non_ascii"
+
+
+def test_a_send_of_two_lines_is_refused_over_the_socket_and_arms_nothing(ready_board: BoardHandle) -> None:
+    import socket
+
+    b = ready_board
+    before = b.state()
+    s = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    s.settimeout(5)
+    s.connect(b.control_path)
+    try:
+        s.sendall(
+            b'{"cmd":"send","line":"H\\nA"}\n{"cmd":"send","line":"A\\r"}\n'
+            b'{"cmd":"ping","n":' + b"9" * 5000 + b"}\n"
+            b'{"cmd":"fault","name":"imu_noise","params":{"factor":"5"}}\n{"cmd":"ping"}\n'
+        )
+        buf = b""
+        while buf.count(b"\n") < 5:
+            buf += s.recv(4096)
+    finally:
+        s.close()
+    replies = [json.loads(x) for x in buf.splitlines()]
+    assert [r["ok"] for r in replies] == [False, False, False, False, True]
+    assert "must be one line, without \\n or \\r" in replies[0]["error"]
+    assert "must be one line" in replies[1]["error"]
+    assert replies[2]["error"] == "number too long: 5000 digits, allowed at most 64"
+    assert replies[3]["error"].startswith("imu_noise factor='5': expected a number")
+    after = b.state()
+    for key in ("st", "jet", "faults", "boots"):
+        assert after[key] == before[key], key
+    assert b.events_named("arming") == [] and b.events_named("err") == []

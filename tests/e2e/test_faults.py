@@ -194,6 +194,19 @@ def test_battery_sag_drops_bat(rig: tuple[BoardHandle, Jetson]) -> None:
     assert j.last_telemetry()["bat"] == pytest.approx(before, abs=0.3)
 
 
+def test_battery_sag_beyond_the_pack_reads_zero_volts_never_negative(rig: tuple[BoardHandle, Jetson]) -> None:
+    d, j = rig
+    before = j.last_telemetry()["bat"]
+    mark = j.mark()
+    ok_ctl(d, "fault", "battery_sag", "volts=100")  # allowed 0 to 100; the pack is 25.2 V
+    j.wait_for(lambda m: m.get("bat") == 0.0, 5, mark=mark)  # it read -74.80
+    time.sleep(0.3)
+    assert min(m["bat"] for m in j.telemetry(mark)) == 0.0
+    ok_ctl(d, "clear", "battery_sag")
+    time.sleep(0.3)
+    assert j.last_telemetry()["bat"] == pytest.approx(before, abs=0.3)
+
+
 # ---------------------------------------------------------------------- motors, IMU
 def _drive(j: Jetson, seconds: float) -> list[dict[str, Any]]:
     """Drive forward as the Jetson would (C at 10 Hz); returns the telemetry meanwhile."""

@@ -76,3 +76,35 @@ def test_bad_requests_get_validation_messages_never_internal_errors(start_board:
         assert d.request("ping")["pong"] is True
     finally:
         assert d.stop() == 0
+
+
+#: Fields the verb does not take: each was ignored, and the request did something else.
+MISPLACED = [
+    ({"cmd": "fault", "name": "imu_noise", "factor": 50}, ["'factor'", '"params"', "fault takes name, params"]),
+    (
+        {"cmd": "rc", "up": True, "chanels": {"5": 2000}},
+        ["'chanels'", "did you mean 'channels'?", "rc takes up, channels"],
+    ),
+    ({"cmd": "reset", "knd": "poweron"}, ["'knd'", "did you mean 'kind'?", "reset takes kind"]),
+    ({"cmd": "hold", "deg": 5, "id": 1}, ["'id'", "hold takes deg"]),
+    ({"cmd": "shutdown", "now": True}, ["'now'", "shutdown takes no fields"]),
+]
+
+
+def test_a_field_the_verb_does_not_take_is_refused_and_changes_nothing(start_board: BoardFactory) -> None:
+    d = start_board()
+    try:
+        before = d.state()
+        with _connect(d) as s:
+            s.sendall(b"".join(json.dumps(req).encode() + NL for req, _ in MISPLACED))
+            replies = _replies(s, len(MISPLACED))
+        for (req, expected), reply in zip(MISPLACED, replies, strict=True):
+            assert reply["ok"] is False, (req, reply)
+            for part in expected:
+                assert part in reply["error"], (req, reply)
+        after = d.state()
+        assert after["faults"] == {} and after["rc_up"] == before["rc_up"] is False
+        assert after["boots"] == before["boots"] and after["robot"]["held"] == before["robot"]["held"]
+        assert d.request("ping")["pong"] is True  # the shutdown with a stray field did not stop it
+    finally:
+        assert d.stop() == 0

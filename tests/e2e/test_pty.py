@@ -129,6 +129,28 @@ def test_no_busy_loop_without_a_client(start_board: BoardFactory) -> None:
     assert used < 0.5, f"{used:.2f} s of CPU in 2 s with nobody connected"  # target ≤ 3 % in bench/
 
 
+def test_state_ports_follow_the_pty_a_hangup_recreates(board: BoardHandle) -> None:
+    """``ports`` kept naming the first /dev/pts/N after a hangup, although the link followed the new pair."""
+    d = board
+    old = os.readlink(d.link)
+    assert d.state()["ports"] == [d.link, old]
+    d.request("fault", name="hangup", params={"ms": 1000})
+    # Taken while the port is away, so the new pair cannot get the old pair's number back.
+    held = [os.openpty() for _ in range(3)]
+    try:
+        deadline = time.monotonic() + 10
+        while not os.path.lexists(d.link) and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert os.path.lexists(d.link), "the port did not come back"
+        new = os.readlink(d.link)
+        assert new != old, "the new pair got the old number: the test shows nothing"
+        assert d.state()["ports"] == [d.link, new]
+    finally:
+        for fds in held:
+            for fd in fds:
+                os.close(fd)
+
+
 def test_second_daemon_on_the_same_control_socket_is_refused(board: BoardHandle) -> None:
     import subprocess
     import sys

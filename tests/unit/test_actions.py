@@ -49,7 +49,7 @@ def test_limits_are_defined_once_and_enforced_by_every_surface() -> None:
         emu.hold(too_far)
     with pytest.raises(ControlError, match="allowed -1000 to 1000 N·s"):
         actions.build_request("push", ns=PUSH_LIMIT_NS * 2)
-    with pytest.raises(Exception, match="hold deg=91: out of range, allowed -90 to 90 degrees"):
+    with pytest.raises(Exception, match="hold: deg=91: out of range, allowed -90 to 90 degrees"):
         parse_scenario(f"[[step]]\nhold = {too_far:g}\n", path="s.toml")
     assert emu.robot.pitch_deg == pitch and emu.outputs[-1].kind != "control"  # refused, nothing changed
     for kind in RESET_KINDS:
@@ -89,8 +89,17 @@ def test_ctl_words_become_the_same_requests_the_socket_takes() -> None:
     assert _ctl_request("rc", ["up", "ch5=2000"]) == ("rc", {"up": True, "channels": {"ch5": 2000}})
     assert _ctl_request("fault", ["imu_noise", "factor=3"]) == (
         "fault",
-        {"name": "imu_noise", "params": {"factor": "3"}},
+        {"name": "imu_noise", "params": {"factor": 3.0}},
     )
+    assert _ctl_request("fault", ["serial_drop", "direction=tx", "rate=0.5"]) == (
+        "fault",
+        {"name": "serial_drop", "params": {"direction": "tx", "rate": 0.5}},
+    )
+    # an unknown fault or parameter goes to the daemon as written, for it to name
+    assert _ctl_request("fault", ["nope", "x=1"]) == ("fault", {"name": "nope", "params": {"x": "1"}})
+    assert _ctl_request("fault", ["hangup", "secs=3"]) == ("fault", {"name": "hangup", "params": {"secs": "3"}})
+    with pytest.raises(ControlError, match=r"^imu_noise factor='abc': expected a number, allowed 0 to 1000$"):
+        _ctl_request("fault", ["imu_noise", "factor=abc"])
     for verb, words, usage in (("hold", [], "hold DEG"), ("reset", ["a", "b"], "reset [software|poweron|usb]")):
         with pytest.raises(ControlError, match=rf"usage: esp32emu ctl {__import__('re').escape(usage)}$"):
             _ctl_request(verb, words)
@@ -157,3 +166,68 @@ def test_a_verb_added_to_the_catalogue_reaches_socket_ctl_and_scenarios(monkeypa
     assert "tilt DEG" in actions.ctl_help()
     step = parse_scenario("[[step]]\ntilt = 4\n", path="s.toml").steps[0]
     assert step.requests == (("tilt", {"deg": 4.0}),)
+
+
+# ------------------------------------------------------------------ send, numbers and strings over the socket
+def _wire_events(emu: Emulator, start: int) -> list[dict[str, Any]]:
+    return [e.data for e in emu.outputs[start:] if e.kind == "event"]
+
+
+@pytest.mark.parametrize("line", ["H\nA", "A\r", "H\r\nA", "\nA", "A\n"])
+def test_send_refuses_a_line_with_a_newline_or_return_and_sends_nothing(line: str) -> None:
+    emu = _emu()
+    emu.run_for(1.5)  # calibrated: an 'A' that got through would start arming
+    start, state = len(emu.outputs), emu.board.snapshot()["st"]
+    reply = handle_request(emu, {"cmd": "send", "line": line})
+    assert reply["ok"] is False
+    assert reply["error"].startswith("send: 'line' must be one line, without \\n or \\r, got ")
+    emu.run_for(0.6)
+    assert [e["ev"] for e in _wire_events(emu, start)] == []  # no command at all, not even an err
+    assert emu.board.snapshot()["st"] == state
+    with pytest.raises(ControlError, match="must be one line"):
+        actions.build_request("send", line=line)  # the pytest handle and the TUI check the same
+
+
+@pytest.mark.parametrize("text", ["\u20ac", "\u00e9", "C2\u00b2,0", "A\u00ff"])
+def test_send_gives_what_the_same_text_typed_into_the_serial_port_gives(text: str) -> None:
+    by_socket, by_serial = _emu(), _emu()
+    for emu in (by_socket, by_serial):
+        emu.run_for(1.5)
+    start = len(by_socket.outputs)
+    assert handle_request(by_socket, {"cmd": "send", "line": text})["ok"]
+    by_socket.run_for(0.1)
+    by_serial.feed(text.encode("utf-8") + b"\n")  # what a terminal sends for the typed text
+    by_serial.run_for(0.1)
+    got = _wire_events(by_socket, start)
+    assert got == _wire_events(by_serial, start) == [{"ev": "err", "why": "non_ascii"}]
+
+
+def test_a_number_too_long_is_refused_plainly() -> None:
+    from esp32emu.control.protocol import MAX_INT_DIGITS
+
+    for digits in ("9" * 5000, "-" + "9" * 5000, "1" * (MAX_INT_DIGITS + 1)):
+        with pytest.raises(ControlError) as info:
+            parse_request(b'{"cmd":"ping","n":' + digits.encode() + b"}")
+        message = str(info.value)
+        assert message.startswith("number too long: ") and f"allowed at most {MAX_INT_DIGITS}" in message
+        assert "set_int_max_str_digits" not in message
+    assert parse_request(b'{"cmd":"ping","n":' + b"9" * MAX_INT_DIGITS + b"}")["n"] == int("9" * MAX_INT_DIGITS)
+    emu = _emu()
+    reply = handle_request(emu, parse_request(b'{"cmd":"hold","deg":' + b"1" * MAX_INT_DIGITS + b"}"))
+    assert reply["ok"] is False and "out of range" in reply["error"]  # converts to a float, then refused
+
+
+def test_fault_params_refuse_strings_as_hold_does() -> None:
+    emu = _emu()
+    cases = [
+        ({"cmd": "hold", "deg": "5"}, "hold: 'deg' must be a number, got '5'"),
+        ({"cmd": "fault", "name": "imu_noise", "params": {"factor": "5"}}, "imu_noise factor='5': expected a number"),
+        ({"cmd": "fault", "name": "battery_sag", "params": {"volts": "4"}}, "battery_sag volts='4': expected a number"),
+        ({"cmd": "fault", "name": "gyro_bias", "params": {"dps": True}}, "gyro_bias dps=True: expected a number"),
+    ]
+    for req, message in cases:
+        reply = handle_request(emu, req)
+        assert reply["ok"] is False and reply["error"].startswith(message), (req, reply)
+    assert emu.faults == {}
+    ok = handle_request(emu, {"cmd": "fault", "name": "imu_noise", "params": {"factor": 5}})
+    assert ok == {"ok": True, "fault": "imu_noise", "params": {"factor": 5.0}}

@@ -14,6 +14,7 @@ from typing import Any
 
 from esp32emu import Emulator, VirtualClock, load_profile
 from esp32emu.control import server as control_server
+from esp32emu.faults import FAULTS
 
 
 class _FakeLoop:
@@ -93,6 +94,9 @@ def test_an_oversized_request_in_many_reads_gets_one_reply_then_the_next_request
 
 
 def test_requests_split_across_reads_are_reassembled_in_order() -> None:
-    data = b"".join(json.dumps({"cmd": "ping", "n": i}).encode() + b"\n" for i in range(50))
+    # ``clear`` of a fault that is not active changes nothing and its reply names the fault, so
+    # the order shows (a stray field to tell pings apart is refused: verbs take only their fields).
+    names = [sorted(FAULTS)[i % len(FAULTS)] for i in range(50)]
+    data = b"".join(json.dumps({"cmd": "clear", "name": n}).encode() + b"\n" for n in names)
     replies = _serve([data[i : i + 7] for i in range(0, len(data), 7)])
-    assert replies == [{"ok": True, "pong": True}] * 50
+    assert replies == [{"ok": True, "fault": n, "was_active": False} for n in names]

@@ -139,3 +139,19 @@ def test_the_readme_test_command_is_the_one_ci_runs() -> None:
     assert quoted, "README.md no longer quotes the test command .ci/run runs"
     command = quoted.group(1).strip()
     assert f"if ! {command}; then" in ci, f".ci/run does not run README's test command {command!r}"
+
+
+def test_the_serial_stream_directions_are_the_ones_the_port_reports() -> None:
+    """The ``dir`` values docs/control.md lists for the ``serial`` stream are exactly those the
+    port's taps (what the control server streams and recordings store) carry."""
+    row = next(
+        line for line in (ROOT / "docs" / "control.md").read_text().splitlines() if line.startswith("| `serial` |")
+    )
+    documented = set(re.findall(r'"(\w+)"', row[row.index('"dir":') + 6 : row.index(',"data"')]))
+    emu = Emulator(seed=1)
+    seen: set[str] = set()
+    emu.serial.taps.append(lambda direction, data: seen.add(direction))
+    emu.serial.attach(lambda data: None, probe=lambda: 115200)
+    emu.feed(b"H\n")
+    emu.run_for(0.1)
+    assert seen == documented == {"in", "out"}

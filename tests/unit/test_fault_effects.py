@@ -89,3 +89,42 @@ def test_an_input_line_fault_survives_a_reset_of_the_board(name: str, kind: str)
 
 def test_the_input_line_faults_are_the_chip_inputs() -> None:
     assert sorted(n for n, f in FAULTS.items() if f.board_line is not None) == sorted(_LINE_SHOWS)
+
+
+def _last_bat(emu: Emulator) -> float:
+    return float(next(e.data["bat"] for e in reversed(emu.outputs) if e.kind == "telemetry"))
+
+
+@pytest.mark.parametrize("volts", [25.2, 30.0, 100.0])
+def test_a_battery_sag_beyond_the_pack_leaves_it_at_zero_volts_not_below(volts: float) -> None:
+    emu = _emu()
+    pack = emu.profile.robot.battery_v
+    assert volts >= pack
+    emu.set_fault("battery_sag", volts=volts)
+    assert emu.faults["battery_sag"] == {"volts": volts}  # the fault reads as it was set
+    assert emu.robot.battery_sag_v == pack
+    emu.run_for(0.2)
+    assert _last_bat(emu) == 0.0 and emu.robot.battery_v == 0.0  # it was -74.80 at volts=100
+    emu.clear_fault("battery_sag")
+    emu.run_for(0.2)
+    assert _last_bat(emu) == pytest.approx(pack, abs=0.01)
+
+
+def test_a_battery_sag_within_the_pack_is_applied_as_given() -> None:
+    emu = _emu()
+    emu.set_fault("battery_sag", volts=4.0)
+    emu.run_for(0.2)
+    assert emu.robot.battery_sag_v == 4.0
+    assert _last_bat(emu) == pytest.approx(emu.profile.robot.battery_v - 4.0, abs=0.01)
+
+
+@pytest.mark.parametrize(("name", "params"), [("imu_noise", {"factor": "5"}), ("battery_sag", {"volts": "4"})])
+def test_a_number_parameter_given_as_a_string_is_refused_and_changes_nothing(name: str, params: dict[str, Any]) -> None:
+    from esp32emu.errors import FaultError
+
+    emu = _emu()
+    before = _observable(emu)
+    key, raw = next(iter(params.items()))
+    with pytest.raises(FaultError, match=rf"^{name} {key}='{raw}': expected a number, allowed "):
+        emu.set_fault(name, **params)
+    assert emu.faults == {} and _observable(emu) == before

@@ -226,6 +226,20 @@ def test_battery_sags_under_load_and_fault() -> None:
     assert robot.battery_v == pytest.approx(p.battery_v - 3.0)
 
 
+def test_a_sag_beyond_the_pack_empties_it_and_no_further() -> None:
+    p = RobotConfig()
+    robot = Robot(p, SupportConfig(start_held=True))
+    robot.sag_battery(100.0)
+    assert robot.battery_sag_v == p.battery_v
+    robot.step(0.001, 0.0, 0.0)
+    assert robot.battery_v == 0.0  # was 25.2 - 100 = -74.8
+    robot.sag_battery(2.0)
+    assert robot.battery_sag_v == 2.0
+    robot.sag_battery(0.0)
+    robot.step(0.001, 0.0, 0.0)
+    assert robot.battery_v == p.battery_v
+
+
 def test_dead_motor_gives_no_torque() -> None:
     robot = Robot(RobotConfig(), SupportConfig(start_held=True))
     robot.motor_dead = {"left"}

@@ -115,3 +115,102 @@ def test_cli_bad_profile_exits_2_naming_the_key(tmp_path: Path) -> None:
 def test_cli_bad_flag_prints_usage() -> None:
     out = _cli("--ptty")
     assert out.returncode == 2 and "usage: esp32emu" in out.stderr
+
+
+# ------------------------------------------------------------------ free text: one line of printable ASCII
+def _free_text_keys() -> list[str]:
+    """Every string field of a section that is not a choice, plus the top-level name and description."""
+    import dataclasses
+
+    from esp32emu.config import SECTIONS
+
+    keys = ["name", "description"]
+    for section, cls in SECTIONS.items():
+        for f in dataclasses.fields(cls):
+            if f.type in ("str", str) and "choices" not in f.metadata:
+                keys.append(f"{section}.{f.name}")
+    return keys
+
+
+def _profile_text(key: str, value: str) -> str:
+    import json
+
+    section, _, field = key.rpartition(".")
+    line = f"{field} = {json.dumps(value)}\n"  # a JSON string is a TOML basic string
+    return f"[{section}]\n{line}" if section else line
+
+
+def test_every_free_text_field_is_bounded() -> None:
+    import dataclasses
+
+    from esp32emu.config import SECTIONS
+
+    keys = _free_text_keys()
+    for key in ("firmware.version", "boot.idf_version", "boot.compile_time", "boot.chip_revision", "name"):
+        assert key in keys
+    for section, cls in SECTIONS.items():
+        for f in dataclasses.fields(cls):
+            if f"{section}.{f.name}" in keys:
+                assert f.metadata.get("max_chars"), f"{section}.{f.name} has no max_chars"
+
+
+@pytest.mark.parametrize("key", _free_text_keys())
+@pytest.mark.parametrize(
+    ("value", "fragment"),
+    [
+        ('x\r\n{"ev":"armed"}', "one line (no \\n or \\r)"),
+        ("x\ny", "one line (no \\n or \\r)"),
+        ("x\ry", "one line (no \\n or \\r)"),
+        ("a\tb", "printable ASCII"),
+        ("a\x1b[2Jb", "printable ASCII"),
+        ("v5.1.2\u00e9", "printable ASCII"),
+        ("x" * 100_000, "text of 100000 characters, allowed at most"),
+    ],
+)
+def test_free_text_is_one_line_of_printable_ascii(tmp_path: Path, key: str, value: str, fragment: str) -> None:
+    path = write(tmp_path, _profile_text(key, value))
+    with pytest.raises(ProfileError) as info:
+        load_profile(str(path))
+    assert info.value.key == key
+    message = str(info.value)
+    assert message.startswith(key) and fragment in message
+    assert len(message) < 400  # a huge value is not echoed back
+
+
+def test_free_text_within_the_rules_reaches_the_banner(tmp_path: Path) -> None:
+    from esp32emu import Emulator, VirtualClock
+
+    text = '[firmware]\nversion = "fw 2.0 (a+b) ~ok"\n[boot]\ncompile_time = "' + "9" * 64 + '"\n'
+    profile = load_profile(str(write(tmp_path, 'name = "mine"\n' + text)))
+    assert profile.firmware.version == "fw 2.0 (a+b) ~ok"
+    emu = Emulator(profile, clock=VirtualClock(), seed=1)
+    emu.run_for(0.3)
+    emu.set_fault("brownout")
+    emu.run_for(0.5)
+    wire = emu.wire_bytes()
+    assert wire.count(b"compile time " + b"9" * 64 + b"\r\n") == 2  # the first boot and the brownout's
+    assert b"fw 2.0 (a+b) ~ok" in wire  # the boot event
+
+
+def test_a_name_taken_from_the_file_name_follows_the_same_rule(tmp_path: Path) -> None:
+    with pytest.raises(ProfileError, match="taken from the file name") as info:
+        load_profile(str(write(tmp_path, "", "caf\u00e9.toml")))
+    assert info.value.key == "name"
+    assert load_profile(str(write(tmp_path, 'name = "cafe"\n', "caf\u00e9.toml"))).name == "cafe"
+
+
+def test_a_directory_is_named_as_a_directory(tmp_path: Path) -> None:
+    with pytest.raises(ProfileError, match="is a directory, not a profile file") as info:
+        load_profile(str(tmp_path))
+    assert info.value.key == "profile"
+    with pytest.raises(ProfileError, match="not found"):
+        load_profile(str(tmp_path / "missing.toml"))
+
+
+def test_cli_refuses_a_profile_that_forges_lines_and_names_a_directory(tmp_path: Path) -> None:
+    forged = write(tmp_path, '[firmware]\nversion = "x\\r\\n{\\"ev\\":\\"armed\\"}"\n', "b2.toml")
+    out = _cli("--pty", "--profile", str(forged), "--control", str(tmp_path / "c.sock"))
+    assert out.returncode == 2 and out.stdout == ""
+    assert "firmware.version" in out.stderr and "one line (no \\n or \\r)" in out.stderr
+    out = _cli("--pty", "--profile", str(tmp_path), "--control", str(tmp_path / "c.sock"))
+    assert out.returncode == 2 and "is a directory, not a profile file" in out.stderr

@@ -115,6 +115,41 @@ def test_errors_name_line_and_key(text: str, line: int | None, key: str, words: 
         assert str(err).startswith(f"s.toml:{line}: ")
 
 
+@pytest.mark.parametrize(
+    ("text", "key", "message"),
+    [
+        ("[[step]]\nwait = -5\n", "wait", "[[step]] #1: wait: must be ≥ 0, got -5"),
+        ("[[step]]\nwait = 'x'\n", "wait", "[[step]] #1: wait: expected a number, got 'x'"),
+        ("[[step]]\nheartbeat = -1\n", "heartbeat", "[[step]] #1: heartbeat: must be ≥ 0, got -1"),
+        ("[[step]]\nhold = 120\n", "hold", "[[step]] #1: hold: deg=120: out of range, allowed -90 to 90 degrees"),
+        ("[[step]]\npush = 'x'\n", "push", "[[step]] #1: push: 'ns' must be a number, got 'x'"),
+        ("[[step]]\nsend = 'A'\nevery = 0\nfor = 5\n", "every", "[[step]] #1: every: must be ≥ 1, got 0"),
+        ("[[step]]\nsend = 'A'\nevery = 5\nfor = -1\n", "for", "[[step]] #1: for: must be ≥ 0, got -1"),
+        ("[scenario]\nheartbeat_ms = -1\n[[step]]\nwait = 1\n", "heartbeat_ms", "[scenario] heartbeat_ms: must be ≥ 0"),
+        ("[scenario]\nprofile = 'nope'\n[[step]]\nwait = 1\n", "profile", "[scenario] profile: 'nope' not found"),
+    ],
+)
+def test_a_bad_value_names_its_key_once(text: str, key: str, message: str) -> None:
+    err = _err(text)
+    assert err.key == key
+    assert message in str(err)
+    assert f"{key}: {key}" not in str(err) and f"{key}: {key} " not in str(err)
+
+
+@pytest.mark.parametrize(
+    ("text", "words"),
+    [
+        ('[[step]]\nsend = "A\\rD"\n', "without '\\n' or '\\r'"),
+        (
+            "[[step]]\nfault = 'imu_noise'\nparams = { factor = '5' }\n",
+            "params: imu_noise factor='5': expected a number",
+        ),
+    ],
+)
+def test_step_values_the_control_socket_refuses_are_refused_at_parse_time(text: str, words: str) -> None:
+    assert words in str(_err(text))
+
+
 def test_missing_file_is_a_scenario_error(tmp_path: Path) -> None:
     with pytest.raises(ScenarioError, match="cannot read scenario"):
         load_scenario(tmp_path / "nope.toml")
