@@ -1,4 +1,5 @@
-"""Paths esp32emu creates for its users (the ``--link`` symlink, the ``--control`` socket).
+"""Paths esp32emu creates for its users (the ``--link`` symlink, the ``--control`` socket,
+the ``--record`` file).
 
 The rule: esp32emu replaces or removes only what it made. Anything else already at a path a
 user named — a regular file, a directory, someone's symlink, a socket with a live server
@@ -12,6 +13,9 @@ behind it — is a :class:`PathInUseError` (the daemon exits 2) and is left unto
 - **A socket** is claimed by :func:`claim_socket_path`: a socket file nobody accepts on (a
   crashed daemon's) is removed; :class:`OwnedSocket` removes the file at exit only if it is
   still the very socket this process bound (same device and inode).
+- **A file** is opened by :func:`open_output_file`: a new file, an empty one, or one whose
+  first bytes show esp32emu wrote it (an earlier recording, so a rerun of the same command
+  replaces its own output). A symlink is never followed and nothing else is truncated.
 """
 
 from __future__ import annotations
@@ -21,10 +25,19 @@ import errno
 import os
 import socket
 import stat
+from collections.abc import Callable
 
 from esp32emu.errors import EmuError
 
-__all__ = ["OwnedSocket", "OwnedSymlink", "PathInUseError", "claim_socket_path", "describe_path"]
+__all__ = [
+    "OwnedSocket",
+    "OwnedSymlink",
+    "PathInUseError",
+    "claim_socket_path",
+    "describe_path",
+    "open_output_file",
+    "output_file_refusal",
+]
 
 #: Where the ptys a leftover esp32emu symlink pointed at live.
 _PTY_DIR = "/dev/pts/"
@@ -66,6 +79,15 @@ def _is_stale_pty_link(path: str) -> bool:
     return target.startswith(_PTY_DIR) and not os.path.exists(path)
 
 
+def _is_live_pty_link(path: str) -> bool:
+    """A symlink into /dev/pts whose pty exists: a running daemon's link, or another program's pty."""
+    try:
+        target = os.readlink(path)
+    except OSError:
+        return False
+    return target.startswith(_PTY_DIR) and os.path.exists(path)
+
+
 class OwnedSymlink:
     """A symlink at ``path`` this process made and keeps pointing at its current pty.
 
@@ -80,6 +102,18 @@ class OwnedSymlink:
         self.target: str | None = None  # what our link points at, while we have one
 
     def _refuse(self) -> PathInUseError:
+        """The refusal, worded for what is at the path.
+
+        A link to a pty that exists is most likely a running esp32emu's own ``--link`` (or
+        another program's pty): "esp32emu did not make it" would be wrong then, and removing
+        it would take the port from under that board, so the advice is another path.
+        """
+        if _is_live_pty_link(self.path):
+            return PathInUseError(
+                f"{self.what} {self.path}: {describe_path(self.path)} is already there and that pty is live, "
+                f"probably another running esp32emu's (or another program's); "
+                f"give this one another {self.what} path"
+            )
         return PathInUseError(
             f"{self.what} {self.path}: {describe_path(self.path)} is already there and esp32emu did not make it; "
             "remove it or choose another path"
@@ -188,3 +222,75 @@ class OwnedSocket:
             return False
         os.unlink(self.path)
         return True
+
+
+#: How much of an existing file :func:`open_output_file` shows its ``ours`` test.
+HEAD_BYTES = 4096
+
+
+def output_file_refusal(
+    path: str, *, what: str, ours: Callable[[bytes], bool], missing_dirs_ok: bool = False
+) -> str | None:
+    """Why :func:`open_output_file` would refuse ``path`` (None: it would open it).
+
+    ``missing_dirs_ok``: the caller creates missing parent directories itself.
+    """
+    try:
+        st = os.lstat(path)
+    except FileNotFoundError:
+        parent = os.path.dirname(os.path.abspath(path))
+        if missing_dirs_ok or os.path.isdir(parent):
+            return None
+        return f"{what} {path}: cannot create the file: no directory {parent}"
+    except OSError as exc:
+        return f"{what} {path}: cannot create the file: {exc.strerror}"
+    if stat.S_ISREG(st.st_mode) and (st.st_size == 0 or ours(_head(path))):
+        return None
+    made = " (not one esp32emu wrote)" if stat.S_ISREG(st.st_mode) else ""
+    return (
+        f"{what} {path}: {describe_path(path)}{made} is already there and esp32emu did not make it; "
+        "remove it or choose another path"
+    )
+
+
+def open_output_file(path: str, *, what: str, ours: Callable[[bytes], bool]) -> int:
+    """A descriptor open for writing at ``path``, created or truncated only if esp32emu may.
+
+    ``ours(head)`` says whether a file starting with ``head`` (its first bytes) is one esp32emu
+    wrote. A new file is created exclusively; an empty regular file or one of ours is
+    truncated. Everything else — a user's file, a directory, any symlink (never followed: it
+    could lead to any file), a device — is refused and left untouched.
+
+    Raises:
+        PathInUseError: the path holds something else, or its directory is missing or unwritable.
+    """
+    problem = output_file_refusal(path, what=what, ours=ours)
+    if problem is not None:
+        raise PathInUseError(problem)
+    flags = os.O_WRONLY | os.O_CLOEXEC | os.O_NOFOLLOW
+    flags |= os.O_TRUNC if os.path.lexists(path) else os.O_CREAT | os.O_EXCL
+    try:
+        return os.open(path, flags, 0o644)
+    except FileExistsError:  # something appeared between the check and the open
+        raise PathInUseError(
+            f"{what} {path}: {describe_path(path)} appeared there meanwhile; remove it or choose another path"
+        ) from None
+    except OSError as exc:
+        problem = exc.strerror
+        if exc.errno == errno.ELOOP:
+            problem = "a symlink appeared there meanwhile"
+        raise PathInUseError(f"{what} {path}: cannot create the file: {problem}") from None
+
+
+def _head(path: str) -> bytes:
+    """The first bytes of the file at ``path`` (nothing if it cannot be read)."""
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_CLOEXEC | os.O_NOFOLLOW | os.O_NONBLOCK)
+    except OSError:
+        return b""
+    try:
+        return os.read(fd, HEAD_BYTES)
+    except OSError:
+        return b""
+    finally:
+        os.close(fd)

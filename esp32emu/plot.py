@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from esp32emu.record import Record, RecordError, read_recording
+from esp32emu.record import Record, RecordError, Warn, read_recording
 
 __all__ = ["Series", "collect", "main", "plot_recording"]
 
@@ -138,8 +138,14 @@ def plot_recording(
     height: int = 1000,
     dpi: int = 100,
     title: str | None = None,
+    warn: Warn | None = None,
 ) -> Path:
-    """Draw ``path`` (a ``.jsonl``/``.mcap`` recording) to the PNG ``out``, ``width``×``height`` px."""
+    """Draw ``path`` (a ``.jsonl``/``.mcap`` recording) to the PNG ``out``, ``width``×``height`` px.
+
+    A recording without telemetry raises :class:`RecordError` and writes nothing: five empty
+    panels would pass for a plot in a CI artifact while saying nothing. ``warn`` is told when
+    the recording was read only in part (see :func:`read_recording`).
+    """
     try:
         import matplotlib
 
@@ -147,7 +153,9 @@ def plot_recording(
         import matplotlib.pyplot as plt
     except ImportError:
         raise RecordError("esp32emu plot needs matplotlib: pip install 'esp32emu[plot]'") from None
-    s = collect(read_recording(path))
+    s = collect(read_recording(path, warn=warn))
+    if not s.tel_t:
+        raise RecordError(f"{path}: no telemetry to plot (is it a recording of a board in the json dialect?)")
     fig, axes = plt.subplots(
         5,
         1,
@@ -242,10 +250,14 @@ def main(argv: Sequence[str]) -> int:
     p.add_argument("--title", help="figure title")
     args = p.parse_args(argv)
     out = args.output or str(Path(args.file).with_suffix(".png"))
+
+    def warn(message: str) -> None:
+        print(f"esp32emu plot: warning: {message}", file=sys.stderr)
+
     try:
-        written = plot_recording(args.file, out, width=args.size[0], height=args.size[1], title=args.title)
-    except (RecordError, OSError) as exc:
+        written = plot_recording(args.file, out, width=args.size[0], height=args.size[1], title=args.title, warn=warn)
+    except (RecordError, OSError) as exc:  # a bad file or a missing extra: exit 2, like the other commands
         print(f"esp32emu plot: {exc}", file=sys.stderr)
-        return 1 if isinstance(exc, RecordError) else 2
+        return 2
     print(written)
     return 0

@@ -19,14 +19,20 @@ events and control actions are also on ``/esp32emu/log`` as Foxglove's ``foxglov
 board time in the message, and ``truth`` (also in JSONL) is the physical robot at 50 Hz: true
 pitch, speed and whether it is held. :func:`read_recording` reads both back into the
 same :class:`Record` values, which is what ``esp32emu plot`` consumes.
+
+Both writers put records on disk within :data:`FLUSH_INTERVAL_S`, so a daemon killed with
+SIGKILL leaves a file that reads back up to then (:func:`read_recording` warns that it stops
+early); a damaged file is a :class:`RecordError` naming the file, the line and what is wrong.
 """
 
 from __future__ import annotations
 
 import json
+import math
 import os
+import sys
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import IO, Any, Protocol
 
@@ -34,10 +40,24 @@ from esp32emu.emulator import Emission, Emulator
 from esp32emu.errors import EmuError
 from esp32emu.streams import RECORDED
 
-__all__ = ["FORMAT_VERSION", "Record", "RecordError", "Recorder", "open_recorder", "open_sink", "read_recording"]
+__all__ = [
+    "FORMAT_VERSION",
+    "READABLE_VERSIONS",
+    "Record",
+    "RecordError",
+    "Recorder",
+    "Warn",
+    "open_recorder",
+    "open_sink",
+    "read_recording",
+    "record_problem",
+]
 
 FORMAT_VERSION = 1
 STREAMS = RECORDED
+#: Longest a written record waits in memory before it is on disk (seconds of wall-clock time):
+#: what a daemon killed with SIGKILL loses at most, in either format.
+FLUSH_INTERVAL_S = 0.5
 
 
 class RecordError(EmuError):
@@ -77,13 +97,19 @@ class _Sink(Protocol):
 
 
 class _JsonlSink:
+    _flushed = 0.0  # time.monotonic() of the last flush
+
     def __init__(self, path: str) -> None:
-        self._f: IO[str] = open(path, "w", encoding="utf-8")  # noqa: SIM115 - closed in close()
+        self._f: IO[str] = os.fdopen(_create(path, _is_our_jsonl), "w", encoding="utf-8")
 
     def write(self, rec: Record) -> None:
         self._f.write(json.dumps(rec.to_json(), separators=(",", ":"), default=str) + "\n")
-        if rec.stream in ("event", "control", "meta"):
-            self._f.flush()  # rare and precious: on disk even if the daemon is killed
+        now = time.monotonic()
+        # events, control and meta are rare and precious: on disk at once even if the daemon is
+        # killed; the rest within FLUSH_INTERVAL_S rather than whenever the 8 KiB buffer fills
+        if rec.stream in ("event", "control", "meta") or now - self._flushed >= FLUSH_INTERVAL_S:
+            self._f.flush()
+            self._flushed = now
 
     def close(self) -> None:
         self._f.close()
@@ -203,13 +229,14 @@ class _McapSink:
     body keeps ``ts`` (emulator ms) and ``t`` (board ms), so the file reads back like JSONL."""
 
     wall_start_ns = 0
+    _flushed = 0.0  # time.monotonic() of the last flush
 
     def __init__(self, path: str) -> None:
         try:
             from mcap.writer import Writer
         except ImportError:
             raise RecordError("recording to .mcap needs the mcap extra: pip install 'esp32emu[mcap]'") from None
-        self._f = open(path, "wb")  # noqa: SIM115 - closed in close()
+        self._f = os.fdopen(_create(path, _is_our_mcap), "wb")
         self._w = Writer(self._f)
         self._w.start(profile="", library="esp32emu")
         self._ids: dict[str, int] = {}
@@ -235,6 +262,25 @@ class _McapSink:
             stamp = {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
             self._add("/esp32emu/log", ns, {"timestamp": stamp, "level": level, "message": message,
                                             "name": "esp32emu", "file": "", "line": 0})  # fmt: skip
+        now = time.monotonic()
+        if rec.stream == "meta" or now - self._flushed >= FLUSH_INTERVAL_S:
+            self._flush()
+            self._flushed = now
+
+    def _flush(self) -> None:
+        """End the chunk in progress and put it on disk, so a killed daemon's file reads back.
+
+        The writer otherwise holds messages until a 1 MiB chunk fills (most of a minute of
+        recording) and the summary until :meth:`close`, so a SIGKILL would leave a file of 0
+        bytes. Flushed chunks are whole, compressed and indexed like any other, so a file that is
+        closed normally stays a complete, indexed MCAP; one that is not ends after its last
+        flushed chunk, which :func:`read_recording` reads.
+        """
+        flush = getattr(self._w, "flush", None)  # not in the oldest mcap releases
+        if flush is not None:
+            flush()
+        else:
+            self._f.flush()
 
     def _add(self, topic: str, ns: int, body: Any) -> None:
         self._seq += 1
@@ -328,6 +374,53 @@ class Recorder:
         self.close()
 
 
+def _create(path: str, ours: Callable[[bytes], bool]) -> int:
+    """The recording's file, opened for writing: new, empty, or an earlier esp32emu recording
+    (a rerun replaces its own output); a user's file or any symlink is refused, untouched."""
+    from esp32emu.owned_paths import PathInUseError, open_output_file
+
+    try:
+        return open_output_file(path, what="--record", ours=ours)
+    except PathInUseError as exc:
+        raise RecordError(str(exc)) from None
+
+
+def _is_our_jsonl(head: bytes) -> bool:
+    """Whether a file starting with ``head`` is a JSONL recording (its meta line comes first)."""
+    first = head.split(b"\n", 1)[0]
+    return first.startswith(b'{"ts":') and b'"stream":"meta"' in first and b'"format":"esp32emu-recording"' in first
+
+
+#: The 8 bytes an MCAP file starts and, once its writer finished it, ends with; the header
+#: record after the first ones names the library that wrote it.
+_MCAP_MAGIC = b"\x89MCAP0\r\n"
+
+
+def _is_our_mcap(head: bytes) -> bool:
+    """Whether a file starting with ``head`` is an MCAP recording esp32emu wrote."""
+    return head.startswith(_MCAP_MAGIC) and b"esp32emu" in head[:64]
+
+
+def _is_mcap_path(path: str) -> bool:
+    """Which format ``path`` names: MCAP, or JSONL (RecordError for any other suffix)."""
+    suffix = os.path.splitext(path)[1].lower()
+    if suffix not in (".jsonl", ".json", ".ndjson", ".mcap"):
+        raise RecordError(f"--record {path}: unknown suffix {suffix!r} (use .jsonl or .mcap)")
+    return suffix == ".mcap"
+
+
+def check_record_path(path: str | os.PathLike[str]) -> None:
+    """Raise :class:`RecordError` now if :func:`open_sink` would refuse ``path`` (a bad suffix,
+    a user's file, a missing directory): checked before a run that records later."""
+    from esp32emu.owned_paths import output_file_refusal
+
+    path = os.fspath(path)
+    ours = _is_our_mcap if _is_mcap_path(path) else _is_our_jsonl
+    problem = output_file_refusal(path, what="--record", ours=ours)
+    if problem is not None:
+        raise RecordError(problem)
+
+
 def open_sink(path: str | os.PathLike[str]) -> _Sink:
     """A writer of :class:`Record` values to ``path``; the suffix picks the format.
 
@@ -335,12 +428,7 @@ def open_sink(path: str | os.PathLike[str]) -> _Sink:
     board in the same schema (so ``plot``, ``replay`` and Foxglove read both).
     """
     path = os.fspath(path)
-    suffix = os.path.splitext(path)[1].lower()
-    if suffix in (".jsonl", ".json", ".ndjson"):
-        return _JsonlSink(path)
-    if suffix == ".mcap":
-        return _McapSink(path)
-    raise RecordError(f"--record {path}: unknown suffix {suffix!r} (use .jsonl or .mcap)")
+    return _McapSink(path) if _is_mcap_path(path) else _JsonlSink(path)
 
 
 def open_recorder(path: str | os.PathLike[str], emu: Emulator) -> Recorder:
@@ -353,48 +441,294 @@ def open_recorder(path: str | os.PathLike[str], emu: Emulator) -> Recorder:
 
 
 # ---------------------------------------------------------------------- reading
-def read_recording(path: str | os.PathLike[str]) -> Iterator[Record]:
-    """Every record of a ``.jsonl`` or ``.mcap`` recording, in file order."""
+#: Format versions :func:`read_recording` understands. A meta record without a ``version`` is
+#: read as version 1: the field was there from the first recorder on, so only a hand-made file
+#: lacks it, and refusing those would refuse test fixtures and scripts for no safety gained.
+READABLE_VERSIONS: frozenset[int] = frozenset({FORMAT_VERSION})
+#: The largest magnitude a number in a record may have: beyond 2**53 ms (285,000 years) a float
+#: no longer holds every integer, and no recorder writes such a time; a flipped byte can.
+_MAX_MAGNITUDE = 2**53
+_KNOWN_STREAMS = frozenset(str(s) for s in STREAMS)
+
+#: A callback told, in one line, about a recording that was read only in part.
+Warn = Callable[[str], None]
+
+
+def _warn_on_stderr(message: str) -> None:
+    print(f"esp32emu: warning: {message}", file=sys.stderr)
+
+
+def _number(x: Any) -> bool:
+    """A finite JSON number of a sane size (``true`` is not one, though Python's bool is an int)."""
+    if isinstance(x, bool) or not isinstance(x, (int, float)):
+        return False
+    return abs(x) <= _MAX_MAGNITUDE if isinstance(x, int) else math.isfinite(x) and abs(x) <= _MAX_MAGNITUDE
+
+
+def _integer(x: Any) -> bool:
+    return isinstance(x, int) and not isinstance(x, bool) and abs(x) <= _MAX_MAGNITUDE
+
+
+def _telemetry_problem(data: dict[str, Any]) -> str | None:
+    if "t" not in data:
+        return "telemetry without its board time 't'"
+    for key, spec in _TELEMETRY_PROPS.items():
+        if key not in data:
+            continue
+        value = data[key]
+        if key == "t":  # replay aligns on it and tells board resets apart by it going back
+            ok, want = _integer(value), "an integer"
+        elif spec is _STR:
+            ok, want = isinstance(value, str), "a string"
+        else:
+            ok, want = _number(value), "a finite number"
+        if not ok:
+            return f"telemetry {_short(key)} is {_short(value)}, not {want}"
+    return None
+
+
+def _meta_problem(data: dict[str, Any]) -> str | None:
+    if "format" in data and data["format"] != "esp32emu-recording":
+        return f"meta format is {_short(data['format'])}, not 'esp32emu-recording'"
+    version = data.get("version", 1)
+    if not _integer(version) or version not in READABLE_VERSIONS:
+        readable = ", ".join(str(v) for v in sorted(READABLE_VERSIONS))
+        return f"format version {_short(version)}, not {readable}: written by another esp32emu version?"
+    if "seed" in data and not _integer(data["seed"]):
+        return f"meta seed is {_short(data['seed'])}, not an integer"
+    if "profile" in data and not isinstance(data["profile"], str):
+        return f"meta profile is {_short(data['profile'])}, not a string"
+    return None
+
+
+def _control_problem(data: dict[str, Any]) -> str | None:
+    if not isinstance(data.get("action"), str):
+        return f"control action is {_short(data.get('action'))}, not a string"
+    if data.get("params") is not None and not isinstance(data["params"], dict):
+        return f"control params is {_short(data['params'])}, not an object"
+    if data["action"] == "baud" and data.get("baud") is not None and not _integer(data["baud"]):
+        return f"control baud is {_short(data['baud'])}, not an integer"
+    return None
+
+
+def record_problem(rec: Record) -> str | None:
+    """What is wrong with ``rec`` as a record of a recording, or ``None`` when nothing is.
+
+    The one place that says what a reader of recordings may rely on, so that ``plot``,
+    ``replay`` and any other consumer need no type checks of their own (and cannot each crash
+    differently on a damaged file): ``ts`` and ``t`` finite numbers, ``stream`` a known name,
+    ``data`` of the shape its stream has (telemetry an object with an integer ``t`` and every
+    known field of its documented type, motor frames numeric ``l``/``r``, text and serial data a
+    string, serial data latin-1 bytes with ``dir`` ``in``/``out``, events named, control
+    actions named) and the meta record of a format version this code reads.
+    """
+    if not isinstance(rec.stream, str) or rec.stream not in _KNOWN_STREAMS:
+        return f"unknown stream {_short(rec.stream)} (known: {', '.join(sorted(_KNOWN_STREAMS))})"
+    if not _number(rec.ts):
+        return f"ts is {_short(rec.ts)}, not a finite number"
+    if not _number(rec.t):
+        return f"t is {_short(rec.t)}, not a finite number"
+    if not isinstance(rec.dir, str):
+        return f"dir is {_short(rec.dir)}, not a string"
+    data, stream = rec.data, rec.stream
+    if stream == "serial":
+        if rec.dir not in ("in", "out"):
+            return f"serial dir is {_short(rec.dir)}, not 'in' or 'out'"
+        if not isinstance(data, str) or any(ord(c) > 0xFF for c in data):
+            return f"serial data is {_short(data)}, not bytes as a latin-1 string"
+        return None
+    if stream == "text":
+        return None if isinstance(data, str) else f"text data is {_short(data)}, not a string"
+    if not isinstance(data, dict):
+        return f"{stream} data is {_short(data)}, not an object"
+    if stream == "telemetry":
+        return _telemetry_problem(data)
+    if stream == "meta":
+        return _meta_problem(data)
+    if stream == "event":
+        return None if isinstance(data.get("ev"), str) else f"event name 'ev' is {_short(data.get('ev'))}, not a string"
+    if stream == "control":
+        return _control_problem(data)
+    if stream == "motor":
+        bad = next((k for k in ("l", "r") if not _number(data.get(k))), None)
+        return None if bad is None else f"motor {_short(bad)} is {_short(data.get(bad))}, not a finite number"
+    if stream == "truth":
+        bad = next((k for k in ("pitch", "v") if k in data and not _number(data[k])), None)
+        return None if bad is None else f"truth {_short(bad)} is {_short(data[bad])}, not a finite number"
+    return None
+
+
+def _short(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 40 else text[:37] + "..."
+
+
+def read_recording(path: str | os.PathLike[str], *, warn: Warn | None = None) -> Iterator[Record]:
+    """Every record of a ``.jsonl`` or ``.mcap`` recording, in file order, each checked by
+    :func:`record_problem`.
+
+    Anything else than a recording raises :class:`RecordError` with one line naming the file
+    (and, for JSONL, the line): never a parser's traceback. A file that merely stops early —
+    what a recorder leaves when its daemon is killed mid-write: a cut last JSONL line, an MCAP
+    without its summary, or ending inside a chunk — is read up to its last complete record and
+    ``warn`` (default: a line on stderr) is told what was dropped, since the rest of a killed
+    session is exactly what the user wants to look at.
+    """
     path = os.fspath(path)
+    say = _warn_on_stderr if warn is None else warn
     if path.lower().endswith(".mcap"):
-        yield from _read_mcap(path)
-        return
-    with open(path, encoding="utf-8") as f:
-        for n, line in enumerate(f, 1):
-            if not line.strip():
-                continue
+        yield from _read_mcap(path, say)
+    else:
+        yield from _read_jsonl(path, say)
+
+
+def _read_jsonl(path: str, warn: Warn) -> Iterator[Record]:
+    # Binary, split on "\n" only: a byte that is not UTF-8 is this line's error, not a
+    # UnicodeDecodeError out of the file iterator, and "\r" inside a line stays a JSON error.
+    count = 0
+    with open(path, "rb") as f:
+        for n, raw in enumerate(f, 1):
+            complete = raw.endswith(b"\n")  # only the very last line of a file can lack it
             try:
+                line = raw.decode("utf-8")
+                if not line.strip():
+                    continue
                 obj = json.loads(line)
-                yield Record(obj["ts"], obj["stream"], obj["t"], obj["data"], obj.get("dir", ""))
-            except (ValueError, KeyError, TypeError) as exc:
-                raise RecordError(f"{path}:{n}: not an esp32emu record ({exc})") from None
+            except ValueError as exc:  # UnicodeDecodeError and JSONDecodeError are ValueErrors
+                if not complete:  # cut off mid-line (or mid-character): the recorder was stopped
+                    if count == 0:
+                        raise RecordError(
+                            f"{path}:{n}: not an esp32emu record (its only line is cut off: {_why(exc)})"
+                        ) from None
+                    warn(
+                        f"{path}:{n}: the last line is incomplete (the recorder was stopped mid-write, "
+                        f"e.g. a killed daemon); read the {count} records before it"
+                    )
+                    return
+                raise RecordError(f"{path}:{n}: not an esp32emu record ({_why(exc)})") from None
+            rec, problem = _jsonl_record(obj)
+            if problem is not None:
+                raise RecordError(f"{path}:{n}: not an esp32emu record ({problem})")
+            assert rec is not None
+            count += 1
+            yield rec
+
+
+def _why(exc: ValueError) -> str:
+    if isinstance(exc, UnicodeDecodeError):
+        return f"byte 0x{exc.object[exc.start]:02x} at column {exc.start + 1} is not UTF-8 text"
+    if isinstance(exc, json.JSONDecodeError):  # its own "line 1" would contradict the file's line number
+        return f"not JSON: {exc.msg.removesuffix(' at')} at column {exc.colno}"
+    return str(exc)
+
+
+def _jsonl_record(obj: Any) -> tuple[Record | None, str | None]:
+    if not isinstance(obj, dict):
+        return None, f"a JSON {type(obj).__name__}, not an object"
+    missing = [k for k in ("ts", "stream", "t", "data") if k not in obj]
+    if missing:
+        return None, "no " + ", ".join(repr(k) for k in missing)
+    rec = Record(obj["ts"], obj["stream"], obj["t"], obj["data"], obj.get("dir", ""))
+    return rec, record_problem(rec)
 
 
 _STREAM_OF = {topic: stream for stream, topic in _TOPIC.items()}
 
 
-def _read_mcap(path: str) -> Iterator[Record]:
+class _EndWatch:
+    """A binary file that remembers whether a read hit its end (got fewer bytes than asked).
+
+    How a file that stops early is told from a damaged one: the mcap parser's error at a cut
+    comes from reading past the end (``EndOfFile``, a ``struct.error`` of a short read, a chunk
+    too short to decompress), while damage inside the file fails on bytes that are all there.
+    """
+
+    def __init__(self, f: IO[bytes]) -> None:
+        self._f = f
+        self.hit_end = False
+
+    def read(self, n: int = -1) -> bytes:
+        data = self._f.read(n)
+        if n < 0 or len(data) < n:
+            self.hit_end = True
+        return data
+
+
+def _read_mcap(path: str, warn: Warn) -> Iterator[Record]:
     try:
-        from mcap.reader import make_reader
+        from mcap.exceptions import RecordLengthLimitExceeded
+        from mcap.reader import NonSeekingReader
     except ImportError:
         raise RecordError("reading .mcap needs the mcap extra: pip install 'esp32emu[mcap]'") from None
     with open(path, "rb") as f:
+        size = os.fstat(f.fileno()).st_size
+        if size == 0:
+            raise RecordError(f"{path}: not an esp32emu record (an empty file: the recorder wrote nothing)")
+        if f.read(8) != _MCAP_MAGIC:
+            raise RecordError(f"{path}: not an esp32emu record (not an MCAP file: no MCAP magic at the start)")
+        f.seek(size - 8)
+        finished = size > 16 and f.read(8) == _MCAP_MAGIC  # the writer's finish() got to the end
+        f.seek(0)
+        src = _EndWatch(f)
+        # Read linearly, not through make_reader: its seeking reader starts at the footer, which a
+        # killed recorder never wrote. No record can be longer than the file, so a damaged length
+        # fails at once instead of asking for gigabytes.
+        reader = NonSeekingReader(src, validate_crcs=True, record_size_limit=size)  # type: ignore[arg-type]
+        messages = reader.iter_messages(log_time_order=False)
+        n = 0
+        last_ts = 0.0
         wall_start_ns = 0
-        for _schema, channel, message in make_reader(f).iter_messages(log_time_order=False):
-            body = json.loads(message.data)
-            if channel.topic == "/esp32emu/meta" and isinstance(body.get("wall_start"), (int, float)):
-                wall_start_ns = message.log_time  # older files: 0 (log time was emulator time)
-            ts = body.pop("ts") if isinstance(body, dict) and "ts" in body else (message.log_time - wall_start_ns) / 1e6
-            if channel.topic.startswith("/esp32emu/serial/"):
-                yield Record(ts, "serial", body["t"], body["data"], body["dir"])
-                continue
-            stream = _STREAM_OF.get(channel.topic)
+        while True:
+            try:
+                _schema, channel, message = next(messages)
+            except StopIteration:
+                return
+            except Exception as exc:  # the parser's errors on damaged bytes are no closed set
+                cut = src.hit_end or isinstance(exc, RecordLengthLimitExceeded)
+                what = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
+                if cut and not finished and n > 0:
+                    warn(
+                        f"{path}: the file stops early (its recorder did not finish it, e.g. a killed "
+                        f"daemon); read {n} messages, up to emulator time {last_ts / 1000:.1f} s"
+                    )
+                    return
+                where = "before its first message" if n == 0 else f"after message {n}"
+                raise RecordError(f"{path}: not an esp32emu record (damaged MCAP {where}: {what})") from None
+            n += 1
+            stream = "serial" if channel.topic.startswith("/esp32emu/serial/") else _STREAM_OF.get(channel.topic)
             if stream is None:
-                continue
-            if stream == "meta":
-                yield Record(ts, stream, 0, body)
-                continue
-            # telemetry carries its own "t" in the payload; the other streams got it added
-            t = body["t"] if stream == "telemetry" else body.pop("t", 0)
-            data: Any = body.get("line", "") if stream == "text" else body
-            yield Record(ts, stream, t, data)
+                continue  # the foxglove.Log copy of events and control actions, or a topic we do not read
+            rec, problem = _mcap_record(stream, message.data, message.log_time, wall_start_ns)
+            if problem is not None or rec is None:
+                raise RecordError(f"{path}: message {n} on {channel.topic}: not an esp32emu record ({problem})")
+            if stream == "meta" and _number(rec.data.get("wall_start")):
+                wall_start_ns = message.log_time  # older files: 0 (log time was emulator time)
+            last_ts = rec.ts
+            yield rec
+
+
+def _mcap_record(stream: str, raw: bytes, log_time: int, wall_start_ns: int) -> tuple[Record | None, str | None]:
+    """One MCAP message body as a :class:`Record`, and what is wrong with it."""
+    try:
+        body = json.loads(raw)
+    except ValueError as exc:
+        return None, _why(exc)
+    if not isinstance(body, dict):
+        return None, f"a JSON {type(body).__name__}, not an object"
+    if stream == "meta":  # emulator time 0; its log time is the wall-clock start (older files: 0)
+        ts: Any = 0 if _number(body.get("wall_start")) else (log_time - wall_start_ns) / 1e6
+    else:
+        ts = body.pop("ts") if "ts" in body else (log_time - wall_start_ns) / 1e6
+    if stream == "serial":
+        missing = [k for k in ("t", "data", "dir") if k not in body]
+        if missing:
+            return None, "no " + ", ".join(repr(k) for k in missing)
+        rec = Record(ts, "serial", body["t"], body["data"], body["dir"])
+    elif stream == "meta":
+        rec = Record(ts, stream, 0, body)
+    elif stream == "telemetry":  # telemetry carries its own "t" in the payload; the others got it added
+        rec = Record(ts, stream, body.get("t", 0), body)
+    else:
+        t = body.pop("t", 0)
+        rec = Record(ts, stream, t, body.get("line", "") if stream == "text" else body)
+    return rec, record_problem(rec)

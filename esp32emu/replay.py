@@ -37,7 +37,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from esp32emu.errors import EmuError
-from esp32emu.record import Record, RecordError, read_recording
+from esp32emu.junit_file import check_junit_path, write_junit_file
+from esp32emu.record import Record, RecordError, Warn, read_recording
 
 __all__ = ["DEFAULT_TOLERANCES", "Comparison", "ReplayResult", "Session", "load_session", "main", "replay"]
 
@@ -123,9 +124,13 @@ class ReplayError(EmuError):
 _HISTORY_GAP_MS = 100.0
 
 
-def load_session(path: str) -> Session:
-    """Read a recording and put every record on the offset axis of its first telemetry."""
-    records: list[Record] = list(read_recording(path))
+def load_session(path: str, *, warn: Warn | None = None) -> Session:
+    """Read a recording and put every record on the offset axis of its first telemetry.
+
+    :func:`read_recording` has checked every record's types, so this trusts them; ``warn`` is
+    told when the recording was read only in part (a killed recorder's file).
+    """
+    records: list[Record] = list(read_recording(path, warn=warn))
     meta: dict[str, Any] = next((r.data for r in records if r.stream == "meta"), {}) or {}
     first_tel = next((r for r in records if r.stream == "telemetry" and isinstance(r.data, dict)), None)
     if first_tel is None:
@@ -467,8 +472,7 @@ def write_junit(res: ReplayResult, path: str) -> None:
         if not c.ok:
             el = ET.SubElement(case, "failure", message=c.summary, type="Divergence")
             el.text = c.detail
-    ET.indent(suites)
-    ET.ElementTree(suites).write(path, encoding="utf-8", xml_declaration=True)
+    write_junit_file(suites, path)
 
 
 def _parse_tols(items: Sequence[str]) -> dict[str, float]:
@@ -528,8 +532,14 @@ def main(argv: Sequence[str]) -> int:
         p.print_usage(sys.stderr)
         print(f"esp32emu replay: {exc}", file=sys.stderr)
         return 2
+
+    def warn(message: str) -> None:
+        print(f"esp32emu replay: warning: {message}", file=sys.stderr)
+
     try:
-        session = load_session(args.file)
+        if args.junit:
+            check_junit_path(args.junit)  # before the replay, not after it
+        session = load_session(args.file, warn=warn)
         if args.profile:
             from esp32emu.profile import load_profile
 
@@ -543,5 +553,9 @@ def main(argv: Sequence[str]) -> int:
         return 2
     print(format_report(res))
     if args.junit:
-        write_junit(res, args.junit)
+        try:
+            write_junit(res, args.junit)
+        except EmuError as exc:
+            print(f"esp32emu replay: {exc}", file=sys.stderr)
+            return 2
     return 0 if res.agree else 1

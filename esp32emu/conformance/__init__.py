@@ -33,6 +33,7 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from esp32emu.errors import ControlError, EmuError
+from esp32emu.junit_file import check_junit_path, write_junit_file
 from esp32emu.scenario.model import Scenario, load_scenario
 from esp32emu.scenario.runner import RunResult, run_scenario
 
@@ -232,8 +233,7 @@ def write_junit(results: Sequence[CheckResult], path: str, *, port: str) -> None
             ET.SubElement(case, "skipped", message=r.evidence)
         else:
             ET.SubElement(case, "system-out").text = r.evidence
-    ET.indent(suites)
-    ET.ElementTree(suites).write(path, encoding="utf-8", xml_declaration=True)
+    write_junit_file(suites, path)
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -272,6 +272,8 @@ def main(argv: Sequence[str]) -> int:
         return 2
     out = sys.stdout
     try:
+        if args.junit:
+            check_junit_path(args.junit)  # before the checks, not after a person has stepped through them
         checks = load_checks(args.check)
         out.write(f"conformance {args.port}: {len(checks)} checks of the Testing Checklist\n")
         out.flush()
@@ -293,7 +295,11 @@ def main(argv: Sequence[str]) -> int:
         f"{counts['skipped']} skipped ({how})\n"
     )
     if args.junit:
-        write_junit(results, args.junit, port=args.port)
+        try:
+            write_junit(results, args.junit, port=args.port)
+        except EmuError as exc:
+            print(f"esp32emu conformance: {exc}", file=sys.stderr)
+            return 2
     if counts["fail"] or (args.strict and counts["skipped"]):
         return 1
     return 0

@@ -142,12 +142,33 @@ def _main(argv: Sequence[str]) -> int:
         print(f"esp32emu scenario: bad scenario file: {e.error}", file=sys.stderr)
     if not broken and args.virtual and (client or any(e.scenario and e.scenario.client for e in entries)):
         return bad("--virtual cannot run a client command (it has no pty)")
+    problem = _output_problem(args, entries)
+    if problem is not None:
+        return bad(problem)
     if broken:
         for e in entries:
             e.skipped = "not run: another file of the suite is invalid" if not e.error else ""
-        _write_junit(args.junit, entries)
-        return EXIT_BAD_FILE
+        return _write_junit(args.junit, entries) or EXIT_BAD_FILE
     return _run_suite(entries, args, client)
+
+
+def _output_problem(args: argparse.Namespace, entries: list[Any]) -> str | None:
+    """Why ``--junit`` or a run's ``--record`` file could not be written, found before any run
+    (not after a long suite has passed)."""
+    from esp32emu.errors import EmuError
+    from esp32emu.junit_file import check_junit_path
+    from esp32emu.record import check_record_path
+    from esp32emu.scenario.suite import record_path
+
+    try:
+        if args.junit:
+            check_junit_path(args.junit)
+        for entry in entries if args.record else ():
+            if not entry.error:
+                check_record_path(record_path(args.record, entry, len(entries) > 1))
+    except EmuError as exc:
+        return str(exc)
+    return None
 
 
 def _run_suite(entries: list[Any], args: argparse.Namespace, client: list[str] | None) -> int:
@@ -190,13 +211,19 @@ def _run_suite(entries: list[Any], args: argparse.Namespace, client: list[str] |
             + (f", {len(entries) - len(ran)} not run" if len(ran) < len(entries) else "")
             + f" (exit {code})"
         )
-    _write_junit(args.junit, entries)
-    return code
+    return _write_junit(args.junit, entries) or code
 
 
-def _write_junit(path: str | None, entries: list[Any]) -> None:
+def _write_junit(path: str | None, entries: list[Any]) -> int:
+    """Write the report; 0, or :data:`EXIT_BAD_FILE` (with a message) if it cannot be written."""
     if not path:
-        return
+        return 0
+    from esp32emu.junit_file import JunitPathError
     from esp32emu.scenario.junit import write_suite_junit
 
-    write_suite_junit(entries, path)
+    try:
+        write_suite_junit(entries, path)
+    except JunitPathError as exc:
+        print(f"esp32emu scenario: {exc}", file=sys.stderr)
+        return EXIT_BAD_FILE
+    return 0

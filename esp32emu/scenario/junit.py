@@ -10,6 +10,7 @@ writes one file with a ``<testsuite>`` per run; a file that did not load is a su
 
 from __future__ import annotations
 
+import os
 import xml.etree.ElementTree as ET
 from collections.abc import Sequence
 from datetime import datetime, timezone
@@ -142,8 +143,6 @@ def write_suite_junit(entries: Sequence[SuiteEntry], path: str | Path) -> None:
 
 
 def _write(root: ET.Element, path: str | Path) -> None:
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    tree = ET.ElementTree(root)
-    ET.indent(tree)
-    tree.write(p, encoding="utf-8", xml_declaration=True)
+    from esp32emu.junit_file import write_junit_file
+
+    write_junit_file(root, os.fspath(path))

@@ -1,7 +1,8 @@
 """Files that are not esp32emu's: refused at start (exit 2, untouched), never removed at exit.
 
 esp32emu only replaces or removes what it made: the ``--link`` symlink it created (checked at
-exit that it still points at its pty) and a ``--control`` socket with no live server behind it.
+exit that it still points at its pty), a ``--control`` socket with no live server behind it,
+and a ``--record`` file that is an earlier recording (or empty).
 """
 
 from __future__ import annotations
@@ -31,10 +32,10 @@ def _snapshot(tmp: Path) -> dict[str, str]:
     return out
 
 
-@pytest.mark.parametrize("what", ["control", "link"])
+@pytest.mark.parametrize("what", ["control", "link", "record"])
 @pytest.mark.parametrize("kind", ["regular file", "directory", "dangling symlink", "someone's symlink"])
 def test_something_already_at_the_path_is_exit_2_and_left_untouched(what: str, kind: str, tmp_path: Path) -> None:
-    target = tmp_path / "taken"
+    target = tmp_path / ("taken.jsonl" if what == "record" else "taken")
     if kind == "regular file":
         target.write_text("my notes\n")
     elif kind == "directory":
@@ -49,7 +50,7 @@ def test_something_already_at_the_path_is_exit_2_and_left_untouched(what: str, k
     args = (
         ["--control", str(target)]
         if what == "control"
-        else ["--control", str(tmp_path / "c.sock"), "--link", str(target)]
+        else ["--control", str(tmp_path / "c.sock"), f"--{what}", str(target)]
     )
     res = _start(*args)
     assert res.returncode == 2, res.stderr
@@ -65,6 +66,7 @@ def test_a_second_daemon_with_the_same_link_is_refused_and_the_first_keeps_it(
     try:
         res = _start("--control", str(tmp_path / "other.sock"), "--link", first.link)
         assert res.returncode == 2 and f"--link {first.link}" in res.stderr, res.stderr
+        assert "another running esp32emu" in res.stderr and "did not make it" not in res.stderr, res.stderr
         assert os.readlink(first.link) == first.endpoints[0]
         assert not (tmp_path / "other.sock").exists()
         assert first.request("ping")["pong"] is True
