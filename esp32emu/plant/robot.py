@@ -56,6 +56,13 @@ _RAD: Final = math.pi / 180.0
 #: Speed over which Coulomb-like friction ramps from zero to full (regularises the sign()).
 _V_SLIP: Final = 0.02
 _INV_SLIP: Final = 1.0 / _V_SLIP
+#: Pitch rate (rad/s) a free robot found exactly balanced with its motors off is given: the
+#: floor's vibration, a draft, the stand's last touch. Without it the model stays forever on
+#: its unstable balance point, which no real robot does; with it the robot falls in about a
+#: second, as one does. 0.06 deg/s is far below what the IMU or a person could notice.
+_BALANCE_POINT_NUDGE: Final = 1e-3
+#: How long a free robot rests bit-exactly on its balance point before it gets that nudge (s).
+_BALANCE_POINT_HOLD_S: Final = 0.1
 #: Everything a step reads of the robot's state, packed for a bit-exact comparison.
 _STATE: Final = struct.Struct("13d?")
 #: The same, as plain values: what a rest's steps compare (natively, item by item, compiled).
@@ -114,6 +121,7 @@ class Robot:
         # The current rest (see step()): its token, the state it holds and the inputs it
         # was proven for. The token is None while moving.
         self._rest_token: object | None = None
+        self._balanced_s = 0.0  # how long the current rest has been on the balance point (s)
         self._rest_dt = 0.0
         self._rest_sag = 0.0
         self._rest_held = False
@@ -345,7 +353,10 @@ class Robot:
         self._fast_motors = not self.motor_dead
         dl = -1.0 if duty_left < -1.0 else (1.0 if duty_left > 1.0 else duty_left)
         dr = -1.0 if duty_right < -1.0 else (1.0 if duty_right > 1.0 else duty_right)
-        if dl == 0.0 and dr == 0.0 and self._skip_rest:
+        if dl == 0.0 and dr == 0.0:
+            if not self._skip_rest:
+                self._step_unpowered_reference(dt)
+                return
             dead = frozenset(self.motor_dead) if self.motor_dead else None
             sag, held = self.battery_sag_v, self.held
             if (
@@ -356,10 +367,14 @@ class Robot:
                 and dead == self._rest_dead
                 and self._state() == self._rest_state
             ):
+                if held or self._contact:
+                    return
+                self._balance_point_rest(dt)
                 return
             before = self._state_bytes()
             self._integrate(dt, dl, dr)
             if self._state_bytes() == before:
+                self._balanced_s = 0.0
                 self._rest_token = object()
                 self._rest_state = self._state()
                 self._rest_dt, self._rest_sag, self._rest_held, self._rest_dead = dt, sag, held, dead
@@ -371,6 +386,38 @@ class Robot:
             self._substep(dt, dl, dr)
         else:
             self._integrate(dt, dl, dr)
+
+    def _step_unpowered_reference(self, dt: float) -> None:
+        """An unpowered step of a robot that never skips (``skip_rest=False``): always
+        integrated, with the same balance-point nudge as a skipping robot gets, at the same step.
+
+        ``_rest_token`` marks "the last step was a fixed point" here, as it does when skipping,
+        so both robots count the same steps of rest before the nudge.
+        """
+        before = self._state_bytes()
+        self._integrate(dt, 0.0, 0.0)
+        if self._state_bytes() != before:
+            self._rest_token = None
+        elif self._rest_token is None:
+            self._balanced_s = 0.0
+            self._rest_token = object()
+        elif not self.held and not self._contact:
+            self._balance_point_rest(dt)
+
+    def _balance_point_rest(self, dt: float) -> None:
+        """A step of rest while free and off the floor: exactly on the unstable balance point.
+
+        No real robot stays there with its motors off: after :data:`_BALANCE_POINT_HOLD_S` of
+        it, the robot gets :data:`_BALANCE_POINT_NUDGE` of pitch rate and falls as it should
+        (after ``E``, ``D`` or a Jetson timeout that cut the motors of a robot the stand had
+        just let go). Only a bit-exact rest counts, so a balancing robot, whose controller moves
+        it every step, is never touched, and a seeded run stays reproducible.
+        """
+        self._balanced_s += dt
+        if self._balanced_s >= _BALANCE_POINT_HOLD_S:
+            self._balanced_s = 0.0
+            self._thd += _BALANCE_POINT_NUDGE  # forward
+            self._rest_token = None
 
     @property
     def at_rest(self) -> bool:

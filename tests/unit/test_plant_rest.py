@@ -106,7 +106,9 @@ def test_the_supports_and_a_push_end_the_rest_they_write() -> None:
         for r in robots:
             act(r)
         assert not a.at_rest
-        run(robots, 3000)  # back at rest: on the stand, or fallen and lying still
+        # back at rest: on the stand, or (released exactly upright) nudged off its balance
+        # point, fallen and lying still once its last speed has decayed to an exact zero
+        run(robots, 3000 if act is not Robot.release else 15000)
     assert a.at_rest and not a.held
     for r in robots:
         r.push(0.0)  # no value changes; a -0.0 speed would become +0.0

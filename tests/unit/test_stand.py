@@ -137,3 +137,33 @@ def test_a_scenario_can_stand_the_robot_up(tmp_path: Path) -> None:
         timeout=60,
     )
     assert r.returncode == 2 and "write stand = true" in r.stdout + r.stderr
+
+
+def _fall_time_after(cut: bytes, *, seed: int) -> float:
+    """Seconds from ``cut`` until the robot lies past 60°, on a board armed by a Jetson that
+    never heartbeat: its motors were off from the stand's release on, so at the cut the robot
+    is still exactly upright and still (the unstable balance point, bit for bit)."""
+    emu = Emulator(clock=VirtualClock(), seed=seed)
+    emu.run_for(2.5)
+    emu.feed(b"A\n")
+    emu.run_for(1.5)
+    assert emu.board.telemetry()["st"] == "ARMED" and not emu.robot.held
+    emu.feed(cut)
+    for ms in range(5000):
+        emu.run_for(0.001)
+        if abs(emu.robot.pitch_deg) > 60:
+            return ms / 1000
+    raise AssertionError(f"still at {emu.robot.pitch_deg:.3f} deg 5 s after {cut!r}")
+
+
+def test_a_robot_released_exactly_upright_still_falls_when_its_motors_are_cut() -> None:
+    for cut in (b"D\n", b"E\n"):
+        assert 0.5 < _fall_time_after(cut, seed=0) < 3.0
+
+
+def test_a_released_robot_never_pushed_and_never_powered_falls_off_its_balance_point() -> None:
+    emu = Emulator(clock=VirtualClock(), seed=2)
+    emu.run_for(2.5)
+    assert handle_request(emu, parse_request(b'{"cmd":"release"}')) == {"ok": True}
+    emu.run_for(3.0)  # disarmed, let go: the motors never ran
+    assert not emu.robot.held and abs(emu.robot.pitch_deg) > 60
