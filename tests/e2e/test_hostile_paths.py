@@ -116,3 +116,17 @@ def test_a_live_control_socket_is_refused(tmp_path: Path, start_board: BoardFact
         assert not os.path.lexists(tmp_path / "l2")
     finally:
         assert d.stop() == 0
+
+
+@pytest.mark.parametrize("kind", ["directory", "missing directory"])
+def test_a_log_that_cannot_be_written_is_exit_2_at_start(kind: str, tmp_path: Path) -> None:
+    """``--log`` is opened only when the daemon detaches; a bad path must be said at start,
+    on the terminal the user is looking at, not after the daemon has left it."""
+    if kind == "directory":
+        log, problem = tmp_path, "a directory, not a file"
+    else:
+        log, problem = tmp_path / "no" / "d.log", f"no directory {tmp_path / 'no'}"
+    res = _start("--control", str(tmp_path / "c.sock"), "--log", str(log))
+    assert res.returncode == 2, res.stderr
+    assert f"esp32emu: --log {log}: {problem}" in res.stderr and "Traceback" not in res.stderr
+    assert res.stdout == ""  # refused before the port line
