@@ -239,9 +239,17 @@ class ControlServer:
             self._set_reading(client, False)  # resumed once the backlog is answered
 
     def _peer_closed(self, client: _Client) -> None:
-        """EOF: answer what was already asked, then forget the client."""
+        """EOF: answer what was already asked, then forget the client.
+
+        A last request without its newline counts too: ``printf '{"cmd":"ping"}' | socat -
+        UNIX-CONNECT:...`` shuts its side after the bytes, and silence would look like a hang.
+        """
         self._set_reading(client, False)
         client.closing = True
+        if client.inbuf.strip() and not client.skipping:
+            client.lines.append(bytes(client.inbuf))
+            client.pending_bytes += len(client.inbuf)
+        client.inbuf.clear()
         self._handle_lines(client)
 
     def _handle_lines(self, client: _Client) -> None:

@@ -108,3 +108,19 @@ def test_a_field_the_verb_does_not_take_is_refused_and_changes_nothing(start_boa
         assert d.request("ping")["pong"] is True  # the shutdown with a stray field did not stop it
     finally:
         assert d.stop() == 0
+
+
+def test_a_last_request_without_its_newline_is_answered_at_eof(start_board: BoardFactory) -> None:
+    """``printf '{"cmd":"ping"}' | socat - UNIX-CONNECT:...``: the client shuts its side after
+    the bytes; the request is answered, not dropped in silence."""
+    d = start_board()
+    s = _connect(d)
+    try:
+        s.sendall(b'{"cmd":"state"}\n{"cmd":"ping"}')
+        s.shutdown(socket.SHUT_WR)
+        first, second = _replies(s, 2)
+        assert first["ok"] and "st" in first["state"]
+        assert second["ok"] and "state" not in second
+        assert s.recv(100) == b""  # then the daemon closes the connection
+    finally:
+        s.close()
