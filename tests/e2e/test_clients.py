@@ -55,7 +55,12 @@ def rboard(start_board: BoardFactory) -> BoardHandle:
 
 def session_steps() -> list[str]:
     beat = ["w:H", "r:150"]
-    return ["w:H", "w:A", "r:150", *beat * 5, "w:C200,0", "r:150", "w:E", "r:150", "w:Z", "r:150", "w:D", "r:300"]
+    # The drive lasts 450 ms (a C counts for 200 ms, repeated with a heartbeat every 150 ms): a
+    # host that stalls the daemon past its 100 ms bound decodes what arrived meanwhile at once,
+    # so one C and the E that followed 150 ms later could act in the same step, leaving no
+    # telemetry line that shows the drive.
+    drive = ["w:H", "w:C200,0", "r:150"] * 3
+    return ["w:H", "w:A", "r:150", *beat * 5, *drive, "w:E", "r:150", "w:Z", "r:150", "w:D", "r:300"]
 
 
 def check_session(objs: list[dict[str, Any]]) -> None:
