@@ -70,22 +70,17 @@ def describe_path(path: str) -> str:
     return "a special file"
 
 
-def _is_stale_pty_link(path: str) -> bool:
-    """A dangling symlink into /dev/pts: what a killed daemon leaves behind."""
+def _pty_link_state(path: str) -> str | None:
+    """What a symlink into /dev/pts at ``path`` leads to: ``"stale"`` when its pty is gone (what
+    a killed daemon leaves behind), ``"live"`` when it exists (a running daemon's link, or
+    another program's pty); None when ``path`` is no such symlink."""
     try:
         target = os.readlink(path)
     except OSError:
-        return False
-    return target.startswith(_PTY_DIR) and not os.path.exists(path)
-
-
-def _is_live_pty_link(path: str) -> bool:
-    """A symlink into /dev/pts whose pty exists: a running daemon's link, or another program's pty."""
-    try:
-        target = os.readlink(path)
-    except OSError:
-        return False
-    return target.startswith(_PTY_DIR) and os.path.exists(path)
+        return None
+    if not target.startswith(_PTY_DIR):
+        return None
+    return "live" if os.path.exists(path) else "stale"
 
 
 class OwnedSymlink:
@@ -108,7 +103,7 @@ class OwnedSymlink:
         another program's pty): "esp32emu did not make it" would be wrong then, and removing
         it would take the port from under that board, so the advice is another path.
         """
-        if _is_live_pty_link(self.path):
+        if _pty_link_state(self.path) == "live":
             return PathInUseError(
                 f"{self.what} {self.path}: {describe_path(self.path)} is already there and that pty is live, "
                 f"probably another running esp32emu's (or another program's); "
@@ -140,7 +135,7 @@ class OwnedSymlink:
             return
         self.target = None
         if os.path.lexists(self.path):
-            if not _is_stale_pty_link(self.path):
+            if _pty_link_state(self.path) != "stale":
                 raise self._refuse()
             os.unlink(self.path)
         try:
@@ -246,9 +241,9 @@ def output_file_refusal(
         return f"{what} {path}: cannot create the file: {exc.strerror}"
     if stat.S_ISREG(st.st_mode) and (st.st_size == 0 or ours(_head(path))):
         return None
-    made = " (not one esp32emu wrote)" if stat.S_ISREG(st.st_mode) else ""
+    made = "write" if stat.S_ISREG(st.st_mode) else "make"  # a file's first bytes were read: not ours
     return (
-        f"{what} {path}: {describe_path(path)}{made} is already there and esp32emu did not make it; "
+        f"{what} {path}: {describe_path(path)} is already there and esp32emu did not {made} it; "
         "remove it or choose another path"
     )
 

@@ -42,15 +42,17 @@ def test_an_empty_file_is_written_into(tmp_path: Path) -> None:
 @pytest.mark.parametrize(
     ("content", "what"),
     [
-        (b"my notes\n", "a regular file (not one esp32emu wrote)"),
-        (b'{"ts":0,"stream":"telemetry","t":0,"data":{}}\n', "a regular file (not one esp32emu wrote)"),
-        (b"\x89MCAP0\r\n" + b"\x00" * 40, "a regular file (not one esp32emu wrote)"),
+        (b"my notes\n", "a regular file"),
+        (b'{"ts":0,"stream":"telemetry","t":0,"data":{}}\n', "a regular file"),
+        (b"\x89MCAP0\r\n" + b"\x00" * 40, "a regular file"),
     ],
 )
 def test_a_file_esp32emu_did_not_write_is_refused_untouched(tmp_path: Path, content: bytes, what: str) -> None:
     path = tmp_path / ("x.mcap" if content.startswith(b"\x89") else "x.jsonl")
     path.write_bytes(content)
-    with pytest.raises(RecordError, match=re.escape(f"--record {path}: {what} is already there")):
+    with pytest.raises(
+        RecordError, match=re.escape(f"--record {path}: {what} is already there and esp32emu did not write it")
+    ):
         _record(path)
     assert path.read_bytes() == content
 
@@ -111,7 +113,7 @@ def test_a_junit_rerun_replaces_its_own_report_and_not_a_users_file(
     mine.write_bytes(b"<?xml version='1.0'?>\n<testsuites name=\"pytest\"></testsuites>\n")
     capsys.readouterr()
     assert _scenario(tmp_path, "--junit", str(mine)) == 2
-    assert "a regular file (not one esp32emu wrote) is already there" in capsys.readouterr().err
+    assert "a regular file is already there and esp32emu did not write it" in capsys.readouterr().err
     assert mine.read_bytes().startswith(b"<?xml version='1.0'?>\n<testsuites name=\"pytest\">")
 
 
@@ -134,5 +136,5 @@ def test_replay_refuses_a_users_junit_file_before_replaying(tmp_path: Path, caps
     mine.write_text("my notes\n")
     assert main([str(rec), "--junit", str(mine)]) == 2
     out = capsys.readouterr()
-    assert f"--junit {mine}: a regular file (not one esp32emu wrote) is already there" in out.err
+    assert f"--junit {mine}: a regular file is already there and esp32emu did not write it" in out.err
     assert "AGREE" not in out.out and mine.read_text() == "my notes\n"
