@@ -82,7 +82,8 @@ class Board:
         self.jetson_active = False
         self.last_jetson_ms: int | None = None
         self.last_drive_ms: int | None = None
-        self.jetson_drive = (0, 0)
+        self.jetson_drive = (0, 0)  # the setpoint: the last C, zeroed when the link goes lost
+        self.jetson_last_c: tuple[int, int] | None = None  # the last C as received (clamped), kept
         # RC link
         self.rc_link = "NONE"
         self.last_rc_ms: int | None = None
@@ -236,7 +237,7 @@ class Board:
             self.last_jetson_ms = now
             if kind is CommandKind.DRIVE:
                 self.last_drive_ms = now
-                self.jetson_drive = (cmd.speed, cmd.steer)
+                self.jetson_drive = self.jetson_last_c = (cmd.speed, cmd.steer)
             if not self.jetson_active:
                 self.jetson_active = True
                 self._event({"ev": "jetson", "link": "active"})
@@ -418,6 +419,7 @@ class Board:
             rc_age_ms=None if self.last_rc_ms is None else now - self.last_rc_ms,
             rc_channels=list(self.rc_channels),
             jetson_drive=list(self.jetson_drive),
+            jetson_last_c=None if self.jetson_last_c is None else list(self.jetson_last_c),
             remote_estop=self.remote_estop,
             imu_fault=self.imu_fault,
             motor_cmd=list(self.motor_cmd),

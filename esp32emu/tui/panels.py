@@ -218,14 +218,10 @@ def _motors_rc(s: Snapshot, width: int) -> Panel:
         Text.assemble(("L ", "bold"), signed_bar(ml, 1000, bar_w), f"{ml:+6d}"),
         Text.assemble(("R ", "bold"), signed_bar(mr, 1000, bar_w), f"{mr:+6d}"),
     ]
-    jd = s.state.get("jetson_drive") or [0, 0]
-    rows.append(
-        Text.assemble(
-            ("drive ", "grey50"),
-            (f"spd {_fmt(s.value('spd'), '+d')} str {_fmt(s.value('str'), '+d')}", "bold"),
-            (f"  last C {jd[0]:+d},{jd[1]:+d}" if len(jd) == 2 else "", "grey70"),
-        )
-    )
+    drive = Text.assemble(("drive ", "grey50"), (f"{_fmt(s.value('spd'), '+d')},{_fmt(s.value('str'), '+d')}", "bold"))
+    last_c = Text.assemble(("last C ", "grey50"), (_last_c(s.state.get("jetson_last_c")), "grey70"))
+    gap = "  " if drive.cell_len + 2 + last_c.cell_len <= inner else " "  # +1000,-1000 twice fits 80 columns
+    rows.append(Text.assemble(drive, gap, last_c))
     tx: Sequence[int] = s.state.get("rc_tx_channels") or [1500] * 16
     cell = max(6, (inner - 2) // 2 - 9)
     for i in range(0, 8, 2):
@@ -243,6 +239,13 @@ def _motors_rc(s: Snapshot, width: int) -> Panel:
         ("UP", "bold green") if up else ("DOWN", "grey50"),
     )
     return Panel(Group(*rows), title=title, title_align="left", border_style="blue", padding=(0, 1))
+
+
+def _last_c(last: Any) -> str:
+    """The Jetson's last ``C`` (kept when its link is lost), or ``none`` before the first."""
+    if not isinstance(last, Sequence) or len(last) != 2:
+        return "none"
+    return f"{last[0]:+d},{last[1]:+d}"
 
 
 def trace_lines(s: Snapshot, cols: int, rows: int) -> list[Text]:

@@ -7,6 +7,7 @@ from typing import Any
 
 from rich.console import Console
 
+from esp32emu import Emulator
 from esp32emu.tui.app import TuiApp
 from esp32emu.tui.keys import BINDINGS, QUIT, request_for
 from esp32emu.tui.model import Model
@@ -71,6 +72,23 @@ def test_arm_hold_is_not_the_robot_hold() -> None:
     assert "robot held" in screen
     labels = {b.key: b.label for b in BINDINGS}
     assert labels["H"] == "hold robot" and labels["S"] == "stand"
+
+
+def test_the_last_c_survives_the_jetson_link_loss() -> None:
+    """0.6 s after ``C300,100`` the link is lost and the setpoint zeroed; "last C" still says 300,100."""
+    emu = Emulator(seed=1)
+    emu.run_for(1.5)  # calibrated
+    emu.feed(b"C300,100\n")
+    emu.run_for(0.6)
+    state = emu.state()
+    assert state["jet"] == 0 and state["jetson_drive"] == [0, 0]
+    m = Model()
+    m.set_connected(True)
+    m.on_state(state)
+    screen = _screen(m)
+    assert "drive +0,+0  last C +300,+100" in screen
+    m.on_state(Emulator(seed=1).state())  # a board that never received a C
+    assert "last C none" in _screen(m)
 
 
 def test_boots_are_marked_in_the_event_log() -> None:

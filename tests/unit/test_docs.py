@@ -155,3 +155,24 @@ def test_the_serial_stream_directions_are_the_ones_the_port_reports() -> None:
     emu.feed(b"H\n")
     emu.run_for(0.1)
     assert seen == documented == {"in", "out"}
+
+
+def _state_table_keys() -> set[str]:
+    """The names in the key column of docs/control.md's ``ctl state`` table."""
+    text = (ROOT / "docs" / "control.md").read_text()
+    section = text[text.index("## The state snapshot") :]
+    section = section[: section.index("\n## ", 1)]
+    keys: set[str] = set()
+    for line in section.splitlines():
+        if line.startswith("| `"):
+            keys.update(re.findall(r"`(\w+)`", line.split("|")[1]))
+    return keys
+
+
+def test_every_state_key_is_in_the_state_table() -> None:
+    """``ctl state`` carries the telemetry fields (protocol.md) and exactly what control.md lists."""
+    state = Emulator(seed=1).state()
+    beside_telemetry = set(state) - set(dialect.TELEMETRY_FIELDS)
+    documented = _state_table_keys()
+    assert beside_telemetry - documented == set(), "ctl state keys missing from docs/control.md"
+    assert documented - beside_telemetry == set(), "docs/control.md lists keys ctl state does not carry"

@@ -236,6 +236,25 @@ def test_link_loss_zeroes_drive_but_keeps_balancing_by_default() -> None:
     assert rig.tel["jet"] == 0 and rig.tel["spd"] == 0 and rig.st == "ARMED"
 
 
+def test_state_keeps_the_last_c_when_link_loss_zeroes_the_setpoint() -> None:
+    """``jetson_last_c`` is what the Jetson last asked for; ``jetson_drive`` what the firmware holds."""
+    rig = Rig()
+    assert rig.emu.state()["jetson_last_c"] is None  # no C since boot
+    rig.send("C300,100")
+    rig.ms(100)
+    state = rig.emu.state()
+    assert state["jetson_drive"] == state["jetson_last_c"] == [300, 100]
+    rig.ms(500)  # 600 ms after the C: the link is lost
+    state = rig.emu.state()
+    assert state["jet"] == 0
+    assert state["jetson_drive"] == [0, 0]  # SPEC 5: link loss zeroes the setpoint
+    assert state["jetson_last_c"] == [300, 100] and state["drive_age_ms"] >= 500
+    rig.send("C2000,-5")
+    assert rig.emu.state()["jetson_last_c"] == [1000, -5]  # as the firmware took it: clamped
+    rig.emu.reset("software")
+    assert rig.emu.state()["jetson_last_c"] is None  # a new boot has received nothing
+
+
 def test_timeout_action_cut() -> None:
     rig = Rig(profile_with(jetson={"timeout_action": "cut"}))
     rig.settle(4.0)
