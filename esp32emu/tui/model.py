@@ -105,7 +105,7 @@ def describe_control(data: Mapping[str, Any]) -> tuple[str, str]:
     if action == "fault":
         params = data.get("params") or {}
         detail = " ".join(f"{k}={v}" for k, v in params.items())
-        verb = "SET" if data.get("set") else "clear"
+        verb = "set" if data.get("set") else "clear"
         style = "bold magenta" if data.get("set") else "magenta"
         return (f"fault {verb} {data.get('fault')} {detail}".strip(), style)
     if action == "rc":

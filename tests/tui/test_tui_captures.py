@@ -83,6 +83,6 @@ def test_imu_nan_and_console_capture(board: tuple[BoardHandle, Jetson], width: i
         assert m[1] in ("null",) or abs(float(m[1].rstrip("°"))) < 20  # the estimate is stale or null
         assert abs(float(m[2])) > 60  # the truth: lying on the floor
         assert "imu_nan" in lines[0]  # the header shows the active fault
-        assert "fault SET imu_nan" in screen and "disarmed why=imu_fault" in screen
+        assert "fault set imu_nan" in screen and "disarmed why=imu_fault" in screen
     finally:
         t.kill()

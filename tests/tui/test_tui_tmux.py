@@ -95,7 +95,7 @@ def test_keys_inject_faults_seen_on_the_pty(board: tuple[BoardHandle, Jetson], t
     mark = j.mark()
     tui.send("n")  # imu_nan
     j.wait_event("disarmed", 5, mark=mark, why="imu_fault")
-    tui.wait_for(r"fault SET imu_nan", 5)
+    tui.wait_for(r"fault set imu_nan", 5)
     assert "imu_nan" in _faults(d)
     # The active fault is highlighted (white on red) in the legend.
     assert re.search(r"\x1b\[[0-9;]*41m[^\x1b]*imu_nan", tui.capture_escapes())
@@ -186,7 +186,7 @@ def test_hangup_key_pulls_the_cable(board: tuple[BoardHandle, Jetson], tui: Tmux
     tui.send("w")  # wire pull (not h, beside H)
     _wait(lambda: j.error is not None, 5)
     _wait(lambda: os.path.exists(d.link), 10)
-    tui.wait_for(r"fault SET hangup", 5)
+    tui.wait_for(r"fault set hangup", 5)
 
 
 def test_q_quits_the_tui_and_never_the_daemon(board: tuple[BoardHandle, Jetson], tui: Tmux) -> None:

@@ -98,7 +98,7 @@ def test_boots_are_marked_in_the_event_log() -> None:
     m.on_message({"type": "control", "t": 8000, "data": {"action": "fault", "fault": "brownout", "set": True}})
     m.on_message({"type": "event", "t": 0, "data": {"ev": "boot", "fw": "x", "profile": "p"}})
     texts = [line.text for line in m.snapshot().log]
-    assert texts[-3].startswith("fault SET brownout")
+    assert texts[-3].startswith("fault set brownout")
     assert texts[-2] == "──── boot 2: board time restarts at 0 ────"
     assert texts[-1].startswith("boot fw=x")
 

@@ -108,7 +108,7 @@ def test_control_messages_update_faults_at_once() -> None:
         }
     )
     assert "imu_nan" in m.snapshot().faults
-    assert m.snapshot().log[-1].text.startswith("fault SET imu_nan")
+    assert m.snapshot().log[-1].text.startswith("fault set imu_nan")
     m.on_message({"type": "control", "t": 6, "data": {"action": "fault", "fault": "imu_nan", "set": False}})
     assert "imu_nan" not in m.snapshot().faults
     m.on_message({"type": "telemetry", "t": 7, "data": {}, "dropped": 12})
