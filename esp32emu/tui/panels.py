@@ -21,12 +21,13 @@ from rich.text import Text
 from esp32emu.rc_link import RC_MAX_US, RC_MIN_US
 from esp32emu.tui.keys import BINDINGS, Binding
 from esp32emu.tui.model import Snapshot
+from esp32emu.tui.trace import LABEL_WIDTH, MIN_TRACE_ROWS, TRACE_DECIMATE, trace_lines
 
-__all__ = ["TRACE_DECIMATE", "fill_bar", "legend_lines", "render", "signed_bar", "trace_lines"]
+__all__ = ["fill_bar", "legend_lines", "render", "signed_bar", "trace_rows"]
 
-#: Telemetry samples per trace column (50 Hz / 5 = 10 columns a second).
-TRACE_DECIMATE = 5
 _TOP_ROWS = 9
+#: Most rows of the pitch trace (a tall terminal gives the rest to the event log).
+_MAX_TRACE_ROWS = 13
 #: Estimate and truth further apart than this (degrees) are shown as a disagreement.
 DISAGREE_DEG = 5.0
 _STATE_STYLE = {
@@ -248,40 +249,6 @@ def _last_c(last: Any) -> str:
     return f"{last[0]:+d},{last[1]:+d}"
 
 
-def trace_lines(s: Snapshot, cols: int, rows: int) -> list[Text]:
-    """Pitch (●) and roll (·) over time, newest at the right, auto-scaled, zero line dim."""
-    samples = s.trace[-cols * TRACE_DECIMATE :][::-1][::TRACE_DECIMATE][::-1]
-    values = [abs(v) for pr in samples for v in pr if isinstance(v, (int, float))]
-    vmax = 5.0
-    peak = max(values, default=0.0)
-    while vmax < peak and vmax < 90:
-        vmax *= 2
-    rows = max(1, rows)
-    grid = [[(" ", "")] * cols for _ in range(rows)]
-    zero = (rows - 1) / 2
-
-    def row_of(v: float) -> int:
-        return max(0, min(rows - 1, round(zero - v / vmax * zero))) if rows > 1 else 0
-
-    if rows > 2 and rows % 2 == 1:
-        grid[int(zero)] = [("─", "grey23")] * cols
-    offset = cols - len(samples)
-    for i, (p, r) in enumerate(samples):
-        c = offset + i
-        if isinstance(r, (int, float)):
-            grid[row_of(r)][c] = ("·", "magenta")
-        if isinstance(p, (int, float)):
-            grid[row_of(p)][c] = ("●", "bold cyan")
-    out = []
-    for y, row in enumerate(grid):
-        label = f"{vmax:+4.0f}" if y == 0 else (f"{-vmax:+4.0f}" if y == rows - 1 else "    ")
-        line = Text(label + " ", "grey50")
-        for ch, style in row:
-            line.append(ch, style)
-        out.append(line)
-    return out
-
-
 def _title(*parts: str | tuple[str, str] | Text, width: int) -> Text:
     t = Text.assemble(("─ ", "blue"), *parts, " ", no_wrap=True, overflow="ellipsis")
     t.append("─" * max(0, width - t.cell_len), "blue")
@@ -289,7 +256,7 @@ def _title(*parts: str | tuple[str, str] | Text, width: int) -> Text:
 
 
 def _trace(s: Snapshot, width: int, height: int) -> Group:
-    cols = max(10, width - 5)
+    cols = max(10, width - LABEL_WIDTH - 1)
     rows = max(1, height - 1)
     p, r = s.value("p"), s.value("r")
     title = _title(
@@ -376,6 +343,16 @@ def legend_lines(s: Snapshot, width: int) -> list[Text]:
 
 
 # ---------------------------------------------------------------------- the frame
+def trace_rows(spare: int) -> int:
+    """Rows of the pitch trace when trace and event log share ``spare`` rows (titles included).
+
+    Odd, so that 0° has a row of its own; the fewest a scale fits in while the terminal is
+    small (events first), up to half of the space on a tall one.
+    """
+    rows = min(_MAX_TRACE_ROWS, spare // 2 - 1) if spare > 10 else MIN_TRACE_ROWS
+    return max(MIN_TRACE_ROWS, rows if rows % 2 else rows - 1)
+
+
 def render(s: Snapshot, width: int, height: int) -> RenderableType:
     """One frame for a ``width``×``height`` terminal (80×24 is the designed minimum)."""
     legend = legend_lines(s, width)
@@ -383,7 +360,7 @@ def render(s: Snapshot, width: int, height: int) -> RenderableType:
     status = Text(s.status or " ", "grey70", no_wrap=True, overflow="ellipsis")
     fixed = 1 + _TOP_ROWS + len(legend) + 1 + 1
     spare = max(4, height - fixed)
-    trace_h = max(3, min(15, spare // 2)) if spare > 10 else 3  # small terminals: events first
+    trace_h = 1 + trace_rows(spare)  # its title line, then the trace
     log_h = max(2, spare - trace_h)
     layout = Layout()
     top = Layout(size=_TOP_ROWS)

@@ -68,10 +68,10 @@ def test_80x24_shows_state_and_changes(board: tuple[BoardHandle, Jetson], tui: T
         assert name in screen, f"legend lacks {name}"
     assert "fps" in lines[0]
     j.send("H")
+    tui.wait_for(r"jetson link=active", 5)  # (three event lines at 80x24: before arming pushes it up)
     j.send("A")
     tui.wait_for(r"armed src=jetson", 10)
     tui.wait_for(r"ARMED ", 5)
-    tui.wait_for(r"jetson link=active", 5)
     # Heartbeat age is a live timer: it counts up between polls.
     first = _heartbeat_ms(tui.wait_for(r"heartbeat (\d+(?:\.\d)?)(ms|s)"))
     time.sleep(0.6)

@@ -12,8 +12,9 @@ from rich.console import Console
 from esp32emu.faults import FAULTS
 from esp32emu.tui.keys import BINDINGS, QUIT, decode_keys, request_for
 from esp32emu.tui.model import Model
-from esp32emu.tui.panels import legend_lines, render, signed_bar, trace_lines
+from esp32emu.tui.panels import legend_lines, render, signed_bar
 from esp32emu.tui.terminal import RawTerminal
+from esp32emu.tui.trace import trace_lines
 
 
 class FakeClock:
@@ -156,13 +157,14 @@ def test_bars_and_trace() -> None:
     assert signed_bar(1000, 1000, 11).plain == "─────│█████"
     assert signed_bar(-500, 1000, 11).plain.count("█") == 2 or signed_bar(-500, 1000, 11).plain.count("█") == 3
     m, _ = _model()
-    for p in (0.0, 4.0, -4.0):
+    for p in (0.0, 10.0, -10.0):
         for _ in range(5):
             m.on_message({"type": "telemetry", "t": 0, "data": {"p": p, "r": None}})
     rows = trace_lines(m.snapshot(), 10, 5)
     assert len(rows) == 5 and all(len(r.plain) == 15 for r in rows)
-    assert rows[0].plain[-1] == " " and rows[0].plain[-2] == "●"  # +4 one column before the newest
-    assert rows[-1].plain[-1] == "●"  # the newest, -4, is low
+    assert rows[0].plain[-1] == " " and rows[0].plain[-2] == "●"  # +10 one column before the newest
+    assert rows[-1].plain[-1] == "●"  # the newest, -10, is low
+    assert [r.plain[:4] for r in rows] == [" +10", "    ", "   0", "    ", " -10"]
 
 
 def test_raw_terminal_restores_on_exception() -> None:
