@@ -21,6 +21,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import io
+import itertools
 import os
 import queue
 import sys
@@ -102,7 +103,12 @@ class TuiApp:
 
     # ------------------------------------------------------------------ threads
     def _stream_loop(self) -> None:
-        """Subscribe and feed every stream message to the model; reconnect when it drops."""
+        """Subscribe and feed every stream message to the model; reconnect when it drops.
+
+        The subscription asks for the daemon's history, so the event log starts at the board's
+        first ``boot`` however late the dashboard attached (the replay comes right after the
+        reply, before any live message).
+        """
         while not self.stopping.is_set():
             try:
                 client = ControlClient(self.control_path, timeout=5.0)
@@ -112,11 +118,13 @@ class TuiApp:
                 continue
             self._stream_client = client
             try:
-                reply = client.subscribe(_STREAMS)
-                self.model.on_state(reply.get("state") or {})
+                reply = client.subscribe(_STREAMS, history=True)
+                messages = client.messages()
+                replayed = int((reply.get("history") or {}).get("replayed", 0))
+                self.model.on_subscribed(reply, list(itertools.islice(messages, replayed)))
                 self.model.set_connected(True)
                 client.sock.settimeout(None)  # blocking; close() from stop() wakes it
-                for msg in client.messages():
+                for msg in messages:
                     self.model.on_message(msg)
             except (ControlError, OSError, ValueError) as exc:
                 if not self.stopping.is_set():

@@ -12,7 +12,7 @@ from __future__ import annotations
 import collections
 import threading
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from types import MappingProxyType
 from typing import Any
@@ -115,6 +115,19 @@ def describe_control(data: Mapping[str, Any]) -> tuple[str, str]:
     return (f"{action} {rest}".strip(), "cyan")
 
 
+#: Stream messages the daemon keeps in its history, and counts there: the log's position in it.
+_HISTORY_KINDS = ("event", "text", "control")
+
+
+def _board_message(msg: Mapping[str, Any]) -> dict[str, Any]:
+    """A history message as the board emitted it, without the stream's per-delivery marks."""
+    return {k: v for k, v in msg.items() if k not in ("history", "dropped")}
+
+
+def _is_boot(msg: Mapping[str, Any]) -> bool:
+    return msg.get("type") == "event" and (msg.get("data") or {}).get("ev") == "boot"
+
+
 @dataclass
 class _Counters:
     frames: collections.deque[float] = field(default_factory=lambda: collections.deque(maxlen=64))
@@ -153,6 +166,10 @@ class Model:
         self._dropped = 0
         self._status = ""
         self._boots: int | None = None
+        #: Where the log stands in the daemon's event history: the index of the next event,
+        #: text or control message, and the last one filed (to recognise it on a reconnect).
+        self._board_index = 0
+        self._last_board_msg: Mapping[str, Any] | None = None
         self._console_active = False
         self._console_text = ""
         self._console_sent: collections.deque[str] = collections.deque(maxlen=8)
@@ -177,6 +194,30 @@ class Model:
             if self._boots is None and isinstance(state.get("boots"), int):
                 self._boots = state["boots"]
 
+    def on_subscribed(self, reply: Mapping[str, Any], history: Sequence[Mapping[str, Any]]) -> None:
+        """A ``subscribe`` with history: its reply, and the messages it replayed.
+
+        The log shows the board's events since boot, as a late subscriber sees them. On a
+        reconnect to the same daemon the replay starts with what the log already has (the
+        daemon's history keeps every message since it started): those are skipped. A replay
+        that does not hold the last message filed, at its place, comes from another daemon (or
+        follows a stream that lost messages) and is shown whole. The faults are the reply's:
+        replayed fault actions are history, not news.
+        """
+        state = reply.get("state") or {}
+        self.on_state(state)
+        lost = int((reply.get("history") or {}).get("lost", 0))
+        with self._lock:
+            last = self._board_index - 1 - lost  # where the last message filed sits in this replay
+            known = 0 <= last < len(history) and _board_message(history[last]) == self._last_board_msg
+            seen = last + 1 if known else 0
+            boots = state.get("boots")
+            if isinstance(boots, int):  # number the replayed boots up to the current one
+                self._boots = boots - sum(1 for msg in history if _is_boot(msg))
+            for i, msg in enumerate(history):
+                self._file_board_message(msg, show=i >= seen)
+            self._board_index = lost + len(history)
+
     def on_message(self, msg: Mapping[str, Any]) -> None:
         """One message of the control stream."""
         kind = msg.get("type")
@@ -191,21 +232,28 @@ class Model:
             elif kind == "motor":
                 self._motor = (int(msg.get("l", 0)), int(msg.get("r", 0)))
                 self._motor_times.frames.append(self._clock())
-            elif kind == "event":
-                data = msg.get("data") or {}
-                if data.get("ev") == "boot" and self._boots is not None:
-                    # Board time restarts at 0 with every boot: say so where it happens.
-                    self._boots += 1
+            elif kind in _HISTORY_KINDS:
+                self._file_board_message(msg)
+                self._board_index += 1
+                if kind == "control":
+                    self._apply_control(msg.get("data") or {})
+
+    def _file_board_message(self, msg: Mapping[str, Any], *, show: bool = True) -> None:
+        """An event, banner line or control action, live or replayed (``_lock`` held)."""
+        kind = msg.get("type")
+        data = msg.get("data") or {}
+        self._last_board_msg = _board_message(msg)
+        if kind == "event":
+            if data.get("ev") == "boot" and self._boots is not None:
+                self._boots += 1
+                if show and self._boots > 1:  # board time restarts at 0 with every boot: say so
                     self._log.append(
                         LogLine(None, f"──── boot {self._boots}: board time restarts at 0 ────", "bold cyan")
                     )
-                text, style = describe_event(data)
-                self._log.append(LogLine(msg.get("t"), text, style))
-            elif kind == "control":
-                data = msg.get("data") or {}
-                text, style = describe_control(data)
-                self._log.append(LogLine(msg.get("t"), text, style))
-                self._apply_control(data)
+            if show:
+                self._log.append(LogLine(msg.get("t"), *describe_event(data)))
+        elif kind == "control" and show:
+            self._log.append(LogLine(msg.get("t"), *describe_control(data)))
 
     def _apply_control(self, data: Mapping[str, Any]) -> None:
         """Show a fault change at once, before the next state poll confirms it."""

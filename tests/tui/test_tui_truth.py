@@ -155,3 +155,93 @@ def test_serial_console_sends_lines_as_the_jetson() -> None:
     assert not app.model.snapshot().console_active
     app.press("n")  # keys are fault keys again
     assert app._keys.get_nowait() == "n"
+
+
+def _ev(t: int, ev: str, **fields: Any) -> dict[str, Any]:
+    return {"type": "event", "t": t, "data": {"ev": ev, **fields}}
+
+
+def _fault(t: int, name: str, on: bool) -> dict[str, Any]:
+    return {"type": "control", "t": t, "data": {"action": "fault", "fault": name, "set": on, "params": {}}}
+
+
+_HISTORY = [
+    _ev(0, "boot", fw="x", profile="p"),
+    {"type": "text", "t": 0, "data": "banner"},
+    _ev(1000, "ready"),
+    _fault(2000, "imu_nan", True),
+    _fault(2100, "imu_nan", False),
+    _fault(2500, "brownout", True),
+    _ev(0, "boot", fw="x", profile="p"),
+    _ev(1000, "ready"),
+]
+
+
+def _subscribed(history: list[dict[str, Any]], *, lost: int = 0, **state: Any) -> dict[str, Any]:
+    replay = [{**msg, "history": True} for msg in history]
+    return {"ok": True, "state": _state(**state), "history": {"replayed": len(replay), "lost": lost}}
+
+
+def _texts(m: Model) -> list[str]:
+    return [line.text for line in m.snapshot().log]
+
+
+def test_the_event_log_starts_at_boot_however_late_the_dashboard_attached() -> None:
+    m = Model()
+    m.on_subscribed(_subscribed(_HISTORY, boots=2), [{**msg, "history": True} for msg in _HISTORY])
+    m.set_connected(True)
+    assert _texts(m) == [
+        "boot fw=x profile=p",
+        "ready",
+        "fault set imu_nan",
+        "fault clear imu_nan",
+        "fault set brownout",
+        "──── boot 2: board time restarts at 0 ────",
+        "boot fw=x profile=p",
+        "ready",
+        "connected to esp32emu",
+    ]
+    assert [line.t for line in m.snapshot().log][:3] == [0, 1000, 2000]
+    assert m.snapshot().faults == {}  # the reply's faults: the replayed imu_nan was cleared long ago
+    m.on_message(_ev(0, "boot", fw="x", profile="p"))
+    assert _texts(m)[-2] == "──── boot 3: board time restarts at 0 ────"
+
+
+def test_a_history_that_lost_its_start_numbers_boots_from_the_current_one() -> None:
+    m = Model()
+    tail = _HISTORY[3:]
+    m.on_subscribed(_subscribed(tail, lost=3, boots=5), tail)
+    assert "──── boot 5: board time restarts at 0 ────" in _texts(m)
+
+
+def test_a_reconnect_to_the_same_daemon_shows_nothing_twice() -> None:
+    m = Model()
+    first = _HISTORY[:4]
+    m.on_subscribed(_subscribed(first, boots=1), first)
+    m.set_connected(True)
+    m.on_message(_HISTORY[4])  # live, after the replay
+    m.set_connected(False, "closed")
+    later = _HISTORY  # the same daemon's history, grown while the dashboard was away
+    m.on_subscribed(_subscribed(later, boots=2), later)
+    m.set_connected(True)
+    texts = _texts(m)
+    assert texts.count("fault set imu_nan") == 1 and texts.count("fault clear imu_nan") == 1
+    assert texts[-6:] == [
+        "lost esp32emu: closed",
+        "fault set brownout",
+        "──── boot 2: board time restarts at 0 ────",
+        "boot fw=x profile=p",
+        "ready",
+        "connected to esp32emu",
+    ]
+
+
+def test_a_reconnect_to_another_daemon_shows_its_whole_history() -> None:
+    m = Model()
+    m.on_subscribed(_subscribed(_HISTORY, boots=2), _HISTORY)
+    m.set_connected(True)
+    m.set_connected(False, "closed")
+    fresh = _HISTORY[:3]  # a new daemon on the same socket: its own boot and ready
+    m.on_subscribed(_subscribed(fresh, boots=1), fresh)
+    m.set_connected(True)
+    assert _texts(m)[-4:] == ["lost esp32emu: closed", "boot fw=x profile=p", "ready", "connected to esp32emu"]

@@ -176,3 +176,10 @@ def test_every_state_key_is_in_the_state_table() -> None:
     documented = _state_table_keys()
     assert beside_telemetry - documented == set(), "ctl state keys missing from docs/control.md"
     assert documented - beside_telemetry == set(), "docs/control.md lists keys ctl state does not carry"
+
+
+def test_tui_md_says_how_many_event_lines_the_dashboard_keeps() -> None:
+    from esp32emu.tui.model import LOG_LEN
+
+    text = " ".join((ROOT / "docs" / "tui.md").read_text().split())
+    assert f"The last {LOG_LEN} lines are kept." in text
