@@ -1,10 +1,13 @@
-"""picocom, screen and minicom, typed at in a real terminal (tmux): the same four checks as every client.
+"""picocom, screen and minicom, typed at in a real terminal (tmux): the same checks as every client.
 
-The README tells people to try the board with ``picocom -b 115200 /tmp/esp32``; this drives
-exactly that (and ``screen``, and ``minicom -o -w``: no modem init, wrap long lines) with tmux
-send-keys (Enter sends CR), and reads what the terminal shows (minicom's welcome banner and
-status line left out). The test names match test_clients.py (``test_session[picocom]``), so the
-results read as one client x check table:
+Each program runs the command line README's Clients section gives for it, word for word but
+for the port and the baud (and minicom gets the ``C-a u`` the README says to press), driven
+with tmux send-keys (Enter sends CR); what the terminal shows is read back (the programs' own
+banners and status lines left out). The test names match test_clients.py
+(``test_session[picocom]``), so the results read as one client x check table:
+
+- ``test_each_line_starts_at_column_0``: every line the board sends starts at the left edge
+  of the terminal, not where the last one ended (the board ends its lines with a bare ``\n``);
 
 - ``test_session``: H, A -> armed about 500 ms later, C, E, Z, D, typed; the events and the
   hold are read off the screen;
@@ -21,8 +24,14 @@ from __future__ import annotations
 
 import itertools
 import os
+import re
+import shlex
+import shutil
 import signal
+import subprocess
+import tempfile
 import time
+from pathlib import Path
 
 import pytest
 
@@ -35,18 +44,46 @@ from tests.tui.tmux import Tmux
 
 pytestmark = pytest.mark.e2e
 
-CLIENTS = {
-    "picocom": lambda link, baud: f"{need('picocom')} -q -b {baud} {link}",
-    "screen": lambda link, baud: f"{need('screen')} {link} {baud}",
-    "minicom": lambda link, baud: f"{need('minicom')} -o -w -b {baud} -D {link}",
-}
-#: Rows a terminal program draws itself (minicom's banner and status line), not the board's.
-CHROME = ("Welcome to minicom", "OPTIONS:", "Port /", "Press CTRL-A Z", "CTRL-A Z for help")
+README = Path(__file__).resolve().parents[2] / "README.md"
+#: The port and baud README's command lines name, replaced by the board's own.
+README_PORT, README_BAUD = "/tmp/esp32", "115200"
+
+
+def readme_clients() -> dict[str, tuple[str, str]]:
+    """README's Clients block: program name -> (command line, its comment)."""
+    text = README.read_text()
+    block = re.search(r"\n## Clients\n.*?```sh\n(.*?)```", text, re.S)
+    assert block, "README.md has no Clients section with a sh block"
+    lines = {}
+    for line in block.group(1).splitlines():
+        command, _, comment = line.partition("  # ")
+        lines[command.split()[0]] = (command.strip(), comment.strip())
+    return lines
+
+
+CLIENTS = {name: line for name, line in readme_clients().items() if name in ("picocom", "screen", "minicom")}
+
+
+def after_start(client: str) -> tuple[str, ...]:
+    """The keys README says to press once the program runs (its comment: ``then C-a u``), as tmux names them."""
+    m = re.match(r"then C-a (\w)\b", CLIENTS[client][1])
+    return ("C-a", m.group(1)) if m else ()
+
+
+#: Rows a terminal program draws itself (banners, settings, status lines), not the board's.
+CHROME = (
+    "Welcome to minicom", "OPTIONS:", "Port /", "Press CTRL-A Z", "CTRL-A Z for help", "Add carriage return",
+    "picocom v", "Type [C-a] [C-h]", "Terminal ready", "Terminating...", "Thanks for using picocom",
+)  # fmt: skip
+#: picocom's settings rows (``port is        : /tmp/...``): words, then a colon. A board row
+#: never matches: its keys are quoted and it has no spaces.
+SETTING_ROW = re.compile(r"[a-z_]+( [a-z_]+)* *:")
 
 
 def board_text(screen: str) -> str:
     """What the board said, as the terminal shows it: the program's own rows left out."""
-    return "\n".join(row for row in screen.splitlines() if not any(mark in row for mark in CHROME))
+    rows = screen.splitlines()
+    return "\n".join(r for r in rows if not any(mark in r for mark in CHROME) and not SETTING_ROW.match(r))
 
 
 #: Rows enough to keep every line of a check on screen (screen keeps no tmux history).
@@ -65,12 +102,39 @@ def type_line(term: Tmux, text: str) -> None:
     term.send("Enter")
 
 
+class ClientTerminal(Tmux):
+    """A tmux pane running README's command line for ``client`` on ``link`` at ``baud``.
+
+    screen's sessions get a directory of their own (``SCREENDIR``), so the session name the
+    README line uses is this terminal's alone; :meth:`kill` ends the session too (a tmux
+    that goes away only detaches screen).
+    """
+
+    def __init__(self, client: str, link: str, baud: int) -> None:
+        command, _ = CLIENTS[client]
+        for tool in (client, "socat") if " socat " in command else (client,):  # screen's filter is socat
+            need(tool)
+        assert command.count(README_PORT) >= 1 and command.count(README_BAUD) == 1, command
+        command = command.replace(README_PORT, shlex.quote(link)).replace(README_BAUD, str(baud))
+        self.screendir = tempfile.mkdtemp(prefix="esp32emu-screen-")  # mode 0700, as screen wants
+        self.session = m.group(1) if (m := re.search(r"screen -dmS (\S+)", command)) else None
+        super().__init__(f"export SCREENDIR={self.screendir}; {command}", width=200, height=ROWS)
+
+    def kill(self) -> None:
+        super().kill()
+        if self.session is not None:
+            env = {**os.environ, "SCREENDIR": self.screendir}
+            subprocess.run(["screen", "-S", self.session, "-X", "quit"], env=env, capture_output=True, timeout=20)
+        shutil.rmtree(self.screendir, ignore_errors=True)
+
+
 def terminal(rboard: BoardHandle, client: str, baud: int = 115200) -> Tmux:
-    term = Tmux(CLIENTS[client](rboard.link, baud), width=200, height=ROWS)
+    term = ClientTerminal(client, rboard.link, baud)
     deadline = time.monotonic() + 30
     while not port_holders(rboard.port, exclude=(rboard.proc.pid,)):
         assert time.monotonic() < deadline, f"{client} never opened the port:\n{term.capture()}"
         time.sleep(0.05)
+    term.send(*after_start(client))
     return term
 
 
@@ -83,6 +147,42 @@ def holders(rboard: BoardHandle) -> list[int]:
 def signal_all(pids: list[int], sig: int) -> None:
     for pid in pids:
         os.kill(pid, sig)
+
+
+# ====================================================================== no staircase
+def line_starts(screen: str) -> list[tuple[int, int]]:
+    """(row, column) of every board line on the screen: each is one ``{"...`` object."""
+    return [(y, m.start()) for y, row in enumerate(screen.splitlines()) for m in re.finditer(r'\{"', row)]
+
+
+def test_readme_names_the_mapping_each_terminal_needs() -> None:
+    assert "--imap lfcrlf" in CLIENTS["picocom"][0]
+    assert "socat -u STDIN STDOUT,crlf" in CLIENTS["screen"][0]
+    assert after_start("minicom") == ("C-a", "u") and after_start("picocom") == after_start("screen") == ()
+    assert "picocom -b 115200 --imap lfcrlf /tmp/esp32" in README.read_text().split("## Clients")[0]  # quick start
+
+
+@pytest.mark.parametrize("client", sorted(CLIENTS))
+def test_each_line_starts_at_column_0(start_board: BoardFactory, client: str) -> None:
+    """The board sends events only (nothing before minicom's C-a u); each typed line answers."""
+    d = start_board(args=("--telemetry-hz", "0"))
+    wait_state(d, lambda s: s["cal"] == 1, timeout=60)
+    term = terminal(d, client)
+    try:
+        for line in ("H", "A", "D", "E", "Z", "A", "H"):  # jetson, arming, armed?, disarmed, estop ...
+            type_line(term, line)
+            time.sleep(0.25)
+        deadline = time.monotonic() + 20
+        while len(line_starts(board_text(term.history()))) < 6 and time.monotonic() < deadline:
+            time.sleep(0.1)
+        screen = board_text(term.history())
+    finally:
+        term.kill()
+    starts = line_starts(screen)
+    assert len(starts) >= 6, screen
+    assert [col for _, col in starts] == [0] * len(starts), f"lines start mid-row (a staircase):\n{screen}"
+    objs, bad = screen_json(screen)
+    assert not bad and len(objs) >= 5, (bad[:3], screen)
 
 
 # ====================================================================== the session
