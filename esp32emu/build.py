@@ -1,27 +1,48 @@
 """Which build of the board's hot path this interpreter runs: pure Python or compiled.
 
-``setup.py`` compiles the modules of :data:`HOT_PATH` with mypyc when ``ESP32EMU_MYPYC=1``
-(about 8x fewer instructions per control step, outputs bit-identical on the virtual clock).
-Python then imports each compiled module in place of the ``.py`` file beside it: its import
-system tries extension modules before source files in the same directory. So whether a module
-runs compiled is whether a compiled file for this interpreter lies next to its source, which
-this module checks without importing anything (``esp32emu --version`` stays instant).
+``setup.py`` compiles the modules of :data:`HOT_PATH` with mypyc when it builds a wheel on a
+machine with a C compiler (``pip install .``), or when ``ESP32EMU_MYPYC=1`` asks for it (an
+editable install too); about 8x fewer instructions per control step, outputs bit-identical on
+the virtual clock. Python then imports each compiled module in place of the ``.py`` file
+beside it: its import system tries extension modules before source files in the same
+directory. So whether a module runs compiled is whether a compiled file for this interpreter
+lies next to its source, which this module checks without importing anything
+(``esp32emu --version`` stays instant).
 
 A compiled module does not change when its ``.py`` file is edited; until it is rebuilt or
-deleted the old code runs. :func:`stale_modules` finds those, and the daemon warns of them at
-start-up.
+deleted the old code runs. Each compiled file carries a digest of the source it was
+compiled from (:func:`compiled_from_c`, linked into it by ``setup.py``); :func:`stale_modules`
+lists those whose ``.py`` beside them is another, and the daemon warns of them at start-up.
+File times cannot tell: an installer writes the files of a wheel in any order.
 
-Standard library only: ``setup.py`` reads :data:`HOT_PATH` from this file before any of the
-project's dependencies are installed.
+A build that wanted to compile and could not (no C compiler) installs pure Python and leaves
+the reason in the package (:data:`NOT_COMPILED_FILE`), for ``--version`` and the daemon's
+start-up note: the installer does not show a build's output.
+
+Standard library only: ``setup.py`` reads this file before any of the project's dependencies
+are installed.
 """
 
 from __future__ import annotations
 
 import importlib.machinery
-import re
+import zlib
 from pathlib import Path
 
-__all__ = ["HOT_PATH", "built_at", "compiled_file", "compiled_modules", "describe", "stale_modules"]
+__all__ = [
+    "COMPILED_FROM_TAG",
+    "HOT_PATH",
+    "NOT_COMPILED_FILE",
+    "compiled_file",
+    "compiled_from",
+    "compiled_from_c",
+    "compiled_modules",
+    "describe",
+    "not_compiled_because",
+    "source_digest",
+    "source_file",
+    "stale_modules",
+]
 
 #: The modules a compiled build compiles: the firmware's control tick, the plant it drives, the
 #: emulator's step that joins them, the types and helpers they call every tick, and the serial
@@ -49,6 +70,13 @@ HOT_PATH = (
 
 _PACKAGE_ROOT = Path(__file__).resolve().parent.parent
 
+#: What precedes the source's digest (:func:`source_digest`: 8 hex digits) inside a compiled file.
+COMPILED_FROM_TAG = b"esp32emu compiled from crc32:"
+
+#: The file (in the package) where an install that could not compile says why, in a phrase that
+#: completes "pure Python (...)", e.g. "no C compiler at install time".
+NOT_COMPILED_FILE = "_not_compiled.txt"
+
 
 def source_file(module: str, root: Path | None = None) -> Path:
     """The ``.py`` file of ``module`` under ``root`` (the directory holding ``esp32emu/``;
@@ -71,46 +99,65 @@ def compiled_modules(root: Path | None = None) -> list[str]:
     return [m for m in HOT_PATH if compiled_file(m, root) is not None]
 
 
-#: How a compiled module names the shared library holding its code (``<hash>__mypyc``).
-_GROUP_NAME = re.compile(rb"([0-9a-f]{20}__mypyc)\x00")
+def source_digest(source: Path) -> str:
+    """The CRC-32 of a source file, in hex: enough to tell an edit, and cheap at every start
+    (SHA-256 cost 6.4 M instructions for the hot path's sources, a sixth of ``python -c pass``;
+    CRC-32 0.6 M)."""
+    return f"{zlib.crc32(source.read_bytes()):08x}"
 
 
-def built_at(compiled: Path, root: Path | None = None) -> float:
-    """When the code behind ``compiled`` was built (its mtime, or its library's if later).
+def compiled_from_c(digest: str) -> str:
+    """C source that puts ``digest`` in a compiled module, where :func:`compiled_from` finds it."""
+    tag = COMPILED_FROM_TAG.decode()
+    return (
+        "/* The source this module was compiled from: esp32emu --version compares it. */\n"
+        f'__attribute__((used)) const char esp32emu_compiled_from[] = "{tag}{digest}";\n'
+    )
 
-    mypyc puts a module's code in one shared library for the whole group (beside the package)
-    and leaves in the module's own file a small shim that loads it. The shim does not change
-    when the code does, so a rebuild that reuses ``build/`` (``setup.py build_ext --inplace``)
-    keeps the shim with its old time and replaces only the library.
-    """
-    built = compiled.stat().st_mtime
-    found = _GROUP_NAME.search(compiled.read_bytes())
-    if found is not None:
-        suffix = compiled.name.partition(".")[2]  # cpython-311-x86_64-linux-gnu.so
-        library = (root or _PACKAGE_ROOT) / f"{found.group(1).decode()}.{suffix}"
-        if library.is_file():
-            built = max(built, library.stat().st_mtime)
-    return built
+
+def compiled_from(compiled: Path) -> str | None:
+    """The digest of the source ``compiled`` was built from, if it carries one."""
+    data = compiled.read_bytes()
+    at = data.find(COMPILED_FROM_TAG)
+    if at < 0:
+        return None
+    start = at + len(COMPILED_FROM_TAG)
+    return data[start : start + 8].decode("ascii", "replace")
 
 
 def stale_modules(root: Path | None = None) -> list[str]:
-    """Compiled modules whose ``.py`` file changed after they were built (the old code runs)."""
+    """Compiled modules not compiled from the ``.py`` beside them (an edit since the build, or a
+    compiled file that does not say what it was built from): their old code runs."""
     stale = []
     for module in HOT_PATH:
         compiled = compiled_file(module, root)
-        source = source_file(module, root)
-        if compiled is not None and source.is_file() and source.stat().st_mtime > built_at(compiled, root):
+        if compiled is None:
+            continue
+        try:
+            digest = source_digest(source_file(module, root))
+        except FileNotFoundError:  # no source left to be stale against
+            continue
+        if compiled_from(compiled) != digest:
             stale.append(module)
     return stale
+
+
+def not_compiled_because(root: Path | None = None) -> str | None:
+    """Why the build that installed this package could not compile the hot path, if it could not."""
+    try:
+        return (root or _PACKAGE_ROOT).joinpath("esp32emu", NOT_COMPILED_FILE).read_text().strip() or None
+    except OSError:
+        return None
 
 
 def describe(root: Path | None = None) -> str:
     """One line for ``--version`` and bug reports: which build runs, and whether it is stale."""
     compiled = compiled_modules(root)
     if not compiled:
-        return "pure Python"
+        because = not_compiled_because(root)
+        return f"pure Python ({because})" if because else "pure Python"
     text = f"hot path compiled with mypyc ({len(compiled)} of {len(HOT_PATH)} modules)"
     stale = stale_modules(root)
     if stale:
-        text += f"; STALE, edited since the build: {', '.join(stale)}"
+        text += f"; STALE, not compiled from the .py beside it: {', '.join(stale)}"
     return text

@@ -129,16 +129,26 @@ def _version() -> str:
     return f"{__version__} ({describe()})"
 
 
-def _warn_if_stale_build() -> None:
-    """A compiled module edited since its build runs its old code: say so before serving."""
-    from esp32emu.build import compiled_file, stale_modules
+def _warn_about_the_build() -> None:
+    """Say before serving what a user would otherwise not know about the build that runs: a
+    compiled module not compiled from its ``.py`` runs its old code, and an install that meant
+    to compile and could not runs pure Python (the installer hid the build's message)."""
+    from esp32emu.build import compiled_file, compiled_modules, not_compiled_because, stale_modules
 
     stale = stale_modules()
     if stale:
         files = ", ".join(str(compiled_file(m)) for m in stale)
         print(
             f"esp32emu: warning: {', '.join(stale)} changed since they were compiled, and the compiled "
-            f"code runs; rebuild (ESP32EMU_MYPYC=1 pip install --no-build-isolation ...) or delete {files}",
+            f"code runs; rebuild (pip install ., or ESP32EMU_MYPYC=1 pip install -e .) or delete {files}",
+            file=sys.stderr,
+            flush=True,
+        )
+    because = not_compiled_because()
+    if because and not compiled_modules():
+        print(
+            f"esp32emu: note: pure Python build ({because}), 2-5x the CPU of the compiled one; "
+            "reinstall esp32emu once it can compile (pip install -v shows the build's messages)",
             file=sys.stderr,
             flush=True,
         )
@@ -198,7 +208,7 @@ def _run_daemon(argv: Sequence[str]) -> int:
     if log_problem is not None:
         print(f"esp32emu: --log {args.log}: {log_problem}", file=sys.stderr)
         return 2
-    _warn_if_stale_build()
+    _warn_about_the_build()
     from esp32emu.daemon import Daemon, DaemonOptions
 
     use_pty = args.pty or not (args.tcp or args.rfc2217)
