@@ -8,6 +8,9 @@ import sys
 import tempfile
 import time
 
+sys.path.insert(0, os.path.dirname(__file__))
+from _installed import esp32emu_command
+
 
 def process_cpu_seconds(pid: int) -> float:
     """User + system CPU time of a process so far, from /proc (the daemons' CPU figure)."""
@@ -22,7 +25,7 @@ class BenchDaemon:
         self.control = os.path.join(self.tmp, "c.sock")
         t0 = time.perf_counter()
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "esp32emu", "--pty", "--control", self.control, *args],
+            [*esp32emu_command(), "--pty", "--control", self.control, *args],
             stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, env=env,
         )  # fmt: skip
         assert self.proc.stdout is not None

@@ -45,6 +45,7 @@ from esp32emu import Emulator, VirtualClock
 sys.path.insert(0, os.path.dirname(__file__))
 from _daemon import BenchDaemon, process_cpu_seconds
 from _floor import FloorBoard
+from _installed import CHILD_CWD, banner
 
 
 def with_client(port_path: str, cpu: Callable[[], float], seconds: float, *, arm: bool) -> tuple[float, int]:
@@ -90,7 +91,10 @@ while True:
 def steps_alone(seconds: float, *, arm: bool, client: bool) -> float:
     """CPU share of the emulator's steps alone, in the daemon's rhythm (module docstring)."""
     proc = subprocess.Popen(
-        [sys.executable, "-c", _STEPS_CHILD, str(int(arm)), str(int(client))], stdout=subprocess.PIPE, text=True
+        [sys.executable, "-c", _STEPS_CHILD, str(int(arm)), str(int(client))],
+        stdout=subprocess.PIPE,
+        text=True,
+        cwd=CHILD_CWD,
     )
     try:
         assert proc.stdout is not None
@@ -158,6 +162,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--seconds", type=float, default=10.0)
     args = ap.parse_args()
+    banner()
     rows = []
     for name, arm, client in (("armed", True, True), ("disarmed", False, True), ("no client", False, False)):
         floor = FloorBoard()

@@ -31,6 +31,9 @@ import serial
 from esp32emu import Emulator, VirtualClock, load_profile
 from esp32emu.control.client import ControlClient
 
+sys.path.insert(0, os.path.dirname(__file__))
+from _installed import banner, esp32emu_command
+
 
 def make_lines(n: int) -> list[bytes]:
     return [f"C{i % 1000},{i // 1000 % 1000}\n".encode() for i in range(n)]
@@ -85,7 +88,7 @@ def bench_daemon(n: int) -> tuple[float, float]:
     tmp = tempfile.mkdtemp(prefix="esp32emu-bench-")
     control = os.path.join(tmp, "c.sock")
     proc = subprocess.Popen(
-        [sys.executable, "-m", "esp32emu", "--pty", "--control", control, "--profile", "esp32s3-balance-cdc"],
+        [*esp32emu_command(), "--pty", "--control", control, "--profile", "esp32s3-balance-cdc"],
         stdout=subprocess.PIPE,
         stderr=subprocess.DEVNULL,
         text=True,
@@ -137,6 +140,7 @@ def main() -> None:
     p.add_argument("--lines", type=int, default=500_000)
     p.add_argument("--daemon-lines", type=int, default=300_000)
     args = p.parse_args()
+    banner()
     floor = bench_floor(args.lines)
     rate = bench_in_process(args.lines)
     print(f"floor (bare split + int parse): {floor:,.0f} lines/s")

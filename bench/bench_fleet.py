@@ -34,6 +34,7 @@ import itertools
 
 from _daemon import percentile as _percentile
 from _floor import FloorBoard
+from _installed import banner, esp32emu_command
 
 PERIOD_MS = 20.0
 
@@ -85,7 +86,7 @@ def start_emulators(n: int, tmp: str) -> list[_Board]:
     procs = []
     for i in range(n):
         control = os.path.join(tmp, f"c{i}.sock")
-        cmd = [sys.executable, "-m", "esp32emu", "--pty", "--control", control, "--seed", str(i + 1)]
+        cmd = [*esp32emu_command(), "--pty", "--control", control, "--seed", str(i + 1)]
         procs.append((subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True), control))
     boards = []
     for proc, control in procs:
@@ -212,6 +213,7 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=10.0)
     ap.add_argument("--json", action="store_true", help="one JSON object per fleet instead of a table")
     args = ap.parse_args()
+    banner()
     print(f"machine: {os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f} at start")
     for n in args.boards:
         floors = start_floors(n)

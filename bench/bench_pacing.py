@@ -31,6 +31,9 @@ from esp32emu.control.client import ControlClient
 from esp32emu.transports.base import make_transport
 from esp32emu.transports.loop import LoopTransport
 
+sys.path.insert(0, os.path.dirname(__file__))
+from _installed import banner, esp32emu_command
+
 BAUD = 115200
 
 
@@ -73,7 +76,7 @@ def bench_daemon(seconds: float) -> dict[str, float]:
         fh.write('name = "paced"\nversion = 1\nextends = "esp32s3-balance"\n[serial]\npace = true\n')
     control = os.path.join(tmp, "c.sock")
     proc = subprocess.Popen(
-        [sys.executable, "-m", "esp32emu", "--pty", "--control", control, "--profile", profile],
+        [*esp32emu_command(), "--pty", "--control", control, "--profile", profile],
         stdout=subprocess.PIPE,
         stderr=subprocess.DEVNULL,
         text=True,
@@ -149,6 +152,7 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--seconds", type=float, default=10.0)
     args = p.parse_args()
+    banner()
     target = BAUD / 10
     rate, ordered = bench_virtual(args.seconds)
     print(f"virtual: {rate:,.0f} B/s delivered (target {target:,.0f}, {100 * (rate / target - 1):+.2f} %), "

@@ -29,6 +29,7 @@ import serial
 sys.path.insert(0, os.path.dirname(__file__))
 from _daemon import BenchDaemon, percentile
 from _floor import FloorBoard
+from _installed import banner
 
 
 def roundtrips(port: serial.Serial, n: int) -> tuple[list[float], list[bool]]:
@@ -63,6 +64,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--n", type=int, default=400)
     args = ap.parse_args()
+    banner()
     floor = FloorBoard()
     try:
         with serial.Serial(floor.port, 115200, timeout=1) as p:

@@ -39,7 +39,6 @@ import time
 import uuid
 from collections.abc import Iterator
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 __all__ = ["Result", "main", "measure", "percentile"]
@@ -336,10 +335,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--flood", action="store_true", help="also hammer the daemon with requests")
     p.add_argument("--rt", action="store_true", help="SCHED_FIFO (else nice -10) for daemon and readers")
     args = p.parse_args(argv)
+    sys.path.insert(0, os.path.dirname(__file__))
+    from _installed import banner, esp32emu_command
+
+    banner()
     tag = uuid.uuid4().hex[:8]
     control = f"/tmp/esp32emu-bench-{tag}.sock"
-    exe = str(Path(sys.executable).with_name("esp32emu"))
-    proc = subprocess.Popen([exe, "--pty", "--control", control, "--seed", "1"], stdout=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [*esp32emu_command(), "--pty", "--control", control, "--seed", "1"], stdout=subprocess.PIPE, text=True
+    )
     try:
         assert proc.stdout is not None
         port = proc.stdout.readline().strip()

@@ -15,9 +15,11 @@ import time
 
 sys.path.insert(0, os.path.dirname(__file__))
 from _daemon import BenchDaemon, percentile
+from _installed import banner
 
 
 def main() -> None:
+    banner()
     env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
     BenchDaemon(env=env).stop()  # writes the bytecode caches of an editable install
     ref, emu = [], []

@@ -18,7 +18,9 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import os
 import random
+import sys
 import time
 
 from esp32emu.firmware.attitude import accel_pitch_roll, make_attitude_filter
@@ -26,6 +28,9 @@ from esp32emu.firmware.balance import BalanceController
 from esp32emu.plant.imu import Imu, ImuSample
 from esp32emu.plant.robot import Robot
 from esp32emu.profile import load_profile
+
+sys.path.insert(0, os.path.dirname(__file__))
+from _installed import banner
 
 
 def bench_reference(steps: int) -> float:
@@ -108,6 +113,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--filter", choices=("complementary", "kalman"), default=None)
     a = ap.parse_args(argv)
+    banner()
     hz = load_profile().firmware.control_hz
     steps = round(a.seconds * hz)
     ref = min(bench_reference(steps) for _ in range(a.repeat))

@@ -19,6 +19,7 @@ import serial
 
 sys.path.insert(0, os.path.dirname(__file__))
 from _daemon import percentile
+from _installed import banner, esp32emu_command
 
 #: A bare echo on a pty: what the tap stands in front of, and the same-run floor without it.
 #: It holds its own slave open, so its master never reports a hang-up between clients.
@@ -59,12 +60,13 @@ def _roundtrips(port: serial.Serial, n: int) -> list[float]:
 
 
 def main() -> None:
+    banner()
     bare_echo, bare_port = _echo()
     tap_echo, tap_board = _echo()
     tmp = tempfile.mkdtemp(prefix="esp32emu-bench-tap-")
     record = os.path.join(tmp, "tap.jsonl")
     tap = subprocess.Popen(
-        [sys.executable, "-m", "esp32emu", "tap", "--port", tap_board, "--pty", "--record", record],
+        [*esp32emu_command(), "tap", "--port", tap_board, "--pty", "--record", record],
         stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
     )  # fmt: skip
     assert tap.stdout is not None

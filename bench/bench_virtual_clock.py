@@ -20,9 +20,10 @@ import sys
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-
 from esp32emu import Emulator, VirtualClock
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _installed import banner
 
 __all__ = ["run_once"]
 
@@ -62,6 +63,7 @@ def main() -> int:
     p.add_argument("--repeat", type=int, default=3)
     p.add_argument("--profile", action="store_true", help="cProfile one run, top 20 by own time")
     args = p.parse_args()
+    banner()
     best = float("inf")
     emu: Emulator | None = None
     for _ in range(args.repeat):
