@@ -8,11 +8,14 @@
 #   docker run --rm esp32emu scenario examples/checklist_arm_hold.toml --virtual
 #
 # Multi-stage: the wheel is built in a throwaway stage so the runtime image has no build tools.
+# It compiles the board's hot path with mypyc (setup.py); ESP32EMU_MYPYC=1 fails the build rather
+# than leave a pure-Python wheel if the compiler is missing. The runtime image needs no compiler.
 FROM python:3.12-slim AS build
+RUN apt-get update && apt-get install -y --no-install-recommends gcc libc6-dev && rm -rf /var/lib/apt/lists/*
 WORKDIR /src
-COPY pyproject.toml README.md ./
+COPY pyproject.toml setup.py README.md ./
 COPY esp32emu ./esp32emu
-RUN pip wheel --no-cache-dir --no-deps --wheel-dir /wheels .
+RUN ESP32EMU_MYPYC=1 pip wheel --no-cache-dir --no-deps --wheel-dir /wheels .
 
 FROM python:3.12-slim
 LABEL org.opencontainers.image.title="esp32emu" \

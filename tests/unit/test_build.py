@@ -13,6 +13,7 @@ from __future__ import annotations
 import importlib
 import importlib.machinery
 import os
+import re
 import runpy
 import shutil
 import subprocess
@@ -191,6 +192,21 @@ def test_esp32emu_mypyc_1_fails_the_build_where_it_cannot_compile(monkeypatch: p
     dist = setup_py["_Distribution"]({"packages": []})
     with pytest.raises(SystemExit, match="ESP32EMU_MYPYC=1, but the hot path cannot be compiled here: no C compiler"):
         dist._hot_path(required=True)
+
+
+def test_the_container_image_builds_the_compiled_wheel() -> None:
+    """The Dockerfile's build stage has what setup.py needs to compile the hot path (setup.py
+    itself, the readme the metadata names, a C compiler) and fails rather than build it pure."""
+    docker = (ROOT / "Dockerfile").read_text()
+    stages = docker.split("\nFROM ")[1:]
+    build_stage = next(stage for stage in stages if stage.split("\n", 1)[0].endswith(" AS build"))
+    copied = [name for sources in re.findall(r"^COPY (.+) \S+$", build_stage, re.M) for name in sources.split()]
+    readme = re.search(r'^readme = "([^"]+)"', (ROOT / "pyproject.toml").read_text(), re.M)
+    assert readme is not None
+    for needed in ("pyproject.toml", "setup.py", readme[1], "esp32emu"):
+        assert needed in copied, f"the build stage does not copy {needed}: {copied}"
+    assert re.search(r"^RUN apt-get update && apt-get install [^\n]*\bgcc\b", build_stage, re.M)
+    assert re.search(r"^RUN ESP32EMU_MYPYC=1 pip wheel ", build_stage, re.M)
 
 
 def test_the_daemon_warns_of_a_stale_build_before_serving(
