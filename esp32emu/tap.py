@@ -2,15 +2,16 @@
 
 The Jetson side gets a pty exactly as from ``esp32emu --pty`` (first stdout line is its path,
 ``--link`` keeps a symlink to it), with the same client semantics: the tap holds the slave open
-itself (the master never hangs up), learns of every Jetson ``open``/``close`` from inotify
-(:class:`~esp32emu.transports.tty_watch.OpenWatch`), flushes what the Jetson left unread the
-moment it closes and again when it reopens (a client that does not flush on open, such as a
-plain termios program or socat, gets no stale lines), and hands board output to the Jetson by
-whole lines (:class:`~esp32emu.line_gate.LineGate`): a Jetson that stops reading loses whole
-lines, counted, never half of one. The board side is any serial port pyserial opens (a real
-``/dev/ttyUSB0``/``/dev/ttyACM0``, or another program's pty). Every chunk read from one side is
-written to the other at once — one thread, one ``poll``, no buffering in between — and only
-then recorded, so the recording never sits on the forwarding path.
+itself (the master never hangs up), asks the kernel whether the Jetson has it open whenever
+inotify reports an ``open``/``close`` (:class:`~esp32emu.transports.tty_watch.OpenWatch`),
+flushes what the Jetson left unread the moment it closes and again when it reopens (a client
+that does not flush on open, such as a plain termios program or socat, gets no stale lines),
+and hands board output to the Jetson by whole lines (:class:`~esp32emu.line_gate.LineGate`): a
+Jetson that stops reading loses whole lines, counted, never half of one. The board side is any
+serial port pyserial opens (a real ``/dev/ttyUSB0``/``/dev/ttyACM0``, or another program's
+pty). Every chunk read from one side is written to the other at once — one thread, one
+``poll``, no buffering in between — and only then recorded, so the recording never sits on the
+forwarding path.
 
 The recording has the schema of the emulator's own (:mod:`esp32emu.record`): ``serial``
 records with ``dir`` ``in`` (Jetson -> board) and ``out``, the board's output decoded into
@@ -146,8 +147,7 @@ class Tap:
         self.clock = _Clock()
         self.master: int | None = None
         self.path = ""
-        self._held: int | None = None  # our own slave fd: the master never hangs up between clients
-        self._watch: OpenWatch | None = None
+        self._watch: OpenWatch | None = None  # holds our own slave fd: the master never hangs up between clients
         self.client = False
         #: Board output to the Jetson's pty, by whole lines.
         self.gate = LineGate(self._write_master)
@@ -181,8 +181,7 @@ class Tap:
         self.path = os.ttyname(slave)
         os.set_blocking(master, False)
         self.master = master
-        self._held = slave
-        self._watch = OpenWatch(self.path)  # after our own open, so it does not count
+        self._watch = OpenWatch(master, slave, self.path)
         if self.opts.link:
             self._link = OwnedSymlink(self.opts.link)
             self._link.point_at(self.path)
@@ -271,15 +270,19 @@ class Tap:
             self._record(Record(ts, stream, self._board_time(now), payload))
 
     # ------------------------------------------------------------------ the Jetson side
-    def _opens_changed(self) -> None:
-        """inotify: the Jetson opened or closed the pty; the first open arrives, the last close leaves."""
-        if self._watch is None:
+    def _opens_changed(self, *, ask: bool = False) -> None:
+        """inotify: the Jetson opened or closed the pty; the first open arrives, the last close leaves.
+
+        ``ask``: look even without an event (a quiet second: a client that opened during the
+        watch's own look is found within it).
+        """
+        if self._watch is None or not (self._watch.changed() or ask):
             return
-        for count in self._watch.read_changes():
-            if count == 0 and self.client:
-                self._client_left()
-            elif count > 0 and not self.client:
-                self._client_arrived()
+        in_use = self._watch.check()
+        if not in_use and self.client:
+            self._client_left()
+        elif in_use and not self.client:
+            self._client_arrived()
 
     def _client_arrived(self) -> None:
         self.client = True
@@ -292,7 +295,7 @@ class Tap:
 
     def _flush_stale(self) -> None:
         """Board output the Jetson left unread is not for the next opener (a serial driver drops it)."""
-        self.stale_flushed += flush_unread(self._held)
+        self.stale_flushed += flush_unread(None if self._watch is None else self._watch.held)
 
     def _client_left(self) -> None:
         self._from_jetson()  # what it wrote before closing still reaches the board
@@ -461,6 +464,7 @@ class Tap:
                 continue
             if not ready:
                 self._flush_backlog()
+                self._opens_changed(ask=True)
                 continue
             # opens and closes first: input and output that follow them belong to the new state
             watch_fd = self._watch.fd
@@ -508,9 +512,6 @@ class Tap:
         if self.master is not None:
             os.close(self.master)
             self.master = None
-        if self._held is not None:
-            os.close(self._held)
-            self._held = None
         if self._link is not None:
             with contextlib.suppress(OSError):
                 self._link.remove()

@@ -2,10 +2,12 @@
 
 Linux pty facts this module is built around (each measured):
 - with no process holding the slave open, the master polls as POLLHUP continuously
-  (hundreds of thousands of wake-ups a second), and POLLHUP is a level: a client that closes
-  and reopens between two polls is never seen. So the transport holds the slave open itself
-  (the master then never hangs up) and learns of every client ``open``/``close`` from inotify
-  (:mod:`.tty_watch`), queued and in order, whatever program the client is;
+  (hundreds of thousands of wake-ups a second). So the transport holds a slave file itself
+  (the master then never hangs up while nobody is connected) and asks
+  (:class:`~.tty_watch.OpenWatch`) whether anyone else has it open: the master hangs up
+  exactly while no file is open on the slave, the kernel's own count, asked with our file
+  closed for a moment. inotify events of the node (whatever program the client is) only say
+  when to ask: they merge, so counting them loses a client when two opens come together;
 - the kernel does not flush a pty slave's input queue on its last close (a real serial
   port's driver does): bytes the last client left unread would reach the next opener, and a
   client that does not flush on open (a plain termios program, socat, picocom) would read
@@ -54,6 +56,12 @@ __all__ = ["AUTO_RESET_S", "PtyTransport", "baud_from_termios", "flush_unread", 
 #: flushes its input, and the chip needs a moment to boot; so a client that flushes on open
 #: still reads the banner, as on the real board.
 AUTO_RESET_S = 0.05
+#: Ask again this soon after a look found nobody: a client that opened during that look cannot
+#: be told from the watch's own reopen (its open merges with ours), and a launch script opens
+#: the port right behind a ``stty -F`` that just closed it.
+CONFIRM_S = 0.005
+#: And at the latest this often, events or not.
+RECHECK_S = 1.0
 
 _SPEEDS = {getattr(termios, f"B{n}"): n for n in (
     50, 75, 110, 134, 150, 200, 300, 600, 1200, 1800, 2400, 4800, 9600, 19200, 38400, 57600,
@@ -115,15 +123,13 @@ class PtyTransport(Transport):
         self.on_path = options.get("on_path")
         self.master: int | None = None
         self.path = ""
-        self._held: int | None = None  # our own slave fd: the master never hangs up
-        self._watch: OpenWatch | None = None
+        self._watch: OpenWatch | None = None  # holds our own slave fd: the master never hangs up
         self._away = False
         self._closed = False
         self._generation = 0  # bumps on every close, so stale timers do nothing
         self._paused = False
         self._attached = False
         self._unfinished = b""  # the rest of a line the kernel took only part of
-        self._changes: list[int] = []  # open counts read from inotify, not yet acted on
         self._apply_scheduled = False
         self._resetting = False  # reset_on_open: the board is in its auto-reset pulse
         self._closing = False  # the last client closed; the link is told right after this output
@@ -141,14 +147,20 @@ class PtyTransport(Transport):
 
     def _open_pair(self) -> None:
         master, slave = os.openpty()
-        set_raw(slave, self.line.config.baud)
-        self.path = os.ttyname(slave)
-        os.set_blocking(master, False)
+        try:
+            set_raw(slave, self.line.config.baud)
+            self.path = os.ttyname(slave)
+            os.set_blocking(master, False)
+            self._watch = OpenWatch(master, slave, self.path)  # ours from now on
+        except BaseException:
+            os.close(slave)
+            os.close(master)
+            raise
         self.master = master
-        self._held = slave
-        self._watch = OpenWatch(self.path)  # after our own open, so it does not count
         self.loop.add_reader(self._watch.fd, self._opens_noticed, before_steps=True)
         self.loop.add_reader(master, self._readable)
+        gen = self._generation
+        self.loop.call_later(RECHECK_S, lambda: self._look_every(gen))
         if self._link is not None:
             try:
                 self._link.point_at(self.path)
@@ -166,7 +178,6 @@ class PtyTransport(Transport):
         self._detach()
         self._generation += 1
         self._paused = False
-        self._changes = []
         if self._watch is not None:
             self.loop.remove_reader(self._watch.fd)
             self._watch.close()
@@ -176,9 +187,6 @@ class PtyTransport(Transport):
             self.loop.remove_writer(self.master)
             os.close(self.master)
             self.master = None
-        if self._held is not None:
-            os.close(self._held)
-            self._held = None
 
     def close(self) -> None:
         self._closed = True
@@ -194,7 +202,7 @@ class PtyTransport(Transport):
 
     # ------------------------------------------------------------------ clients
     def _opens_noticed(self) -> None:
-        """inotify woke the loop: flush at once if the last client left, act on it after the steps.
+        """inotify woke the loop: ask at once whether the last client left, act on it after the steps.
 
         Called before the board catches up on the steps due (up to a millisecond): a client
         that reopens right behind a close must find the queue already empty, and what waits
@@ -202,24 +210,6 @@ class PtyTransport(Transport):
         input happen at board time, after the catch-up.
         """
         self._closed_just_now()
-
-    def _opens_changed(self) -> None:
-        """inotify: someone opened or closed the slave; the first arrives, the last leaves."""
-        if self._watch is not None:
-            self._changes += self._watch.read_changes()
-        self._apply_changes()
-
-    def _apply_changes(self) -> None:
-        self._apply_scheduled = False
-        changes, self._changes = self._changes, []
-        self._closing = False
-        for i, count in enumerate(changes):
-            if count == 0 and self._attached:
-                # A reopen already queued behind this close: the bytes waiting now may be the new
-                # client's first command, so they are read after it arrives and answered to it.
-                self._client_left(read_first=not any(c > 0 for c in changes[i + 1 :]))
-            elif count > 0 and not self._attached:
-                self._client_arrived()
 
     def _closed_just_now(self) -> bool:
         """Checked before each write: has the last client closed since the loop last looked?
@@ -230,19 +220,49 @@ class PtyTransport(Transport):
         """
         if self._closing:
             return True
-        if self._watch is None:
+        if self._watch is None or not self._watch.changed():
             return False
-        changes = self._watch.read_changes()
-        if not changes:
-            return False
-        self._changes += changes
-        if not self._apply_scheduled:
-            self._apply_scheduled = True
-            self.loop.call_later(0.0, self._apply_changes)
-        if 0 in changes:
+        self._ask(confirm=True)
+        return self._closing
+
+    def _ask(self, *, confirm: bool = False) -> None:
+        """Ask the kernel whether a client has the port open (:class:`OpenWatch`); flush now if
+        the last one left, attach or detach right after. ``confirm``: if nobody has, ask again
+        in :data:`CONFIRM_S` (an open during the look may be hidden behind our own reopen)."""
+        assert self._watch is not None
+        in_use = self._watch.check()
+        if not in_use and self._attached:
             self._closing = True
             self._flush_stale()
-        return self._closing
+        if in_use != (self._attached or self._resetting) and not self._apply_scheduled:
+            self._apply_scheduled = True
+            self.loop.call_later(0.0, self._apply_changes)
+        if confirm and not in_use:
+            gen = self._generation
+            self.loop.call_later(CONFIRM_S, lambda: self._ask_again(gen))
+
+    def _ask_again(self, generation: int) -> None:
+        """A timer's look: a client hidden from the last one is attached now."""
+        if generation == self._generation and self._watch is not None and not self._closing:
+            self._ask()
+
+    def _look_every(self, generation: int) -> None:
+        """Ask once every :data:`RECHECK_S`, events or not, for as long as this pair is open."""
+        if generation != self._generation:
+            return
+        self._ask_again(generation)
+        self.loop.call_later(RECHECK_S, lambda: self._look_every(generation))
+
+    def _apply_changes(self) -> None:
+        """The answer of the last look, acted on: the first client arrives, the last one leaves."""
+        self._apply_scheduled = False
+        self._closing = False
+        if self._watch is None:
+            return
+        if not self._watch.in_use and self._attached:
+            self._client_left()
+        elif self._watch.in_use and not self._attached:
+            self._client_arrived()
 
     def _client_arrived(self) -> None:
         assert self.master is not None
@@ -271,7 +291,7 @@ class PtyTransport(Transport):
         self._resetting = False
         if generation != self._generation or self.master is None or self._watch is None:
             return
-        if self._watch.count == 0:
+        if not self._watch.in_use:
             return  # the client left while the board was in reset
         self._flush_stale()
         # Catch the old board up to now before the client is attached: what it printed while
@@ -283,7 +303,7 @@ class PtyTransport(Transport):
 
     def _flush_stale(self) -> None:
         """Discard board output no client will read (what a serial driver does on last close)."""
-        self.stale_flushes += flush_unread(self._held)
+        self.stale_flushes += flush_unread(None if self._watch is None else self._watch.held)
 
     def _termios_baud(self) -> int | None:
         return None if self.master is None else baud_from_termios(self.master)
@@ -296,9 +316,8 @@ class PtyTransport(Transport):
             self.loop.remove_writer(self.master)
         self.line.detach(self.write)
 
-    def _client_left(self, *, read_first: bool = True) -> None:
-        if read_first:
-            self._readable()  # what it wrote before closing still reaches the board
+    def _client_left(self) -> None:
+        self._read_input()  # what it wrote before closing still reaches the board
         self._detach()
         self._flush_stale()
 
@@ -320,10 +339,18 @@ class PtyTransport(Transport):
     def _readable(self) -> None:
         if self.master is None or self._paused:
             return
-        if (self._closing or not self._attached or self._changes) and self._watch is not None:
+        if self._watch is not None and (self._closing or not self._attached or self._watch.changed()):
             # Input before the loop saw a close or an open: switch clients first, or the replies
             # would go to the one that left (and be flushed) instead of the one that came.
-            self._opens_changed()
+            if not self._closing:
+                self._ask()
+            self._apply_changes()
+        self._read_input()
+
+    def _read_input(self) -> None:
+        """What the client wrote, as much as the line takes now, to the board."""
+        if self.master is None or self._paused:
+            return
         chunks: list[bytes] = []
         taken = 0
         while True:

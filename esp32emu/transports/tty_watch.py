@@ -1,30 +1,48 @@
-"""Who has a tty device open: every ``open``/``close`` of the node, from inotify.
+"""Whether a client has a pty's slave open, asked of the kernel itself.
 
-A pty master cannot tell reliably when its slave is opened or closed: ``POLLHUP`` on the master
-is a level, so a client that closes and reopens between two polls is never noticed, and a
-poll loop costs wake-ups while nobody is connected. inotify reports every ``open(2)`` and
-every last ``close(2)`` of the device node as a queued event, in order, the moment it happens,
-whatever program made it (a C termios program, socat, picocom, pyserial). The pty transport
-counts them to know when the first client arrives and the last one leaves.
+Linux pty facts this module is built around (each measured):
+- a pty master polls ``POLLHUP`` exactly while no file is open on its slave. That is the
+  kernel's own count of the slave's users, so it cannot miss or merge an open the way events
+  can; it is the answer :meth:`OpenWatch.check` gives;
+- the owner of the pair must hold a slave file itself, though: a master without one polls
+  ``POLLHUP`` continuously (a busy loop while nobody is connected), and the held file is what
+  flushes the input a client left unread. So to ask,
+  the watch closes its own file for a moment and opens it again (``TIOCGPTPEER``, no path);
+- inotify reports every ``open(2)`` and ``close(2)`` of the node, whatever program made it,
+  but merges identical consecutive unread events: an open right behind another open reads as
+  one (``A`` opens, ``stty -F`` opens and closes: the count says nobody). So events only say
+  *when* to ask, never the answer;
+- the watch's own close and reopen are events too. A mode change (``IN_ATTRIB``, the mode set
+  to what it is) right after its close separates them from a client's: anything after that
+  mark but the watch's own open is a client's, and the watch asks again;
 
-Linux only (like the pty transport); the syscalls are reached through ``ctypes`` because the
-standard library has no inotify binding.
+Linux only (like the pty transport); inotify is reached through ``ctypes`` because the standard
+library has no binding for it.
 """
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
+import errno
+import fcntl
 import os
+import select
+import stat
 import struct
 
 __all__ = ["OpenWatch", "WatchError"]
 
+_IN_ATTRIB = 0x00000004
 _IN_CLOSE_WRITE = 0x00000008
 _IN_CLOSE_NOWRITE = 0x00000010
 _IN_OPEN = 0x00000020
-_IN_Q_OVERFLOW = 0x00004000
-_IN_IGNORED = 0x00008000
 _EVENT = struct.Struct("iIII")  # wd, mask, cookie, len (then len bytes of name)
+#: ``ioctl(master, TIOCGPTPEER, flags)``: a new file on the slave, without its path (Linux 4.13).
+_TIOCGPTPEER = 0x5441
+#: Looks in a row before :meth:`OpenWatch.check` answers though clients keep opening and closing.
+_MAX_LOOKS = 8
+_REOPEN_FLAGS = os.O_RDWR | os.O_NOCTTY | os.O_CLOEXEC
 
 _libc: ctypes.CDLL | None = None
 
@@ -48,65 +66,133 @@ def _lib() -> ctypes.CDLL:
     return _libc
 
 
+def _hung_up(master: int) -> bool:
+    """Whether no file is open on the master's slave (the master polls ``POLLHUP``)."""
+    poller = select.poll()
+    poller.register(master, select.POLLIN)
+    return any(mask & select.POLLHUP for _, mask in poller.poll(0))
+
+
+def _mark(path: str, mode: int) -> bool:
+    """An ``IN_ATTRIB`` event on the node, changing nothing (its mode set to what it is)."""
+    try:
+        os.chmod(path, mode)
+    except OSError:
+        return False  # chowned to someone else: not ours to touch
+    return True
+
+
 class OpenWatch:
-    """Counts the processes' open files on one device node.
+    """Whether any process but this one has a pty's slave open.
 
     Args:
-        path: the node to watch (``/dev/pts/N``); opens made through a symlink count too.
+        master: the pair's master (borrowed: the caller closes it, after :meth:`close`).
+        slave: a file on the slave, owned from now on (closed by :meth:`close`); see :attr:`held`.
+        path: the slave's node (``/dev/pts/N``); opens made through a symlink count too.
     """
 
-    def __init__(self, path: str) -> None:
+    def __init__(self, master: int, slave: int, path: str) -> None:
         lib = _lib()
         fd = lib.inotify_init1(os.O_NONBLOCK | os.O_CLOEXEC)
         if fd < 0:
             err = ctypes.get_errno()
             hint = " (too many inotify instances: raise fs.inotify.max_user_instances)" if err == 24 else ""
             raise WatchError(err, f"pty: cannot watch the port for clients: inotify_init1: {os.strerror(err)}{hint}")
-        wd = lib.inotify_add_watch(fd, os.fsencode(path), _IN_OPEN | _IN_CLOSE_WRITE | _IN_CLOSE_NOWRITE)
+        mask = _IN_OPEN | _IN_CLOSE_WRITE | _IN_CLOSE_NOWRITE | _IN_ATTRIB
+        wd = lib.inotify_add_watch(fd, os.fsencode(path), mask)
         if wd < 0:
             err = ctypes.get_errno()
             os.close(fd)
             raise WatchError(err, f"inotify_add_watch {path}: {os.strerror(err)}")
+        #: The inotify file: readable when someone opened or closed the node (time to :meth:`check`).
         self.fd = fd
-        #: Open files on the node right now, as far as the events tell.
-        self.count = 0
-        #: Set when the kernel's event queue overflowed (the count may be off).
-        self.overflowed = False
+        self.master = master
+        self.path = path
+        #: Our own file on the slave (None only if reopening it failed): flush the port's input
+        #: queue through it. The master never hangs up while it is open.
+        self.held: int | None = slave
+        #: The answer of the last :meth:`check`.
+        self.in_use = False
+        #: How many times the watch has looked (each :meth:`check` looks at least once).
+        self.looks = 0
 
-    def read_changes(self) -> list[int]:
-        """Consume queued events; returns the open count after each one, in order.
+    def changed(self) -> bool:
+        """Consume queued events: whether anyone opened or closed the node since the last look."""
+        return bool(self._events())
 
-        ``[1, 0, 1]`` means: a client opened, closed, and another opened, all since the last
-        call — the caller sees the close between the two opens even though it was brief.
+    def check(self) -> bool:
+        """Whether any process but this one has the slave open now; also kept in :attr:`in_use`.
+
+        Looks again while clients' events arrive during a look (the answer might be old), at most
+        a few times in a row; an answer after that is as old as the last look, and the next
+        event asks again.
         """
-        counts: list[int] = []
+        self._events()  # what happened before this look, the look sees
+        for _ in range(_MAX_LOOKS):
+            self.in_use, settled = self._look()
+            if settled:
+                break
+        return self.in_use
+
+    def _look(self) -> tuple[bool, bool]:
+        """Close our file, ask the master, open it again (see the module docstring).
+
+        Returns the answer and whether the events since are the look's own only: what precedes
+        the mark happened before the master was asked; after it only our reopen may follow. A
+        client's close there cannot merge with ours (the mark is between); a client's open right
+        before our reopen merges with it, but then the answer was already right. Without a mark
+        (the node's mode is not ours to set) only our close and our open may have happened.
+        """
+        self.looks += 1
+        held = self.held
+        marked = False
+        if held is not None:
+            mode = stat.S_IMODE(os.fstat(held).st_mode)
+            self.held = None
+            os.close(held)
+            marked = _mark(self.path, mode)
+        in_use = not _hung_up(self.master)
+        self.held = self._reopen()
+        ours = [_IN_OPEN] if self.held is not None else []
+        masks = self._events()
+        if marked:
+            marks = [i for i, mask in enumerate(masks) if mask & _IN_ATTRIB]
+            return in_use, bool(marks) and masks[marks[-1] + 1 :] == ours
+        closed = [_IN_CLOSE_WRITE] if held is not None else []
+        return in_use, masks == closed + ours
+
+    def _reopen(self) -> int | None:
+        try:
+            return int(fcntl.ioctl(self.master, _TIOCGPTPEER, _REOPEN_FLAGS))
+        except OSError as exc:
+            if exc.errno not in (errno.EINVAL, errno.ENOTTY):
+                return None
+        try:
+            return os.open(self.path, _REOPEN_FLAGS)  # a kernel before 4.13
+        except OSError:
+            return None
+
+    def _events(self) -> list[int]:
+        """Masks of the queued events, oldest first (empty if none)."""
+        masks: list[int] = []
         while True:
             try:
                 data = os.read(self.fd, 4096)
-            except BlockingIOError:
-                return counts
-            except OSError:
-                return counts
+            except OSError:  # BlockingIOError: nothing queued
+                return masks
             if not data:
-                return counts
+                return masks
             offset = 0
             while offset + _EVENT.size <= len(data):
                 _, mask, _, name_len = _EVENT.unpack_from(data, offset)
                 offset += _EVENT.size + name_len
-                if mask & _IN_OPEN:
-                    self.count += 1
-                    counts.append(self.count)
-                if mask & (_IN_CLOSE_WRITE | _IN_CLOSE_NOWRITE):
-                    self.count = max(0, self.count - 1)
-                    counts.append(self.count)
-                if mask & _IN_Q_OVERFLOW:
-                    self.overflowed = True
-                if mask & _IN_IGNORED:
-                    pass  # the node went away (the pair is being closed)
+                masks.append(mask)
 
     def close(self) -> None:
-        if self.fd >= 0:
-            try:
-                os.close(self.fd)
-            finally:
-                self.fd = -1
+        for name in ("fd", "held"):
+            fd = getattr(self, name)
+            if fd is not None and fd >= 0:
+                with contextlib.suppress(OSError):
+                    os.close(fd)
+        self.fd = -1
+        self.held = None

@@ -337,6 +337,29 @@ def test_a_raw_client_reopening_gets_no_stale_line(tmp_path: Path, echo: Echo) -
     assert [c["state"] for c in controls if c["action"] == "client"] == ["open", "closed", "open", "closed"]
 
 
+def test_an_open_and_close_beside_the_jetson_leaves_it_connected(tmp_path: Path, echo: Echo) -> None:
+    """``stty -F`` beside a Jetson client (opened as it starts, closed after): the client stays
+    connected and hears the board; counting inotify events took it for gone."""
+    tap = TapProcess(tmp_path, echo.path)
+    try:
+        for cycle in range(5):
+            stty = os.open(tap.port, os.O_RDONLY | os.O_NOCTTY | os.O_NONBLOCK)
+            fd = os.open(tap.port, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+            os.close(stty)
+            try:
+                _wait_recorded(tap, '"state":"open"', cycle + 1)
+                echo.say(b"to the client %d\n" % cycle)
+                heard = _raw_read_until(fd, b"to the client %d\n" % cycle, timeout=10)
+            finally:
+                os.close(fd)
+            assert heard.endswith(b"to the client %d\n" % cycle), (cycle, heard)
+            _wait_recorded(tap, '"state":"closed"', cycle + 1)
+    finally:
+        assert tap.stop() == 0
+    controls = [r.data for r in read_recording(tap.record) if r.stream == "control"]  # type: ignore[arg-type]
+    assert [c["state"] for c in controls if c["action"] == "client"] == ["open", "closed"] * 5
+
+
 def test_a_stalled_client_then_reading_sees_only_whole_lines_dropped_ones_counted(tmp_path: Path, echo: Echo) -> None:
     """The board talks 300 KB while the Jetson reads nothing; then it reads: whole lines only."""
     tap = TapProcess(tmp_path, echo.path)

@@ -78,22 +78,6 @@ def test_the_pty_client_watch_needs_no_subprocess_before_the_port(tmp_path: Path
     assert {"subprocess", "tempfile", "ctypes.util"} & set(seen["port_stdlib"]) == set()
 
 
-def test_the_watch_counts_opens_and_closes_of_a_pty() -> None:
-    from esp32emu.transports.tty_watch import OpenWatch
-
-    master, slave = os.openpty()
-    path = os.ttyname(slave)
-    watch = OpenWatch(path)
-    try:
-        fd = os.open(path, os.O_RDWR | os.O_NOCTTY)
-        os.close(fd)
-        assert watch.read_changes() == [1, 0]
-    finally:
-        watch.close()
-        os.close(slave)
-        os.close(master)
-
-
 def test_control_plane_is_imported_before_the_board_is_served(tmp_path: Path) -> None:
     seen = _probe(tmp_path)
     assert CONTROL_PLANE.issubset(seen["serve"])
