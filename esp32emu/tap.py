@@ -3,15 +3,15 @@
 The Jetson side gets a pty exactly as from ``esp32emu --pty`` (first stdout line is its path,
 ``--link`` keeps a symlink to it), with the same client semantics: the tap holds the slave open
 itself (the master never hangs up), asks the kernel whether the Jetson has it open whenever
-inotify reports an ``open``/``close`` (:class:`~esp32emu.transports.tty_watch.OpenWatch`),
-flushes what the Jetson left unread the moment it closes and again when it reopens (a client
-that does not flush on open, such as a plain termios program or socat, gets no stale lines),
-and hands board output to the Jetson by whole lines (:class:`~esp32emu.line_gate.LineGate`): a
-Jetson that stops reading loses whole lines, counted, never half of one. The board side is any
-serial port pyserial opens (a real ``/dev/ttyUSB0``/``/dev/ttyACM0``, or another program's
-pty). Every chunk read from one side is written to the other at once — one thread, one
-``poll``, no buffering in between — and only then recorded, so the recording never sits on the
-forwarding path.
+inotify reports an ``open``/``close`` (:class:`~esp32emu.transports.tty_watch.OpenWatch`,
+which also drops an exclusive claim the last client left behind), flushes what the Jetson left
+unread the moment it closes and again when it reopens (a client that does not flush on open,
+such as a plain termios program or socat, gets no stale lines), and hands board output to the
+Jetson by whole lines (:class:`~esp32emu.line_gate.LineGate`): a Jetson that stops reading
+loses whole lines, counted, never half of one. The board side is any serial port pyserial
+opens (a real ``/dev/ttyUSB0``/``/dev/ttyACM0``, or another program's pty). Every chunk read
+from one side is written to the other at once — one thread, one ``poll``, no buffering in
+between — and only then recorded, so the recording never sits on the forwarding path.
 
 The recording has the schema of the emulator's own (:mod:`esp32emu.record`): ``serial``
 records with ``dir`` ``in`` (Jetson -> board) and ``out``, the board's output decoded into

@@ -14,6 +14,10 @@ Linux pty facts this module is built around (each measured):
   them as a burst of stale lines. So the queue is flushed (``tcflush`` on the held slave fd)
   the moment the last client closes, again when the next one arrives, and nothing is
   written while nobody has the port open;
+- an exclusive claim (``TIOCEXCL``) outlives its client on a pty (the slave lives as long as
+  the master): the watch drops it when it finds the port unused, as a real port's last close
+  does, so the next non-root opener is not refused with EBUSY (one within that moment after
+  the close, such as the claimant reopening at once, still is);
 - a client that stops reading fills the slave's queue (about 20 KB: the 4 KB line
   discipline buffer and the tty flip buffers), then the master's ``write`` takes part of a
   line or nothing. Board output is then dropped **by whole lines** and counted
@@ -133,6 +137,7 @@ class PtyTransport(Transport):
         self._apply_scheduled = False
         self._resetting = False  # reset_on_open: the board is in its auto-reset pulse
         self._closing = False  # the last client closed; the link is told right after this output
+        self._reading_hung_up = False  # the master is not read: no file on the slave (see _hung_up)
         self.opens = 0
         self.enumerations = 1
         self.write_drops = 0  # bytes of whole lines dropped because the client was not reading
@@ -178,6 +183,7 @@ class PtyTransport(Transport):
         self._detach()
         self._generation += 1
         self._paused = False
+        self._reading_hung_up = False
         if self._watch is not None:
             self.loop.remove_reader(self._watch.fd)
             self._watch.close()
@@ -231,6 +237,9 @@ class PtyTransport(Transport):
         in :data:`CONFIRM_S` (an open during the look may be hidden behind our own reopen)."""
         assert self._watch is not None
         in_use = self._watch.check()
+        if self._reading_hung_up and self._watch.held is not None and self.master is not None and not self._paused:
+            self._reading_hung_up = False
+            self.loop.add_reader(self.master, self._readable)
         if not in_use and self._attached:
             self._closing = True
             self._flush_stale()
@@ -336,6 +345,14 @@ class PtyTransport(Transport):
         gen = self._generation
         self.loop.call_later(self.line.seconds_until_rx_room(), lambda: self._resume(gen))
 
+    def _hung_up(self) -> None:
+        """EIO: no file is open on the slave, not even ours (the watch could not reopen it: a
+        client claimed the port during a look). The master polls readable now without end, so it
+        is not read until a look has our file back."""
+        assert self.master is not None
+        self.loop.remove_reader(self.master)
+        self._reading_hung_up = True
+
     def _readable(self) -> None:
         if self.master is None or self._paused:
             return
@@ -365,6 +382,7 @@ class PtyTransport(Transport):
             except OSError as exc:
                 if exc.errno != errno.EIO:
                     raise
+                self._hung_up()
                 break
             if not data:
                 break

@@ -6,7 +6,7 @@ Linux pty facts this module is built around (each measured):
   can; it is the answer :meth:`OpenWatch.check` gives;
 - the owner of the pair must hold a slave file itself, though: a master without one polls
   ``POLLHUP`` continuously (a busy loop while nobody is connected), and the held file is what
-  flushes the input a client left unread. So to ask,
+  flushes the input a client left unread and what drops an exclusive claim (below). So to ask,
   the watch closes its own file for a moment and opens it again (``TIOCGPTPEER``, no path);
 - inotify reports every ``open(2)`` and ``close(2)`` of the node, whatever program made it,
   but merges identical consecutive unread events: an open right behind another open reads as
@@ -15,6 +15,12 @@ Linux pty facts this module is built around (each measured):
 - the watch's own close and reopen are events too. A mode change (``IN_ATTRIB``, the mode set
   to what it is) right after its close separates them from a client's: anything after that
   mark but the watch's own open is a client's, and the watch asks again;
+- ``TIOCEXCL`` (libserial's ``SerialPort::Open`` sets it and never clears it) refuses every
+  later opener without ``CAP_SYS_ADMIN``, the watch's own reopen included. On a real port the
+  claim goes with the last close, because the tty goes; a pty's slave lives as long as its
+  master, and the claim with it. So the watch lifts the claim while it asks, puts it back if a
+  client is still there, and leaves it off when nobody is: the next user gets in, as on a real
+  port.
 
 Linux only (like the pty transport); inotify is reached through ``ctypes`` because the standard
 library has no binding for it.
@@ -22,6 +28,7 @@ library has no binding for it.
 
 from __future__ import annotations
 
+import array
 import contextlib
 import ctypes
 import errno
@@ -30,6 +37,7 @@ import os
 import select
 import stat
 import struct
+import termios
 
 __all__ = ["OpenWatch", "WatchError"]
 
@@ -40,6 +48,8 @@ _IN_OPEN = 0x00000020
 _EVENT = struct.Struct("iIII")  # wd, mask, cookie, len (then len bytes of name)
 #: ``ioctl(master, TIOCGPTPEER, flags)``: a new file on the slave, without its path (Linux 4.13).
 _TIOCGPTPEER = 0x5441
+#: ``ioctl(tty, TIOCGEXCL, &int)``: whether the tty is claimed exclusively (Linux 3.8).
+_TIOCGEXCL = 0x80045440
 #: Looks in a row before :meth:`OpenWatch.check` answers though clients keep opening and closing.
 _MAX_LOOKS = 8
 _REOPEN_FLAGS = os.O_RDWR | os.O_NOCTTY | os.O_CLOEXEC
@@ -64,6 +74,16 @@ def _lib() -> ctypes.CDLL:
             lib = ctypes.CDLL(find_library("c") or None, use_errno=True)
         _libc = lib
     return _libc
+
+
+def _claimed(fd: int) -> bool:
+    """Whether the tty behind ``fd`` is claimed exclusively (``TIOCEXCL``)."""
+    buf = array.array("i", [0])
+    try:
+        fcntl.ioctl(fd, _TIOCGEXCL, buf)
+    except OSError:
+        return False
+    return bool(buf[0])
 
 
 def _hung_up(master: int) -> bool:
@@ -145,14 +165,19 @@ class OpenWatch:
         """
         self.looks += 1
         held = self.held
-        marked = False
+        claimed = marked = False
         if held is not None:
+            claimed = _claimed(held)
+            if claimed:
+                fcntl.ioctl(held, termios.TIOCNXCL)  # else our own reopen is refused without CAP_SYS_ADMIN
             mode = stat.S_IMODE(os.fstat(held).st_mode)
             self.held = None
             os.close(held)
             marked = _mark(self.path, mode)
         in_use = not _hung_up(self.master)
         self.held = self._reopen()
+        if claimed and in_use and self.held is not None:
+            fcntl.ioctl(self.held, termios.TIOCEXCL)  # the claimant is still there
         ours = [_IN_OPEN] if self.held is not None else []
         masks = self._events()
         if marked:
@@ -166,7 +191,7 @@ class OpenWatch:
             return int(fcntl.ioctl(self.master, _TIOCGPTPEER, _REOPEN_FLAGS))
         except OSError as exc:
             if exc.errno not in (errno.EINVAL, errno.ENOTTY):
-                return None
+                return None  # claimed again by a client that opened during the look
         try:
             return os.open(self.path, _REOPEN_FLAGS)  # a kernel before 4.13
         except OSError:

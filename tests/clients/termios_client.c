@@ -10,6 +10,8 @@
  *   s:MS     sleep MS milliseconds without reading (a stalled client)
  *   slow:MS:N:GAP  for MS milliseconds read at most N bytes, then sleep GAP ms (a slow reader)
  *   reopen   close the port and open it again (no flush)
+ *   excl     claim the port exclusively (TIOCEXCL), as libserial's SerialPort::Open does; it is
+ *            never released: the kernel drops the flag when the port's last user closes it
  *
  * Exit status 0, or 2 with a message on stderr if the port cannot be opened or set up.
  */
@@ -19,6 +21,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/ioctl.h>
 #include <termios.h>
 #include <time.h>
 #include <unistd.h>
@@ -116,6 +119,11 @@ int main(int argc, char **argv) {
             while (now_ms() < end) {
                 read_for(fd, 1, n);
                 usleep((useconds_t)(gap * 1000));
+            }
+        } else if (strcmp(step, "excl") == 0) {
+            if (ioctl(fd, TIOCEXCL) != 0) {
+                fprintf(stderr, "termios_client: TIOCEXCL: %s\n", strerror(errno));
+                return 2;
             }
         } else if (strcmp(step, "reopen") == 0) {
             close(fd);

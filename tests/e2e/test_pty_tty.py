@@ -1,19 +1,30 @@
-"""The port is a real tty for every descriptor.
+"""The port is a real tty for every descriptor and every user.
 
 - a client keeps being served while other descriptors open and close the port beside it (a
-  launch script's ``stty -F /dev/esp32 115200`` while the node opens the port).
+  launch script's ``stty -F /dev/esp32 115200`` while the node opens the port);
+- an exclusive claim (``TIOCEXCL``, what libserial's ``SerialPort::Open`` makes and never
+  releases) ends when its client closes, as on a real port: the next non-root opener gets in.
+  Root is never refused (``CAP_SYS_ADMIN`` passes the check), so these clients run as
+  ``nobody``, and the daemon runs without ``CAP_SYS_ADMIN``, as a daemon started by a user does.
 """
 
 from __future__ import annotations
 
+import grp
 import os
+import shutil
 import subprocess
+import sys
+import tempfile
 import time
+from collections.abc import Iterator
+from pathlib import Path
 
 import pytest
 
 from esp32emu.testing import BoardHandle
 from tests.e2e.clients import build_termios_client, json_lines, need
+from tests.e2e.conftest import BoardFactory
 from tests.e2e.wire import wait_state
 
 pytestmark = pytest.mark.e2e
@@ -22,6 +33,7 @@ pytestmark = pytest.mark.e2e
 LINES = 20
 #: How long a client may wait for them (a wait, generous for a loaded machine, not a measure).
 READ_WAIT_S = 20.0
+NOBODY = ("--reuid=nobody", "--regid=nogroup", "--clear-groups")
 
 
 def raw_open(path: str, flags: int = os.O_RDWR) -> int:
@@ -94,3 +106,92 @@ def test_stty_beside_a_starting_c_client_leaves_it_served(ready_board: BoardHand
 @pytest.fixture(scope="module")
 def cclient(tmp_path_factory: pytest.TempPathFactory) -> str:
     return build_termios_client(tmp_path_factory.mktemp("cc"))
+
+
+# ====================================================================== the exclusive flag
+@pytest.fixture(scope="module")
+def nobody_client() -> Iterator[str]:
+    """The C termios client where ``nobody`` may run it (pytest's temp dirs are root's alone)."""
+    need("setpriv")
+    where = tempfile.mkdtemp(prefix="esp32emu-nobody-")
+    try:
+        os.chmod(where, 0o755)
+        binary = build_termios_client(Path(where))
+        os.chmod(binary, 0o755)
+        yield binary
+    finally:
+        shutil.rmtree(where, ignore_errors=True)
+
+
+def as_nobody(*cmd: str, timeout: float = 60) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(["setpriv", *NOBODY, *cmd], capture_output=True, text=True, timeout=timeout)
+
+
+def without_sys_admin(tmp_path: Path) -> str:
+    """An interpreter wrapper that starts the daemon without CAP_SYS_ADMIN, so the kernel refuses
+    it what it refuses a user's daemon: opening a tty another process has claimed exclusively."""
+    wrapper = tmp_path / "python-without-sys-admin"
+    wrapper.write_text(f'#!/bin/sh\nexec setpriv --bounding-set=-sys_admin -- {sys.executable} "$@"\n')
+    wrapper.chmod(0o755)
+    return str(wrapper)
+
+
+def give_to_nogroup(port: str) -> None:
+    """What udev does for /dev/ttyUSB0 (root:dialout 0660): the port's group may read and write."""
+    os.chown(port, -1, grp.getgrnam("nogroup").gr_gid)
+    os.chmod(port, 0o660)
+
+
+@pytest.fixture
+def user_board(start_board: BoardFactory, tmp_path: Path) -> BoardHandle:
+    need("setpriv")
+    d = start_board(python=without_sys_admin(tmp_path))
+    wait_state(d, lambda s: s["cal"] == 1, timeout=60)
+    give_to_nogroup(d.port)
+    return d
+
+
+#: libserial's sessions per test: after every one the next opener must get in.
+EXCL_SESSIONS = 5
+
+
+def test_an_exclusive_claim_ends_with_its_client_for_a_non_root_user(
+    user_board: BoardHandle, nobody_client: str
+) -> None:
+    """The daemon drops the claim in the look that finds the port unused, the one that also
+    reports ``connected: false``; an opener after that gets in (the claim used to stay until
+    the daemon exited)."""
+    b = user_board
+    stty = need("stty")
+    for session in range(EXCL_SESSIONS):
+        claimed = as_nobody(nobody_client, b.port, "115200", "excl", "r:300")
+        assert claimed.returncode == 0, (session, claimed.stderr)
+        assert json_lines(claimed.stdout.encode())[0], "the claiming client was served"
+        until_nobody_is_connected(b)
+        nxt = as_nobody(stty, "-F", b.port)
+        assert nxt.returncode == 0, f"session {session}: the next opener was refused: {nxt.stderr.strip()}"
+
+
+def test_an_exclusive_claim_holds_while_its_client_has_the_port(user_board: BoardHandle, nobody_client: str) -> None:
+    """The claim still works as on a real port: a second non-root opener is refused meanwhile."""
+    b = user_board
+    stty = need("stty")
+    before = b.state()["serial"]["rx_bytes"]
+    holder = subprocess.Popen(
+        ["setpriv", *NOBODY, nobody_client, b.port, "115200", "excl", "w:H", "r:3000"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+    )  # fmt: skip
+    try:
+        wait_state(b, lambda s: s["serial"]["rx_bytes"] > before, timeout=30)  # it claimed, then wrote
+        refused = as_nobody(stty, "-F", b.port)
+        assert refused.returncode != 0 and "busy" in refused.stderr.lower(), refused
+        out, err = holder.communicate(timeout=60)
+    finally:
+        if holder.poll() is None:
+            holder.kill()
+            holder.wait()
+    assert holder.returncode == 0, err
+    assert json_lines(out)[0], "the claiming client was served"
+    until_nobody_is_connected(b)
+    again = as_nobody(stty, "-F", b.port)
+    assert again.returncode == 0, again.stderr

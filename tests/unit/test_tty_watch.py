@@ -2,14 +2,19 @@
 
 from __future__ import annotations
 
+import array
+import fcntl
 import os
 import select
+import termios
 from collections.abc import Iterator
 
 import pytest
 
 from esp32emu.transports import tty_watch
 from esp32emu.transports.tty_watch import OpenWatch
+
+_TIOCGEXCL = 0x80045440
 
 
 @pytest.fixture
@@ -26,6 +31,12 @@ def pair() -> Iterator[tuple[OpenWatch, str]]:
 
 def opened(path: str, flags: int = os.O_RDWR) -> int:
     return os.open(path, flags | os.O_NOCTTY | os.O_NONBLOCK)
+
+
+def claimed(fd: int) -> bool:
+    buf = array.array("i", [0])
+    fcntl.ioctl(fd, _TIOCGEXCL, buf)
+    return bool(buf[0])
 
 
 def test_an_open_and_close_beside_a_client_still_reads_in_use(pair: tuple[OpenWatch, str]) -> None:
@@ -97,3 +108,16 @@ def test_a_close_right_after_the_look_asked_is_seen(
     monkeypatch.setattr(tty_watch, "_hung_up", answer_then_close)
     assert watch.check() is False
     assert watch.looks == 2
+
+
+def test_an_exclusive_claim_is_dropped_when_its_client_is_gone(pair: tuple[OpenWatch, str]) -> None:
+    watch, path = pair
+    a = opened(path)
+    fcntl.ioctl(a, termios.TIOCEXCL)
+    try:
+        assert watch.check() is True
+        assert watch.held is not None and claimed(watch.held), "kept while its client is there"
+    finally:
+        os.close(a)
+    assert watch.check() is False
+    assert watch.held is not None and not claimed(watch.held)
