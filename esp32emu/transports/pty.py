@@ -13,7 +13,9 @@ Linux pty facts this module is built around (each measured):
   client that does not flush on open (a plain termios program, socat, picocom) would read
   them as a burst of stale lines. So the queue is flushed (``tcflush`` on the held slave fd)
   the moment the last client closes, again when the next one arrives, and nothing is
-  written while nobody has the port open;
+  written while nobody has the port open. A client that reopens before the daemon has asked
+  (within about a millisecond of the close) is the same session to it, and can read what the
+  one before left unread;
 - an exclusive claim (``TIOCEXCL``) outlives its client on a pty (the slave lives as long as
   the master): the watch drops it when it finds the port unused, as a real port's last close
   does, so the next non-root opener is not refused with EBUSY (one within that moment after
@@ -30,7 +32,9 @@ Linux pty facts this module is built around (each measured):
   ``SerialException``), exactly what a client sees when ``/dev/ttyACM0`` vanishes; the kernel
   may hand the next pair the same ``/dev/pts/N``, so clients should follow the ``--link``;
 - a master that is not read fills the line discipline (~4 KB) and the client's ``write``
-  blocks: that is how a paced line pushes back on a flooding client without losing a byte.
+  blocks: that is how a paced line pushes back on a flooding client without losing a byte;
+- a pty has no modem lines: ``TIOCMSET``, ``TIOCMBIS``, ``TIOCMGET`` (pyserial's ``dtr``,
+  ``rts``) fail with ENOTTY. DTR and RTS reach the board over ``--rfc2217``.
 
 USB CDC re-enumeration (``serial.kind = "usb_cdc"``): a board reset closes the pair, removes
 the link (udev removes ``/dev/serial/by-id/...`` too) and opens a fresh pair after

@@ -5,17 +5,22 @@
 - an exclusive claim (``TIOCEXCL``, what libserial's ``SerialPort::Open`` makes and never
   releases) ends when its client closes, as on a real port: the next non-root opener gets in.
   Root is never refused (``CAP_SYS_ADMIN`` passes the check), so these clients run as
-  ``nobody``, and the daemon runs without ``CAP_SYS_ADMIN``, as a daemon started by a user does.
+  ``nobody``, and the daemon runs without ``CAP_SYS_ADMIN``, as a daemon started by a user does;
+- modem-line ioctls fail on the pty with ``ENOTTY``, as docs/hardware.md says.
 """
 
 from __future__ import annotations
 
+import errno
+import fcntl
 import grp
 import os
 import shutil
+import struct
 import subprocess
 import sys
 import tempfile
+import termios
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -25,10 +30,11 @@ import pytest
 from esp32emu.testing import BoardHandle
 from tests.e2e.clients import build_termios_client, json_lines, need
 from tests.e2e.conftest import BoardFactory
-from tests.e2e.wire import wait_state
+from tests.e2e.wire import open_port, wait_state
 
 pytestmark = pytest.mark.e2e
 
+ROOT = Path(__file__).resolve().parents[2]
 #: Lines a client must read after opening: 0.4 s of telemetry.
 LINES = 20
 #: How long a client may wait for them (a wait, generous for a loaded machine, not a measure).
@@ -195,3 +201,24 @@ def test_an_exclusive_claim_holds_while_its_client_has_the_port(user_board: Boar
     until_nobody_is_connected(b)
     again = as_nobody(stty, "-F", b.port)
     assert again.returncode == 0, again.stderr
+
+
+# ====================================================================== modem lines
+def test_modem_line_ioctls_fail_with_enotty_on_the_port_as_documented(ready_board: BoardHandle) -> None:
+    fd = raw_open(ready_board.port)
+    try:
+        for request in (termios.TIOCMSET, termios.TIOCMBIS, termios.TIOCMBIC, termios.TIOCMGET):
+            with pytest.raises(OSError) as info:
+                fcntl.ioctl(fd, request, struct.pack("I", termios.TIOCM_DTR | termios.TIOCM_RTS))
+            assert info.value.errno == errno.ENOTTY
+    finally:
+        os.close(fd)
+    with open_port(ready_board) as port, pytest.raises(OSError) as info:
+        port.dtr = False
+    assert info.value.errno == errno.ENOTTY
+    doc = (ROOT / "docs" / "hardware.md").read_text()
+    section = doc.split("## DTR and RTS on the emulator's port", 1)
+    assert len(section) == 2, "docs/hardware.md has a section on the emulator's DTR and RTS"
+    text = section[1].split("\n## ", 1)[0]
+    for said in ("`ENOTTY`", "`--rfc2217 [HOST:]PORT` carries DTR and RTS", "power-on reset", "`serial.reset_on_open"):
+        assert said in text, said
