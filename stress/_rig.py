@@ -24,13 +24,26 @@ from esp32emu.errors import ControlError
 
 
 class Rig:
-    """``esp32emu --pty`` in a temp dir, with its control socket."""
+    """``esp32emu --pty`` in a temp dir, with its control socket.
 
-    def __init__(self, *args: str, seed: int = 1) -> None:
+    ``user``: run the daemon as this user (``setpriv``, the caller being root) with ``python``,
+    an interpreter that user can run; the repository and this venv's packages are put on its
+    ``PYTHONPATH``, and the temp dir is given to the user, who creates the socket there.
+    """
+
+    def __init__(self, *args: str, seed: int = 1, user: str | None = None, python: str = sys.executable) -> None:
         self.tmp = Path(tempfile.mkdtemp(prefix="esp32emu-stress-"))
         self.control = str(self.tmp / "c.sock")
-        cmd = [sys.executable, "-m", "esp32emu", "--pty", "--control", self.control, "--seed", str(seed), *args]
-        self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+        cmd = [python, "-m", "esp32emu", "--pty", "--control", self.control, "--seed", str(seed), *args]
+        env = None
+        if user is not None:
+            import pwd
+
+            entry = pwd.getpwnam(user)
+            os.chown(self.tmp, entry.pw_uid, entry.pw_gid)
+            cmd = ["setpriv", f"--reuid={entry.pw_uid}", f"--regid={entry.pw_gid}", "--clear-groups", *cmd]
+            env = {**os.environ, "PYTHONPATH": os.pathsep.join(_import_roots())}
+        self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, env=env)
         assert self.proc.stdout is not None
         self.port = self.proc.stdout.readline().strip()
         assert self.port.startswith("/dev/pts/"), self.port
@@ -72,6 +85,16 @@ class Rig:
         finally:
             if self.proc.stdout is not None:
                 self.proc.stdout.close()
+
+
+def _import_roots() -> list[str]:
+    """Where esp32emu and its dependencies are imported from here (the repo, site-packages)."""
+    import numpy
+    import serial
+
+    import esp32emu
+
+    return [str(Path(m.__file__ or "").resolve().parents[1]) for m in (esp32emu, numpy, serial)]
 
 
 def raw_open(port: str) -> tuple[int, int]:

@@ -12,7 +12,8 @@ import random
 import pytest
 
 from esp32emu.firmware.protocol import Command, CommandKind, LineDecoder
-from stress import control_fuzz, file_fuzz, net_fuzz, pty_fuzz, soak
+from stress import control_fuzz, file_fuzz, net_fuzz, port_sharing, pty_fuzz, soak
+from stress._rig import Rig
 
 pytestmark = pytest.mark.e2e
 
@@ -61,3 +62,16 @@ def test_soak_short() -> None:
     assert res["crashes"] == 0 and res["hangs (SIGTERM > 5 s)"] == 0
     assert res["_telemetry"] > 0.8 * res["_expected"]
     assert res["_lost"] <= 0.1 * res["_expected"]
+
+
+def test_port_sharing_short() -> None:
+    rep = port_sharing.Report()
+    rig = Rig(seed=3)
+    try:
+        rig.wait_ready()
+        port_sharing.beside(rep, rig, 12, seed=3)
+    finally:
+        rig.stop()
+    assert rep.cycles == 12 and set(rep.tried) == set(port_sharing.BESIDE)
+    assert rep.failures == 0 and rep.torn_lines == 0, rep.failed
+    assert rep.fds[-1] <= rep.fds[0] + 1
