@@ -16,6 +16,8 @@ behind it — is a :class:`PathInUseError` (the daemon exits 2) and is left unto
 - **A file** is opened by :func:`open_output_file`: a new file, an empty one, or one whose
   first bytes show esp32emu wrote it (an earlier recording, so a rerun of the same command
   replaces its own output). A symlink is never followed and nothing else is truncated.
+- **A directory** is never made: one esp32emu made would stay behind at exit (it cannot know
+  whether the user wanted it), so a path in a missing directory is refused, naming it.
 """
 
 from __future__ import annotations
@@ -35,6 +37,7 @@ __all__ = [
     "PathInUseError",
     "claim_socket_path",
     "describe_path",
+    "missing_directory",
     "open_output_file",
     "output_file_refusal",
 ]
@@ -68,6 +71,19 @@ def describe_path(path: str) -> str:
     if stat.S_ISSOCK(mode):
         return "a socket"
     return "a special file"
+
+
+def missing_directory(path: str, *, what: str, thing: str) -> str | None:
+    """Why ``thing`` (``the file``, ``the socket``...) cannot be made at ``path`` because its
+    directory is not there, or None when it is. esp32emu makes no directories (see above)."""
+    parent = os.path.dirname(os.path.abspath(path))
+    if os.path.isdir(parent):
+        return None
+    there = f" ({describe_path(parent)} is there)" if os.path.lexists(parent) else ""
+    return (
+        f"{what} {path}: cannot create {thing}: no directory {parent}{there}; "
+        "esp32emu creates no directories: make it first, or choose another path"
+    )
 
 
 def _pty_link_state(path: str) -> str | None:
@@ -138,6 +154,9 @@ class OwnedSymlink:
             if _pty_link_state(self.path) != "stale":
                 raise self._refuse()
             os.unlink(self.path)
+        missing = missing_directory(self.path, what=self.what, thing="the symlink")
+        if missing is not None:
+            raise PathInUseError(missing)
         try:
             os.symlink(target, self.path)  # fails, never overwrites, if something appeared meanwhile
         except FileExistsError:
@@ -182,12 +201,15 @@ def claim_socket_path(path: str, *, what: str = "--control") -> None:
     """Make ``path`` free for a new Unix socket: only a dead server's socket file is removed.
 
     Raises:
-        PathInUseError: a live server answers there, or the path is not a socket (untouched).
+        PathInUseError: a live server answers there, the path is not a socket (untouched), or
+            its directory is missing (none is made).
     """
     try:
         st = os.lstat(path)
     except FileNotFoundError:
-        os.makedirs(os.path.dirname(path) or ".", exist_ok=True)
+        missing = missing_directory(path, what=what, thing="the socket")
+        if missing is not None:
+            raise PathInUseError(missing) from None
         return
     if not stat.S_ISSOCK(st.st_mode):
         raise PathInUseError(
@@ -233,10 +255,7 @@ def output_file_refusal(
     try:
         st = os.lstat(path)
     except FileNotFoundError:
-        parent = os.path.dirname(os.path.abspath(path))
-        if missing_dirs_ok or os.path.isdir(parent):
-            return None
-        return f"{what} {path}: cannot create the file: no directory {parent}"
+        return None if missing_dirs_ok else missing_directory(path, what=what, thing="the file")
     except OSError as exc:
         return f"{what} {path}: cannot create the file: {exc.strerror}"
     if stat.S_ISREG(st.st_mode) and (st.st_size == 0 or ours(_head(path))):

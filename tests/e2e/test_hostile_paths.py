@@ -8,9 +8,12 @@ and a ``--record`` file that is an earlier recording (or empty).
 from __future__ import annotations
 
 import os
+import shutil
 import socket
 import subprocess
 import sys
+import tempfile
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -23,6 +26,39 @@ pytestmark = pytest.mark.e2e
 def _start(*args: str) -> subprocess.CompletedProcess[str]:
     cmd = [sys.executable, "-m", "esp32emu", "--pty", "--foreground", *args]
     return subprocess.run(cmd, capture_output=True, text=True, timeout=30)
+
+
+AS_NOBODY = ["setpriv", "--reuid=nobody", "--regid=nogroup", "--clear-groups"]
+
+
+def _refused(*args: str, user: str = "root") -> str:
+    """Start a daemon that should refuse its arguments; return its stderr once it exited 2.
+
+    One that starts serving instead is stopped at once and the test fails (rather than waiting
+    for a timeout); ``user="nobody"`` runs it unprivileged, as root passes every access check.
+    """
+    cmd = [*(AS_NOBODY if user == "nobody" else []), sys.executable, "-m", "esp32emu", "--pty", "--foreground", *args]
+    proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        out, err = proc.communicate(timeout=15)
+    except subprocess.TimeoutExpired:
+        proc.terminate()
+        out, err = proc.communicate(timeout=15)
+        raise AssertionError(f"the daemon started instead of refusing (stdout {out!r}, stderr {err!r})") from None
+    assert proc.returncode == 2 and out == "", (proc.returncode, out, err)
+    assert "Traceback" not in err, err
+    return err
+
+
+@pytest.fixture
+def shared_dir() -> Iterator[Path]:
+    """A directory anyone may write in (pytest's tmp_path is root's own, 0700 up the tree)."""
+    path = Path(tempfile.mkdtemp(prefix="esp32emu-paths-", dir="/tmp"))
+    path.chmod(0o777)
+    try:
+        yield path
+    finally:
+        shutil.rmtree(path)
 
 
 def _snapshot(tmp: Path) -> dict[str, str]:
@@ -130,3 +166,17 @@ def test_a_log_that_cannot_be_written_is_exit_2_at_start(kind: str, tmp_path: Pa
     assert res.returncode == 2, res.stderr
     assert f"esp32emu: --log {log}: {problem}" in res.stderr and "Traceback" not in res.stderr
     assert res.stdout == ""  # refused before the port line
+
+
+@pytest.mark.parametrize("user", ["root", "nobody"])
+@pytest.mark.parametrize("what", ["control", "link", "record"])
+def test_a_missing_directory_is_refused_by_name_and_none_is_created(what: str, user: str, shared_dir: Path) -> None:
+    """esp32emu makes no directories: one it made would stay behind after exit (it cannot know
+    whether you wanted it), so a path in a missing directory is refused, naming the directory."""
+    path = shared_dir / "no" / "such" / ("x.jsonl" if what == "record" else "x")
+    args = ["--control", str(path)]
+    if what != "control":
+        args = ["--control", str(shared_dir / "c.sock"), f"--{what}", str(path)]
+    err = _refused(*args, user=user)
+    assert f"--{what} {path}: cannot create the " in err and f"no directory {shared_dir / 'no' / 'such'}" in err, err
+    assert list(shared_dir.iterdir()) == []
