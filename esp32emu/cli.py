@@ -10,7 +10,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import stat
 import sys
 from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING
@@ -114,8 +113,8 @@ def _daemon_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--log",
         metavar="FILE",
-        help="once detached, append the daemon's messages (warnings, errors) to FILE; "
-        "without it a detached daemon's messages are discarded",
+        help="once detached, append the daemon's messages (warnings, errors) to FILE, a regular "
+        "file (a symlink is never followed); without it a detached daemon's messages are discarded",
     )
     p.add_argument("--version", action="version", version=f"esp32emu {_version()}")
     return p
@@ -177,25 +176,6 @@ def _with_telemetry_hz(parser: argparse.ArgumentParser, profile: Profile, hz: in
     return profile.replace(telemetry=dataclasses.replace(profile.telemetry, hz=hz))
 
 
-def _log_problem(path: str) -> str | None:
-    """Why ``--log`` could not be appended to, found at start: the file is opened only when the
-    daemon detaches, and a problem found then reaches a terminal nobody may be reading."""
-    try:
-        st = os.stat(path)
-    except FileNotFoundError:
-        parent = os.path.dirname(os.path.abspath(path))
-        if not os.path.isdir(parent):
-            return f"no directory {parent}"
-        return None if os.access(parent, os.W_OK) else f"cannot create a file in {parent}"
-    except OSError as exc:
-        return exc.strerror or str(exc)
-    if stat.S_ISDIR(st.st_mode):
-        return "a directory, not a file"
-    if not (stat.S_ISREG(st.st_mode) or stat.S_ISCHR(st.st_mode) or stat.S_ISFIFO(st.st_mode)):
-        return "not a file the daemon can append to"
-    return None if os.access(path, os.W_OK) else "not writable"
-
-
 def _run_daemon(argv: Sequence[str]) -> int:
     parser = _daemon_parser()
     args = parser.parse_args(argv)
@@ -204,10 +184,15 @@ def _run_daemon(argv: Sequence[str]) -> int:
         return 2
     if args.telemetry_hz is not None:
         profile = _with_telemetry_hz(parser, profile, args.telemetry_hz)
-    log_problem = _log_problem(args.log) if args.log else None
-    if log_problem is not None:
-        print(f"esp32emu: --log {args.log}: {log_problem}", file=sys.stderr)
-        return 2
+    if args.log:
+        # The log is opened only when the daemon detaches, and a problem found then reaches a
+        # terminal nobody may be reading: what would refuse it is said now, before anything starts.
+        from esp32emu.owned_paths import append_file_refusal
+
+        log_problem = append_file_refusal(args.log, what="--log")
+        if log_problem is not None:
+            print(f"esp32emu: {log_problem}", file=sys.stderr)
+            return 2
     _warn_about_the_build()
     from esp32emu.daemon import Daemon, DaemonOptions
 

@@ -171,10 +171,12 @@ class Daemon:
         """
         log_fd = -1
         if self.opts.log:
+            from esp32emu.owned_paths import PathInUseError, open_append_file
+
             try:  # opened before the fork, so a bad path is still reported on the caller's stderr
-                log_fd = os.open(self.opts.log, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o600)
-            except OSError as exc:
-                print(f"esp32emu: cannot open --log {self.opts.log}: {exc.strerror}", file=sys.stderr, flush=True)
+                log_fd = open_append_file(self.opts.log, what="--log")
+            except PathInUseError as exc:  # checked at start; something else appeared there since
+                print(f"esp32emu: {exc}; the daemon's messages are discarded", file=sys.stderr, flush=True)
         with contextlib.suppress(Exception):
             sys.stdout.flush()
         with contextlib.suppress(Exception):

@@ -16,6 +16,9 @@ behind it — is a :class:`PathInUseError` (the daemon exits 2) and is left unto
 - **A file** is opened by :func:`open_output_file`: a new file, an empty one, or one whose
   first bytes show esp32emu wrote it (an earlier recording, so a rerun of the same command
   replaces its own output). A symlink is never followed and nothing else is truncated.
+- **A log** is opened by :func:`open_append_file`: a new file, or any regular file the user
+  may write, appended to (appending replaces nothing). A symlink is never followed and
+  nothing but a regular file is opened: a FIFO or a device is refused without being opened.
 - **A directory** is never made: one esp32emu made would stay behind at exit (it cannot know
   whether the user wanted it), so a path in a missing directory is refused, naming it.
 """
@@ -35,9 +38,11 @@ __all__ = [
     "OwnedSocket",
     "OwnedSymlink",
     "PathInUseError",
+    "append_file_refusal",
     "claim_socket_path",
     "describe_path",
     "missing_directory",
+    "open_append_file",
     "open_output_file",
     "output_file_refusal",
 ]
@@ -64,13 +69,18 @@ def describe_path(path: str) -> str:
             return f"a symlink to {os.readlink(path)}"
         except OSError:
             return "a symlink"
-    if stat.S_ISREG(mode):
-        return "a regular file"
-    if stat.S_ISDIR(mode):
-        return "a directory"
-    if stat.S_ISSOCK(mode):
-        return "a socket"
-    return "a special file"
+    return next((name for is_kind, name in _KINDS if is_kind(mode)), "a special file")
+
+
+#: What :func:`describe_path` calls each kind of file that is not a symlink.
+_KINDS: tuple[tuple[Callable[[int], bool], str], ...] = (
+    (stat.S_ISREG, "a regular file"),
+    (stat.S_ISDIR, "a directory"),
+    (stat.S_ISSOCK, "a socket"),
+    (stat.S_ISFIFO, "a FIFO"),
+    (stat.S_ISCHR, "a character device"),
+    (stat.S_ISBLK, "a block device"),
+)
 
 
 def missing_directory(path: str, *, what: str, thing: str) -> str | None:
@@ -294,6 +304,59 @@ def open_output_file(path: str, *, what: str, ours: Callable[[bytes], bool]) -> 
         if exc.errno == errno.ELOOP:
             problem = "a symlink appeared there meanwhile"
         raise PathInUseError(f"{what} {path}: cannot create the file: {problem}") from None
+
+
+def append_file_refusal(path: str, *, what: str) -> str | None:
+    """Why :func:`open_append_file` would refuse ``path`` (None: it would open it).
+
+    Found before anything is opened, so that a refusal touches nothing. The access checks are
+    the real user's (``os.access``), so they hold for an unprivileged daemon; root passes them.
+    """
+    try:
+        st = os.lstat(path)
+    except FileNotFoundError:
+        missing = missing_directory(path, what=what, thing="the file")
+        if missing is not None:
+            return missing
+        parent = os.path.dirname(os.path.abspath(path))
+        return None if os.access(parent, os.W_OK | os.X_OK) else f"{what} {path}: cannot create a file in {parent}"
+    except OSError as exc:
+        return f"{what} {path}: {exc.strerror}"
+    if stat.S_ISLNK(st.st_mode):
+        return (
+            f"{what} {path}: {describe_path(path)} is there, not a regular file; esp32emu never follows "
+            "a symlink to a file it writes: give the file's own path"
+        )
+    if not stat.S_ISREG(st.st_mode):
+        return f"{what} {path}: {describe_path(path)} is there, not a regular file; esp32emu appends only to one"
+    return None if os.access(path, os.W_OK) else f"{what} {path}: not writable"
+
+
+def open_append_file(path: str, *, what: str) -> int:
+    """A descriptor appending to the regular file at ``path`` (created, mode 0600, if missing).
+
+    Opened without following a symlink and without blocking (a FIFO with no reader fails at
+    once instead of waiting for one), then checked to be a regular file before it is used:
+    whatever appeared at the path since :func:`append_file_refusal` looked is refused too.
+
+    Raises:
+        PathInUseError: what :func:`append_file_refusal` says, or what appeared meanwhile.
+    """
+    problem = append_file_refusal(path, what=what)
+    if problem is not None:
+        raise PathInUseError(problem)
+    flags = os.O_WRONLY | os.O_APPEND | os.O_CREAT | os.O_CLOEXEC | os.O_NOFOLLOW | os.O_NONBLOCK | os.O_NOCTTY
+    try:
+        fd = os.open(path, flags, 0o600)
+    except OSError as exc:
+        appeared = {errno.ELOOP: "a symlink", errno.ENXIO: "a FIFO"}.get(exc.errno or 0)
+        problem = f"{appeared} appeared there meanwhile" if appeared else exc.strerror
+        raise PathInUseError(f"{what} {path}: cannot open it: {problem}") from None
+    if not stat.S_ISREG(os.fstat(fd).st_mode):
+        os.close(fd)
+        raise PathInUseError(f"{what} {path}: something other than a regular file appeared there meanwhile")
+    os.set_blocking(fd, True)
+    return fd
 
 
 def _head(path: str) -> bytes:

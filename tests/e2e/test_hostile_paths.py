@@ -13,6 +13,7 @@ import socket
 import subprocess
 import sys
 import tempfile
+import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -64,7 +65,12 @@ def shared_dir() -> Iterator[Path]:
 def _snapshot(tmp: Path) -> dict[str, str]:
     out = {}
     for p in sorted(tmp.iterdir()):
-        out[p.name] = f"link:{os.readlink(p)}" if p.is_symlink() else ("dir" if p.is_dir() else p.read_text())
+        if p.is_symlink():
+            out[p.name] = f"link:{os.readlink(p)}"
+        elif p.is_dir():
+            out[p.name] = "dir"
+        else:  # a FIFO is named, never opened: reading it would block
+            out[p.name] = "fifo" if p.is_fifo() else p.read_text()
     return out
 
 
@@ -159,13 +165,81 @@ def test_a_log_that_cannot_be_written_is_exit_2_at_start(kind: str, tmp_path: Pa
     """``--log`` is opened only when the daemon detaches; a bad path must be said at start,
     on the terminal the user is looking at, not after the daemon has left it."""
     if kind == "directory":
-        log, problem = tmp_path, "a directory, not a file"
+        log, problem = tmp_path, "a directory is there, not a regular file"
     else:
-        log, problem = tmp_path / "no" / "d.log", f"no directory {tmp_path / 'no'}"
+        log, problem = tmp_path / "no" / "d.log", f"cannot create the file: no directory {tmp_path / 'no'}"
     res = _start("--control", str(tmp_path / "c.sock"), "--log", str(log))
     assert res.returncode == 2, res.stderr
     assert f"esp32emu: --log {log}: {problem}" in res.stderr and "Traceback" not in res.stderr
     assert res.stdout == ""  # refused before the port line
+
+
+@pytest.mark.parametrize("kind", ["dangling symlink", "symlink to your file", "fifo", "character device"])
+def test_a_log_that_is_not_a_regular_file_is_refused_and_left_untouched(kind: str, tmp_path: Path) -> None:
+    """``--log`` is held to the rule of ``--record``: a symlink is never followed (a dangling
+    one would have the daemon create its target, one to your file would have it append there),
+    and nothing but a regular file is opened (a FIFO would block the open for good)."""
+    log = tmp_path / "d.log"
+    if kind == "dangling symlink":
+        log.symlink_to(tmp_path / "target.log")
+        there = f"a symlink to {tmp_path / 'target.log'}"
+    elif kind == "symlink to your file":
+        (tmp_path / "notes.txt").write_text("mine\n")
+        log.symlink_to(tmp_path / "notes.txt")
+        there = f"a symlink to {tmp_path / 'notes.txt'}"
+    elif kind == "fifo":
+        os.mkfifo(log)
+        there = "a FIFO"
+    else:
+        log = Path("/dev/null")
+        there = "a character device"
+    before = _snapshot(tmp_path)
+    err = _refused("--control", str(tmp_path / "c.sock"), "--log", str(log))
+    assert f"esp32emu: --log {log}: {there} is there, not a regular file" in err, err
+    assert _snapshot(tmp_path) == before  # no target created, nothing appended, no socket left
+
+
+@pytest.mark.parametrize("kind", ["directory not writable", "file not writable"])
+def test_a_log_the_user_may_not_write_is_refused_as_that_user(kind: str, shared_dir: Path) -> None:
+    locked = shared_dir / "locked"
+    locked.mkdir()
+    if kind == "directory not writable":
+        log, problem = locked / "d.log", f"cannot create a file in {locked}"
+    else:
+        log, problem = locked / "d.log", "not writable"
+        log.write_text("root's log\n")
+    locked.chmod(0o755)  # root's, and only root may write in it
+    err = _refused("--control", str(shared_dir / "c.sock"), "--log", str(log), user="nobody")
+    assert f"esp32emu: --log {log}: {problem}" in err, err
+    assert sorted(p.name for p in shared_dir.iterdir()) == ["locked"]
+    assert [p.name for p in locked.iterdir()] == ([] if kind == "directory not writable" else ["d.log"])
+
+
+def test_a_log_that_is_your_own_regular_file_is_appended_to(tmp_path: Path) -> None:
+    """Appending is not replacing: an existing log (an earlier run's, or any file you name as
+    the log) keeps every byte it had, and the daemon's messages follow them."""
+    log = tmp_path / "d.log"
+    log.write_text("an earlier run\n")
+    control = tmp_path / "c.sock"
+    cmd = [sys.executable, "-m", "esp32emu", "--pty", "--control", str(control), "--log", str(log)]
+    proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
+    assert proc.stdout is not None
+    assert proc.stdout.readline().startswith(b"/dev/pts/")
+    proc.stdout.close()  # detach
+    assert proc.wait(timeout=30) == 0
+    try:
+        deadline = time.monotonic() + 30
+        while "detached" not in log.read_text():
+            assert time.monotonic() < deadline, log.read_text()
+            time.sleep(0.05)
+        assert log.read_text().startswith("an earlier run\nesp32emu: detached (pid ")
+    finally:
+        subprocess.run([sys.executable, "-m", "esp32emu", "ctl", "--control", str(control), "shutdown"],
+                       capture_output=True, timeout=30)  # fmt: skip
+    deadline = time.monotonic() + 30
+    while control.exists():
+        assert time.monotonic() < deadline, "the detached daemon did not stop"
+        time.sleep(0.05)
 
 
 @pytest.mark.parametrize("user", ["root", "nobody"])
