@@ -16,6 +16,10 @@ A detached daemon must not hold anything of the caller's: in ``bash -c '...' 2>&
 stderr would hang any CI step that captures logs. On detaching, stdin, stdout and stderr are
 therefore replaced by ``/dev/null``, or stderr (and stdout) by the ``--log FILE`` when given, where
 the daemon's later messages go.
+
+Writing a message or a record never ends the board (:mod:`esp32emu.served_files`): a write
+error stops the ``--record`` file or the ``--log``, and a stderr that cannot be written to
+drops the daemon's messages.
 """
 
 from __future__ import annotations
@@ -35,6 +39,7 @@ from esp32emu.emulator import Emulator
 from esp32emu.plant.imu import preload_noise
 from esp32emu.profile import Profile
 from esp32emu.runtime import Loop
+from esp32emu.served_files import MessageStream, ServedFiles
 from esp32emu.transports.base import Transport, make_transport
 
 __all__ = ["DaemonOptions", "Daemon"]
@@ -74,6 +79,12 @@ class Daemon:
         self.loop.quiet = self._nobody_connected
         self._closers: list[Callable[[], None]] = []
         self._endpoints: list[str] = []  # what clients open, pty first; kept current by _pty_moved
+        self.files = ServedFiles(self.emu)
+        if opts.log:
+            self.files.add("log", opts.log, state="pending")  # opened when the daemon detaches
+        #: The daemon's stderr while it serves (:meth:`run`): the terminal's, later the --log.
+        self.messages = MessageStream(2)
+        self._next_log_check = 0.0
 
     def _nobody_connected(self) -> bool:
         """No serial client on any port and no control client: outputs reach nobody now."""
@@ -106,7 +117,10 @@ class Daemon:
         if self.opts.record:
             from esp32emu.record import open_recorder
 
-            recorder = open_recorder(self.opts.record, self.emu)
+            self.files.add("record", self.opts.record)
+            recorder = open_recorder(
+                self.opts.record, self.emu, on_error=lambda error: self.files.stopped("record", error)
+            )
             self._closers.append(recorder.close)
         self._endpoints = endpoints
         self._publish_ports()
@@ -176,7 +190,7 @@ class Daemon:
             try:  # opened before the fork, so a bad path is still reported on the caller's stderr
                 log_fd = open_append_file(self.opts.log, what="--log")
             except PathInUseError as exc:  # checked at start; something else appeared there since
-                print(f"esp32emu: {exc}; the daemon's messages are discarded", file=sys.stderr, flush=True)
+                self.files.stopped("log", str(exc).removeprefix(f"--log {self.opts.log}: "))
         with contextlib.suppress(Exception):
             sys.stdout.flush()
         with contextlib.suppress(Exception):
@@ -193,7 +207,27 @@ class Daemon:
         for extra in {null_in, null_out, log_fd} - {-1, 0, 1, 2}:
             os.close(extra)
         if log_fd >= 0:
+            self.files.writing("log")
+            self.messages.watch_removal = True
+            self.messages.on_error = self._log_stopped
+            self.loop.on_tick.append(self._check_log)
             print(f"esp32emu: detached (pid {os.getpid()}); messages from now on go here", file=sys.stderr, flush=True)
+
+    def _log_stopped(self, error: str) -> None:
+        """The --log cannot be written on: let go of it (stdout and stderr to /dev/null, which
+        frees a removed file's space) and say so in ``state`` and on the control stream."""
+        null_out = os.open(os.devnull, os.O_WRONLY)
+        for target in (1, 2):
+            os.dup2(null_out, target)
+        os.close(null_out)
+        self.files.stopped("log", error)
+
+    def _check_log(self) -> None:
+        """About once a second: has the --log been removed? (A message may be hours away.)"""
+        now = self.emu.clock.now()
+        if now >= self._next_log_check:
+            self._next_log_check = now + 1.0
+            self.messages.check()
 
     def close(self) -> None:
         for closer in self._closers:
@@ -210,6 +244,15 @@ class Daemon:
         """Start, print the endpoints, serve until a signal, clean up. Returns the exit code."""
         # Before anything is announced, so a SIGTERM right after the port line is still clean.
         self.loop.install_signal_handlers()
+        with contextlib.suppress(Exception):
+            sys.stderr.flush()
+        callers_stderr, sys.stderr = sys.stderr, self.messages
+        try:
+            return self._run()
+        finally:
+            sys.stderr = callers_stderr
+
+    def _run(self) -> int:
         try:
             endpoints = self.start()
         except BaseException:

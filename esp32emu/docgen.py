@@ -147,7 +147,8 @@ def _streams() -> str:
         "motor": '`{"type":"motor","t":MS,"l":L,"r":R}` (`"cut":true` on an immediate cut)',
         "serial": '`{"type":"serial","t":MS,"dir":"in"|"out","data":"..."}`: `in` what a client wrote, '
         "`out` what the board sent (latin-1 text of the bytes)",
-        "control": '`{"type":"control","t":MS,"data":{"action":...}}`: faults, RC, supports, resets',
+        "control": '`{"type":"control","t":MS,"data":{"action":...}}`: faults, RC, supports, resets, '
+        "and `file_stopped` when a file the daemon writes stops (see Write errors)",
     }
     return _table(["stream", "message"], [(f"`{s}`", shapes.get(s, "UNDOCUMENTED")) for s in SUBSCRIBABLE])
 

@@ -64,6 +64,9 @@ class Emulator:
         self.rc_frames_lost = False
         #: What clients open (set by the daemon: link, pty, network endpoints), for dashboards.
         self.ports: list[str] = []
+        #: The files the daemon writes (``--record``, ``--log``) and whether it still does (set by
+        #: :class:`esp32emu.served_files.ServedFiles`; empty in library use).
+        self.files: dict[str, dict[str, Any]] = {}
         self._listeners: list[Listener] = []
         self.serial = SerialLink(
             self.profile.serial,
@@ -389,6 +392,7 @@ class Emulator:
         snap.update(
             profile=self.profile.name,
             ports=list(self.ports),
+            files={name: dict(entry) for name, entry in self.files.items()},
             board_on=self.board_on_us is None,
             uptime_ms=self.now_ms,
             boots=self.boots,

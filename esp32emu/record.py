@@ -23,10 +23,15 @@ same :class:`Record` values, which is what ``esp32emu plot`` consumes.
 Both writers put records on disk within :data:`FLUSH_INTERVAL_S`, so a daemon killed with
 SIGKILL leaves a file that reads back up to then (:func:`read_recording` warns that it stops
 early); a damaged file is a :class:`RecordError` naming the file, the line and what is wrong.
+A write error (a full disk, a file size limit, an I/O error, the file removed) is a
+:class:`RecordWriteError`; after it nothing more is written, so the file likewise reads back
+up to its last complete record. A :class:`Recorder` given ``on_error`` then stops recording
+and lets the emulator run on (the daemon's choice); without it the error is raised.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -45,6 +50,7 @@ __all__ = [
     "READABLE_VERSIONS",
     "Record",
     "RecordError",
+    "RecordWriteError",
     "Recorder",
     "Warn",
     "open_recorder",
@@ -62,6 +68,11 @@ FLUSH_INTERVAL_S = 0.5
 
 class RecordError(EmuError):
     """A recording cannot be written or read (unknown suffix, missing extra, bad file)."""
+
+
+class RecordWriteError(RecordError):
+    """Writing the recording failed part way (its message is the cause, e.g. ``No space left on
+    device (ENOSPC)``); the file keeps what was written before."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -94,25 +105,89 @@ class Record:
 class _Sink(Protocol):
     def write(self, rec: Record) -> None: ...
     def close(self) -> None: ...
+    def abandon(self) -> None: ...
+
+
+class _RecordFile:
+    """The recording's descriptor with a write buffer of its own (for both formats; the MCAP
+    writer needs ``write``, ``tell`` and ``flush``).
+
+    Not a Python file object, because of what must happen at a write error: one
+    :class:`RecordWriteError` naming the cause, and then nothing more written, ever. A file
+    object keeps the bytes that failed and tries them again at the next flush or at close,
+    which would put them after a lost piece (a JSON line spliced from two records, an MCAP
+    summary after a cut chunk): the file would no longer read back. Each flush also checks
+    that the file is still reachable (:func:`esp32emu.served_files.removed`).
+    """
+
+    def __init__(self, fd: int) -> None:
+        self._fd = fd
+        self._buf = bytearray()
+        self._written = 0
+        self.closed = False
+
+    def write(self, data: bytes) -> int:
+        if not self.closed:
+            self._buf += data
+        return len(data)
+
+    def tell(self) -> int:
+        return self._written + len(self._buf)
+
+    def flush(self) -> None:
+        """Put the buffer on disk. Raises :class:`RecordWriteError` (the file is closed then)."""
+        from esp32emu.served_files import REMOVED, removed, write_error_text
+
+        if self.closed:
+            return
+        data = memoryview(bytes(self._buf))
+        self._buf.clear()
+        try:
+            while data:
+                n = os.write(self._fd, data)
+                self._written += n
+                data = data[n:]
+            problem = REMOVED if removed(self._fd) else None
+        except OSError as exc:
+            problem = write_error_text(exc)
+        if problem is not None:
+            self.abandon()
+            raise RecordWriteError(problem)
+
+    def close(self) -> None:
+        if not self.closed:
+            self.flush()
+            self.abandon()
+
+    def abandon(self) -> None:
+        """Close the descriptor, writing nothing more (what is buffered is dropped)."""
+        if not self.closed:
+            self.closed = True
+            self._buf.clear()
+            with contextlib.suppress(OSError):
+                os.close(self._fd)
 
 
 class _JsonlSink:
     _flushed = 0.0  # time.monotonic() of the last flush
 
     def __init__(self, path: str) -> None:
-        self._f: IO[str] = os.fdopen(_create(path, _is_our_jsonl), "w", encoding="utf-8")
+        self._f = _RecordFile(_create(path, _is_our_jsonl))
 
     def write(self, rec: Record) -> None:
-        self._f.write(json.dumps(rec.to_json(), separators=(",", ":"), default=str) + "\n")
+        self._f.write(json.dumps(rec.to_json(), separators=(",", ":"), default=str).encode() + b"\n")
         now = time.monotonic()
         # events, control and meta are rare and precious: on disk at once even if the daemon is
-        # killed; the rest within FLUSH_INTERVAL_S rather than whenever the 8 KiB buffer fills
+        # killed; the rest within FLUSH_INTERVAL_S
         if rec.stream in ("event", "control", "meta") or now - self._flushed >= FLUSH_INTERVAL_S:
-            self._f.flush()
             self._flushed = now
+            self._f.flush()
 
     def close(self) -> None:
         self._f.close()
+
+    def abandon(self) -> None:
+        self._f.abandon()
 
 
 # ---------------------------------------------------------------------- MCAP
@@ -236,8 +311,8 @@ class _McapSink:
             from mcap.writer import Writer
         except ImportError:
             raise RecordError("recording to .mcap needs the mcap extra: pip install 'esp32emu[mcap]'") from None
-        self._f = os.fdopen(_create(path, _is_our_mcap), "wb")
-        self._w = Writer(self._f)
+        self._f = _RecordFile(_create(path, _is_our_mcap))
+        self._w = Writer(self._f)  # type: ignore[arg-type]
         self._w.start(profile="", library="esp32emu")
         self._ids: dict[str, int] = {}
         self._seq = 0
@@ -264,8 +339,8 @@ class _McapSink:
                                             "name": "esp32emu", "file": "", "line": 0})  # fmt: skip
         now = time.monotonic()
         if rec.stream == "meta" or now - self._flushed >= FLUSH_INTERVAL_S:
-            self._flush()
             self._flushed = now
+            self._flush()
 
     def _flush(self) -> None:
         """End the chunk in progress and put it on disk, so a killed daemon's file reads back.
@@ -293,8 +368,12 @@ class _McapSink:
         )
 
     def close(self) -> None:
-        self._w.finish()  # type: ignore[no-untyped-call]
+        if not self._f.closed:
+            self._w.finish()  # type: ignore[no-untyped-call]
         self._f.close()
+
+    def abandon(self) -> None:
+        self._f.abandon()
 
 
 # ---------------------------------------------------------------------- the recorder
@@ -304,12 +383,19 @@ class Recorder:
 
     Use :func:`open_recorder`; call :meth:`close` (or use it as a context manager) to finish
     the file. It runs on the thread that steps the emulator, so it needs no locks.
+
+    A write error raises :class:`RecordWriteError` out of whatever emitted the record, unless
+    ``on_error`` is given: then recording stops (:attr:`error` says why), ``on_error`` is told
+    once, and the emulator runs on unrecorded.
     """
 
     emu: Emulator
     sink: _Sink
     path: str
     count: int = 0
+    on_error: Callable[[str], None] | None = None
+    #: Why recording stopped before :meth:`close` (a write error), or None.
+    error: str | None = None
     _closed: bool = field(default=False, repr=False)
 
     def start(self, *, seed: int | None = None) -> None:
@@ -325,7 +411,7 @@ class Recorder:
         }
         if isinstance(self.sink, _McapSink):  # emulator time 0 is this wall-clock instant
             self.sink.wall_start_ns = int((wall_start - emu.now_ms / 1000) * 1e9)
-        self.sink.write(Record(0, "meta", 0, meta))
+        self._put(Record(0, "meta", 0, meta), counted=False)
         if emu.keep_outputs and emu.boots == 1:
             for item in emu.outputs:  # a virtual-clock emulator kept what it emitted before us
                 self._write(item, ts=item.t)
@@ -342,20 +428,34 @@ class Recorder:
             data = item.data
         if item.kind not in STREAMS:
             return
-        self.sink.write(Record(ts, item.kind, item.t, data))
-        self.count += 1
+        self._put(Record(ts, item.kind, item.t, data))
+
+    def _put(self, rec: Record, *, counted: bool = True) -> None:
+        if self.error is not None:
+            return  # stopped: still subscribed (a tap list must not change while it is walked)
+        try:
+            self.sink.write(rec)
+        except RecordWriteError as exc:
+            self._stop(str(exc))
+            return
+        self.count += counted
+
+    def _stop(self, error: str) -> None:
+        self.error = error
+        self.sink.abandon()
+        if self.on_error is None:
+            raise RecordWriteError(f"--record {self.path}: {error}")
+        self.on_error(error)
 
     def _on_emission(self, item: Emission) -> None:
         self._write(item, ts=self.emu.now_ms)
         if item.kind == "motor":  # the physical robot beside what the firmware believes, at 50 Hz
             robot = self.emu.robot
             truth = {"pitch": round(robot.pitch_deg, 3), "v": round(robot.v_mps, 4), "held": robot.held}
-            self.sink.write(Record(self.emu.now_ms, "truth", item.t, truth))
-            self.count += 1
+            self._put(Record(self.emu.now_ms, "truth", item.t, truth))
 
     def _on_serial(self, direction: str, data: bytes) -> None:
-        self.sink.write(Record(self.emu.now_ms, "serial", self.emu.board_ms, data.decode("latin-1"), direction))
-        self.count += 1
+        self._put(Record(self.emu.now_ms, "serial", self.emu.board_ms, data.decode("latin-1"), direction))
 
     def close(self) -> None:
         """Unsubscribe and finish the file (MCAP writes its summary here). Idempotent."""
@@ -365,7 +465,11 @@ class Recorder:
         self.emu.remove_listener(self._on_emission)
         if self._on_serial in self.emu.serial.taps:
             self.emu.serial.taps.remove(self._on_serial)
-        self.sink.close()
+        if self.error is None:
+            try:
+                self.sink.close()
+            except RecordWriteError as exc:  # the last buffer or the MCAP summary did not fit
+                self._stop(str(exc))
 
     def __enter__(self) -> Recorder:
         return self
@@ -431,11 +535,16 @@ def open_sink(path: str | os.PathLike[str]) -> _Sink:
     return _McapSink(path) if _is_mcap_path(path) else _JsonlSink(path)
 
 
-def open_recorder(path: str | os.PathLike[str], emu: Emulator) -> Recorder:
-    """Start recording ``emu`` to ``path``; the suffix picks the format (``.jsonl``, ``.mcap``)."""
+def open_recorder(
+    path: str | os.PathLike[str], emu: Emulator, *, on_error: Callable[[str], None] | None = None
+) -> Recorder:
+    """Start recording ``emu`` to ``path``; the suffix picks the format (``.jsonl``, ``.mcap``).
+
+    ``on_error``: what a write error does (see :class:`Recorder`); by default it is raised.
+    """
     path = os.fspath(path)
     sink = open_sink(path)
-    rec = Recorder(emu, sink, path)
+    rec = Recorder(emu, sink, path, on_error=on_error)
     rec.start()
     return rec
 
@@ -602,7 +711,7 @@ def _read_jsonl(path: str, warn: Warn) -> Iterator[Record]:
                         ) from None
                     warn(
                         f"{path}:{n}: the last line is incomplete (the recorder was stopped mid-write, "
-                        f"e.g. a killed daemon); read the {count} records before it"
+                        f"e.g. a killed daemon or a full disk); read the {count} records before it"
                     )
                     return
                 raise RecordError(f"{path}:{n}: not an esp32emu record ({_why(exc)})") from None
@@ -689,7 +798,7 @@ def _read_mcap(path: str, warn: Warn) -> Iterator[Record]:
                 if cut and not finished and n > 0:
                     warn(
                         f"{path}: the file stops early (its recorder did not finish it, e.g. a killed "
-                        f"daemon); read {n} messages, up to emulator time {last_ts / 1000:.1f} s"
+                        f"daemon or a full disk); read {n} messages, up to emulator time {last_ts / 1000:.1f} s"
                     )
                     return
                 where = "before its first message" if n == 0 else f"after message {n}"

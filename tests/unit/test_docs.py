@@ -183,3 +183,12 @@ def test_tui_md_says_how_many_event_lines_the_dashboard_keeps() -> None:
 
     text = " ".join((ROOT / "docs" / "tui.md").read_text().split())
     assert f"The last {LOG_LEN} lines are kept." in text
+
+
+def test_the_files_states_and_the_stop_message_are_documented() -> None:
+    from esp32emu.served_files import FILE_STATES, STOPPED_ACTION
+
+    text = (ROOT / "docs" / "control.md").read_text()
+    row = next(line for line in text.splitlines() if line.startswith("| `files` |"))
+    assert [s for s in FILE_STATES if f"`{s}`" not in row] == []
+    assert f'"action":"{STOPPED_ACTION}"' in text.split("## Write errors", 1)[1]

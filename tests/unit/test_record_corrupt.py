@@ -192,7 +192,7 @@ def test_a_jsonl_cut_mid_line_reads_up_to_its_last_complete_record(
     assert rc in ((0,) if command == "plot" else (0, 1)), err  # replay: agree or differ, never a bad file
     assert err.splitlines() == [
         f"esp32emu {command}: warning: {path}:{complete + 1}: the last line is incomplete (the recorder was stopped "
-        f"mid-write, e.g. a killed daemon); read the {complete} records before it"
+        f"mid-write, e.g. a killed daemon or a full disk); read the {complete} records before it"
     ]
     assert command != "plot" or png.stat().st_size > 1000
     warnings: list[str] = []
