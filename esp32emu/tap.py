@@ -54,7 +54,7 @@ from typing import Any, TextIO
 from esp32emu.errors import TransportError
 from esp32emu.line_gate import LineGate
 from esp32emu.owned_paths import OwnedSymlink
-from esp32emu.record import FORMAT_VERSION, Record, open_sink
+from esp32emu.record import FORMAT_VERSION, Record, RecordWriteError, open_sink
 from esp32emu.transports.pty import baud_from_termios, flush_unread, set_raw
 from esp32emu.transports.tty_watch import OpenWatch
 
@@ -242,7 +242,21 @@ class Tap:
 
     def _record(self, rec: Record) -> None:
         if self.sink is not None:
-            self.sink.write(rec)
+            try:
+                self.sink.write(rec)
+            except RecordWriteError as exc:
+                self._recording_stopped(exc)
+
+    def _recording_stopped(self, exc: RecordWriteError) -> None:
+        """A write error (a full disk...) ends the recording, never the forwarding."""
+        self.sink = None
+        self._backlog.clear()
+        print(
+            f"esp32emu tap: --record {self.opts.record} stopped: {exc}; the tap forwards on, "
+            "and the file reads back up to the error",
+            file=sys.stderr,
+            flush=True,
+        )
 
     def _control(self, data: dict[str, Any]) -> None:
         self._flush_backlog()  # keep the file in time order
@@ -527,7 +541,11 @@ class Tap:
                 counts["net_stall_lines"] = self.net.gate.dropped_lines
                 counts["net_bad_sequences"] = self.net.bad_sequences
             self._control({"action": "tap", "state": "stopped", **counts})  # flushes the backlog
-            self.sink.close()
+        if self.sink is not None:  # unless that last record met a write error
+            try:
+                self.sink.close()
+            except RecordWriteError as exc:
+                self._recording_stopped(exc)
             self.sink = None
         for fd in (self._stop_r, self._stop_w):
             with contextlib.suppress(OSError):

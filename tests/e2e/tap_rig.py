@@ -22,10 +22,12 @@ from esp32emu.testing import BoardHandle
 class TapProcess:
     """``esp32emu tap --port PORT --pty --link tmp/jetson --record FILE`` as a child process."""
 
-    def __init__(self, tmp: Path, port: str, *args: str, record: str | None = "rec.jsonl") -> None:
+    def __init__(
+        self, tmp: Path, port: str, *args: str, record: str | None = "rec.jsonl", python: str = sys.executable
+    ) -> None:
         self.link = str(tmp / "jetson")
         self.record = str(tmp / record) if record else None
-        cmd = [sys.executable, "-m", "esp32emu", "tap", "--port", port, "--pty", "--link", self.link, *args]
+        cmd = [python, "-m", "esp32emu", "tap", "--port", port, "--pty", "--link", self.link, *args]
         if self.record:
             cmd += ["--record", self.record]
         self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)

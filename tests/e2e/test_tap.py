@@ -20,6 +20,7 @@ import serial
 from esp32emu.record import read_recording
 from esp32emu.transports.pty import baud_from_termios
 from tests.e2e.conftest import BoardFactory
+from tests.e2e.fsize import EFBIG, limited_python
 from tests.e2e.tap_rig import TapProcess, jetson_session, patient_request, wait_calibrated, wait_path
 
 
@@ -93,6 +94,29 @@ def test_echo_through_the_tap_both_ways_recorded_with_direction(tmp_path: Path, 
     assert [r.data["line"] if isinstance(r.data, dict) else r.data for r in recs if r.stream == "text"] == [
         "hello board"
     ]
+
+
+def test_a_recording_that_cannot_be_written_stops_and_the_tap_forwards_on(tmp_path: Path, echo: Echo) -> None:
+    limit = 8000
+    tap = TapProcess(tmp_path, echo.path, python=limited_python(tmp_path, limit))
+    try:
+        with serial.Serial(tap.link, 115200, timeout=0.05) as jetson:
+            for n in range(200):  # some 5 KB each way, recorded 3 times over: more than the file may hold
+                jetson.write(b"line %03d of a long session\n" % n)
+                assert b"line %03d" % n in _read_until(jetson, b"line %03d of a long session\n" % n)
+            jetson.write(b"still forwarded\n")
+            assert b"still forwarded\n" in _read_until(jetson, b"still forwarded\n")
+    finally:
+        assert tap.stop() == 0
+    assert tap.stderr_text is not None
+    assert [ln for ln in tap.stderr_text.splitlines() if "--record" in ln] == [
+        f"esp32emu tap: --record {tap.record} stopped: {EFBIG}; the tap forwards on, "
+        "and the file reads back up to the error"
+    ]
+    assert 0 < os.path.getsize(tap.record) <= limit  # type: ignore[arg-type]
+    recs = list(read_recording(tap.record, warn=lambda _: None))  # type: ignore[arg-type]
+    ins = "".join(r.data for r in recs if r.stream == "serial" and r.dir == "in")
+    assert ins.startswith("line 000 of a long session\nline 001")
 
 
 def test_baud_follows_the_jetson_and_a_plain_termios_client_works(tmp_path: Path, echo: Echo) -> None:
