@@ -111,3 +111,65 @@ def test_a_deeply_nested_scenario_is_exit_2(tmp_path: Path, capsys: pytest.Captu
     p.write_text("[scenario]\nname = " + "{a=" * 5000 + "1" + "}" * 5000 + "\n")
     rc, err = _run(capsys, "scenario", "--virtual", str(p))
     assert rc == 2 and f"{p}:2:" in err and "key name" in err and "nested" in err
+
+
+# An integer longer than Python's int-to-text limit (4300 digits) once raised ValueError from
+# inside the parser, and a hex one that parsed could not be printed in the range message.
+_HUGE_INTEGERS = {"decimal": "1" * 5000, "hex": "0x" + "f" * 4000, "just past int64": str(2**63)}
+
+
+def _profile_with(tmp_path: Path, value: str) -> Path:
+    p = tmp_path / "huge.toml"
+    p.write_text(f'extends = "esp32s3-balance"\n[serial]\nbaud = {value}\n')
+    return p
+
+
+@pytest.mark.parametrize("value", _HUGE_INTEGERS.values(), ids=_HUGE_INTEGERS.keys())
+def test_a_profile_integer_beyond_64_bits_is_exit_2_naming_file_line_and_key(
+    value: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    p = _profile_with(tmp_path, value)
+    rc, err = _run(capsys, "profile", "show", str(p))
+    assert rc == 2, err
+    assert f"{p}:3:" in err and "serial.baud" in err and "64-bit" in err
+    assert len(err) < 400  # the number itself is not echoed back
+    rc, err = _run(capsys, "--pty", "--control", str(tmp_path / "c.sock"), "--profile", str(p))
+    assert rc == 2 and "64-bit" in err
+    assert not (tmp_path / "c.sock").exists()
+
+
+def test_a_scenario_integer_beyond_64_bits_is_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    p = tmp_path / "huge.toml"
+    p.write_text(f'[scenario]\nname = "x"\nseed = {"9" * 5000}\n[[step]]\nwait = 10\n')
+    rc, err = _run(capsys, "scenario", "--virtual", str(p))
+    assert rc == 2, err
+    assert f"{p}:3:" in err and "seed" in err and "64-bit" in err and len(err) < 400
+
+
+def test_a_huge_integer_inside_an_inline_table_of_a_step_is_exit_2(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    p = tmp_path / "huge.toml"
+    p.write_text(f'[scenario]\nname = "x"\n[[step]]\nrc = {{ up = true, ch5 = 0x{"f" * 4000} }}\n')
+    rc, err = _run(capsys, "scenario", "--virtual", str(p))
+    assert rc == 2, err
+    assert "step" in err and "ch5" in err and "64-bit" in err and len(err) < 400
+
+
+def test_a_scenario_naming_a_profile_file_with_a_huge_integer_is_exit_2(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    prof = _profile_with(tmp_path, "1" * 5000)
+    p = tmp_path / "sc.toml"
+    p.write_text(f'[scenario]\nname = "x"\nprofile = "{prof}"\n[[step]]\nwait = 10\n')
+    rc, err = _run(capsys, "scenario", "--virtual", str(p))
+    assert rc == 2, err
+    assert "serial.baud" in err and "64-bit" in err
+    rc, err = _run(capsys, "scenario", "--virtual", str(p), "--matrix", f"profile=esp32s3-balance,{prof}")
+    assert rc == 2 and "64-bit" in err
+
+
+def test_the_largest_64_bit_integer_still_reaches_the_range_check(tmp_path: Path) -> None:
+    p = _profile_with(tmp_path, str(2**63 - 1))
+    with pytest.raises(ProfileError, match=r"serial.baud = 9223372036854775807: out of range, allowed 300"):
+        load_profile(str(p))
