@@ -117,6 +117,18 @@ def _daemon_parser() -> argparse.ArgumentParser:
         help="once detached, append the daemon's messages (warnings, errors) to FILE; "
         "without it a detached daemon's messages are discarded",
     )
+    p.add_argument(
+        "--exit-with-parent",
+        action="store_true",
+        help="stop (removing the socket and link) when the process that started the daemon exits, "
+        "however it exits, and never detach: for a program that runs the board as its child",
+    )
+    p.add_argument(
+        "--workdir",
+        metavar="DIR",
+        help="with --exit-with-parent: the directory the parent made for this board; removed at "
+        "that stop when the daemon's socket and link were all that was in it",
+    )
     p.add_argument("--version", action="version", version=f"esp32emu {_version()}")
     return p
 
@@ -194,6 +206,10 @@ def _run_daemon(argv: Sequence[str]) -> int:
         return 2
     if args.telemetry_hz is not None:
         profile = _with_telemetry_hz(parser, profile, args.telemetry_hz)
+    if args.workdir is not None and not args.exit_with_parent:
+        parser.error("--workdir is only for --exit-with-parent (the directory its parent made for it)")
+    if args.workdir is not None and not os.path.isdir(args.workdir):
+        parser.error(f"--workdir {args.workdir}: no such directory")
     log_problem = _log_problem(args.log) if args.log else None
     if log_problem is not None:
         print(f"esp32emu: --log {args.log}: {log_problem}", file=sys.stderr)
@@ -213,6 +229,8 @@ def _run_daemon(argv: Sequence[str]) -> int:
         record=args.record,
         foreground=args.foreground,
         log=args.log,
+        exit_with_parent=args.exit_with_parent,
+        workdir=args.workdir,
     )
     try:
         daemon = Daemon(opts)

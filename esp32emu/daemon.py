@@ -16,6 +16,12 @@ A detached daemon must not hold anything of the caller's: in ``bash -c '...' 2>&
 stderr would hang any CI step that captures logs. On detaching, stdin, stdout and stderr are
 therefore replaced by ``/dev/null``, or stderr (and stdout) by the ``--log FILE`` when given, where
 the daemon's later messages go.
+
+``--exit-with-parent`` is for a program that runs the board as its child (the pytest plugin,
+``esp32emu scenario``): the daemon never detaches, and stops — removing its socket, its link
+and the parent's ``--workdir`` for it, if that is left empty — the moment the process that
+started it exits, however it exits (:mod:`esp32emu.parent_watch`). Its stdout reader going away
+means the same then: that parent is gone, not a ``head -1`` done.
 """
 
 from __future__ import annotations
@@ -54,6 +60,11 @@ class DaemonOptions:
     record: str | None = None
     foreground: bool = False
     log: str | None = None
+    #: Stop when the process that started the daemon exits (never detach).
+    exit_with_parent: bool = False
+    #: With ``exit_with_parent``: the parent's private directory for this board, removed at such
+    #: a stop if nothing but the daemon's own socket and link was in it.
+    workdir: str | None = None
     transport_options: dict[str, Any] = field(default_factory=dict)
 
 
@@ -74,6 +85,7 @@ class Daemon:
         self.loop.quiet = self._nobody_connected
         self._closers: list[Callable[[], None]] = []
         self._endpoints: list[str] = []  # what clients open, pty first; kept current by _pty_moved
+        self.parent_gone = False
 
     def _nobody_connected(self) -> bool:
         """No serial client on any port and no control client: outputs reach nobody now."""
@@ -134,9 +146,50 @@ class Daemon:
             self.loop.install_signal_handlers()
         self.loop.run()
 
+    # ------------------------------------------------------------------ the parent
+    def _watch_parent(self) -> None:
+        """``--exit-with-parent``: stop the moment the process that started the daemon exits."""
+        from esp32emu.parent_watch import POLL_S, ParentWatch
+
+        watch = ParentWatch()
+        self._closers.append(watch.close)
+        if watch.gone():
+            self._parent_left()
+            return
+        if watch.fd is not None:
+            self.loop.add_reader(watch.fd, self._parent_left)
+            return
+
+        def poll() -> None:
+            if watch.gone():
+                self._parent_left()
+            else:
+                self.loop.call_later(POLL_S, poll)
+
+        self.loop.call_later(POLL_S, poll)
+
+    def _parent_left(self) -> None:
+        """The parent is gone: shut down as at SIGTERM (``run`` then removes the workdir)."""
+        if self.parent_gone:
+            return
+        self.parent_gone = True
+        print("esp32emu: the process that started this daemon has exited; stopping", file=sys.stderr, flush=True)
+        self.loop.stop()
+
+    def _remove_workdir(self) -> None:
+        """The parent's directory for this board, once the daemon's socket and link left it empty.
+
+        ``rmdir`` only: a directory that still holds anything (a recording a test asked for, a
+        file of the user's) stays, so nothing esp32emu did not make is ever removed.
+        """
+        if self.opts.workdir and self.parent_gone:
+            with contextlib.suppress(OSError):
+                os.rmdir(self.opts.workdir)
+
     # ------------------------------------------------------------------ detaching
     def _watch_stdout_reader(self) -> None:
-        """Detach the moment the reader of a piped stdout goes away (``head -1`` took its line).
+        """Detach the moment the reader of a piped stdout goes away (``head -1`` took its line);
+        with ``--exit-with-parent``, stop instead (the parent that held the pipe is gone).
 
         A pipe's write end reports an error once its read end has closed. A private epoll that
         holds only that fd (asking for no events: errors are always reported) is itself readable
@@ -159,7 +212,10 @@ class Daemon:
                 return
             self.loop.remove_reader(watch.fileno())
             watch.close()
-            self._detach(fd)
+            if self.opts.exit_with_parent:
+                self._parent_left()  # the parent held the pipe: it is gone, even if not yet reaped
+            else:
+                self._detach(fd)
 
         self.loop.add_reader(watch.fileno(), reader_gone)
 
@@ -217,13 +273,17 @@ class Daemon:
             try:
                 for endpoint in endpoints:
                     print(endpoint, file=self.out, flush=True)
-            except BrokenPipeError:  # `| head -1` took its line and left
+            except BrokenPipeError:  # `| head -1` took its line and left (or the parent died)
+                if self.opts.exit_with_parent:
+                    self._parent_left()
                 with contextlib.suppress(OSError):
-                    if not self.opts.foreground:
+                    if not self.opts.foreground and not self.opts.exit_with_parent:
                         self._detach(self.out.fileno())
             else:
-                if not self.opts.foreground:
+                if self.opts.exit_with_parent or not self.opts.foreground:
                     self._watch_stdout_reader()
+            if self.opts.exit_with_parent:
+                self._watch_parent()
             print(
                 f"esp32emu: profile {self.opts.profile.name}, control socket {self.opts.control}",
                 file=sys.stderr,
@@ -234,4 +294,5 @@ class Daemon:
             self.serve()
         finally:
             self.close()
+            self._remove_workdir()
         return 0

@@ -76,6 +76,8 @@ class TapOptions:
     reconnect_s: float = 0.2
     modem: bool = True
     foreground: bool = False
+    #: Stop when the process that started the tap exits, however it exits (never detach).
+    exit_with_parent: bool = False
     #: ``HOST:PORT`` to serve the Jetson side over RFC 2217 too (baud, DTR and RTS pass).
     rfc2217: str | None = None
 
@@ -545,21 +547,46 @@ def _detach(out: TextIO) -> None:
         os.close(devnull)
 
 
-def _watch_stdout(tap: Tap) -> None:
-    """Detach once a piped stdout's reader is gone (a helper thread; the fork happens in it)."""
+def _piped_stdout(tap: Tap) -> int | None:
+    """The stdout descriptor when it is a pipe (whose reader may go away), else None."""
     try:
         fd = tap.out.fileno()
+        return fd if stat.S_ISFIFO(os.fstat(fd).st_mode) else None
     except (AttributeError, OSError, ValueError):
-        return
-    if not stat.S_ISFIFO(os.fstat(fd).st_mode):
+        return None
+
+
+def _watch_stdout(tap: Tap) -> None:
+    """Detach once a piped stdout's reader is gone (a helper thread; the fork happens in it).
+
+    With ``--exit-with-parent`` the tap stops instead, and also when the process that started it
+    exits (:mod:`esp32emu.parent_watch`): its pidfd is polled beside the pipe, or ``getppid()``
+    at each check where there is no pidfd.
+    """
+    fd = _piped_stdout(tap)
+    parent = None
+    if tap.opts.exit_with_parent:
+        from esp32emu.parent_watch import ParentWatch
+
+        parent = ParentWatch()
+    elif fd is None:
         return
     import threading
 
     def watch() -> None:
         poller = select.poll()
-        poller.register(fd, 0)
+        if fd is not None:
+            poller.register(fd, 0)
+        if parent is not None and parent.fd is not None:
+            poller.register(parent.fd, select.POLLIN)
         while tap.master is not None:
-            if poller.poll(_STDOUT_CHECK_S * 1000):
+            ready = poller.poll(_STDOUT_CHECK_S * 1000)
+            if parent is not None and (ready or parent.gone()):
+                print("esp32emu tap: the process that started it has exited; stopping", file=sys.stderr, flush=True)
+                tap.stop()
+                parent.close()
+                return
+            if ready:
                 tap.detach_requested = True
                 tap.stop()  # the forwarding loop returns, run() forks and serves on
                 return
@@ -595,6 +622,11 @@ examples:
     p.add_argument("--reconnect-ms", type=float, default=200.0, metavar="MS", help="retry period for a vanished port")
     p.add_argument("--no-modem", action="store_true", help="leave DTR/RTS alone when the Jetson opens/closes")
     p.add_argument("--foreground", action="store_true", help="never detach from a pipeline")
+    p.add_argument(
+        "--exit-with-parent",
+        action="store_true",
+        help="stop when the process that started the tap exits, however it exits; never detach",
+    )
     return p
 
 
@@ -612,6 +644,7 @@ def main(argv: list[str]) -> int:
         reconnect_s=args.reconnect_ms / 1000,
         modem=not args.no_modem,
         foreground=args.foreground,
+        exit_with_parent=args.exit_with_parent,
         rfc2217=args.rfc2217,
     )
     from esp32emu.errors import EmuError
@@ -642,10 +675,12 @@ def _run_detaching(tap: Tap) -> int:
                 if tap.net is not None:
                     print(tap.net.url, file=tap.out, flush=True)
             except BrokenPipeError:
+                if tap.opts.exit_with_parent:
+                    return 0  # the parent that held the pipe is gone: nothing to serve
                 if not tap.opts.foreground:
                     _detach(tap.out)
             else:
-                if not tap.opts.foreground:
+                if tap.opts.exit_with_parent or not tap.opts.foreground:
                     _watch_stdout(tap)
             also = f" and {tap.net.url}" if tap.net is not None else ""
             print(f"esp32emu tap: {tap.opts.port} <-> {tap.path}{also}", file=sys.stderr, flush=True)

@@ -9,6 +9,12 @@ and files every message into lists the test can read at any moment (``watch=Fals
 out, for a test that measures the daemon itself). The daemon's stderr goes to a file in the
 handle's workdir, never to a pipe: a pipe nobody reads fills at 64 KiB and stalls the daemon.
 
+The daemon runs with ``--exit-with-parent``: a test process killed outright (``kill -9``, a
+cancelled CI job) takes its boards along, and each removes the handle's workdir on its way out.
+That works because the workdir holds nothing but the daemon's own socket and link: the stderr
+file has no name there (an anonymous temporary file, read through its descriptor), so nothing
+is left to remove after the parent is gone.
+
 The subscription asks the daemon to replay its event and control history first, so
 ``.events`` starts at the board's first ``boot`` however late the handle connected: on a
 loaded machine (``pytest -n 8`` on two cores) the board can be calibrated before the handle
@@ -216,8 +222,7 @@ class BoardHandle:
         self._reader: threading.Thread | None = None
         self._serials: list[tuple[Any, str]] = []  # (Serial, where the test opened it)
         self.unclosed_serials: list[str] = []
-        self._stderr_path = os.path.join(self.workdir, "daemon.stderr")
-        self._stderr_file: Any = None
+        self._stderr_file: Any = None  # anonymous: nothing of the handle's is left in the workdir
         self._stderr_final: str | None = None
         self._baud: int | None = None
         self.start_state: dict[str, Any] = {}
@@ -235,12 +240,15 @@ class BoardHandle:
             self._python, "-m", "esp32emu", "--pty",
             "--control", self.control_path, "--link", self.link,
             "--seed", str(self.seed), "--profile", self.profile,
+            "--exit-with-parent",
         ]  # fmt: skip
+        if self._own_dir:
+            cmd += ["--workdir", self.workdir]
         if self.record:
             cmd += ["--record", self.record]
         cmd += _option_args(self._options)
         cmd += self.args
-        self._stderr_file = open(self._stderr_path, "wb")  # noqa: SIM115 - closed in close()
+        self._stderr_file = tempfile.TemporaryFile(dir=self.workdir)  # noqa: SIM115 - closed in close()
         env = dict(os.environ)
         env.pop("ESP32EMU_CONTROL", None)
         try:
@@ -293,13 +301,19 @@ class BoardHandle:
             sel.close()
         return [line.decode().strip() for line in buf.split(b"\n")[:count]]
 
+    def _stderr_bytes(self) -> bytes:
+        """What the daemon wrote to its stderr file so far (read in place: the daemon appends)."""
+        if self._stderr_file is None or self._stderr_file.closed:
+            return b""
+        fd = self._stderr_file.fileno()
+        try:
+            return os.pread(fd, os.fstat(fd).st_size, 0)
+        except OSError:
+            return b""
+
     def _stderr_tail(self) -> str:
-        with contextlib.suppress(OSError):
-            with open(self._stderr_path, "rb") as f:
-                text = f.read()[-2000:].decode(errors="replace").strip()
-            if text:
-                return ":\n" + text
-        return ""
+        text = self._stderr_bytes()[-2000:].decode(errors="replace").strip()
+        return ":\n" + text if text else ""
 
     def stderr_text(self) -> str:
         """Everything the daemon wrote to stderr so far (it goes to a file, so it never blocks).
@@ -308,11 +322,7 @@ class BoardHandle:
         """
         if self._stderr_final is not None:
             return self._stderr_final
-        try:
-            with open(self._stderr_path, "rb") as f:
-                return f.read().decode(errors="replace")
-        except OSError:
-            return ""
+        return self._stderr_bytes().decode(errors="replace")
 
     def stop(self, sig: int = signal.SIGTERM) -> int:
         """Send the daemon ``sig`` and return its exit status once it has exited.
@@ -362,8 +372,8 @@ class BoardHandle:
             if self.proc.stdout is not None:
                 self.proc.stdout.close()
         if self._stderr_file is not None:
-            self._stderr_file.close()
             self._stderr_final = self.stderr_text()
+            self._stderr_file.close()
         # A daemon that exited cleanly removed its socket and link; anything left is its leak.
         self.leftover_paths = [p for p in (self.control_path, self.link) if os.path.lexists(p)]
         if self._own_dir:
