@@ -31,9 +31,8 @@ from typing import Any, Protocol
 
 from serial import rfc2217 as _rfc2217
 
-from esp32emu.errors import TransportError
 from esp32emu.line_gate import LineGate
-from esp32emu.transports.base import parse_address
+from esp32emu.transports.base import listen_tcp, parse_address
 from esp32emu.uart import MAX_CLIENT_BAUD, MIN_CLIENT_BAUD
 
 __all__ = ["JetsonPort", "TapRfc2217Server"]
@@ -126,15 +125,7 @@ class TapRfc2217Server:
     def __init__(self, tap: BoardSide, address: str) -> None:
         self._tap = tap
         host, port = parse_address(address)
-        listener = socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET, socket.SOCK_STREAM)
-        listener.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        try:
-            listener.bind((host, port))
-        except OSError as exc:
-            listener.close()
-            raise TransportError(f"--rfc2217: cannot listen on {host}:{port}: {exc.strerror}") from None
-        listener.listen(4)
-        listener.setblocking(False)
+        listener = listen_tcp(host, port, "--rfc2217")
         self.listener = listener
         self.host = host
         self.port = listener.getsockname()[1]

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import abc
 import importlib
+import socket
 from typing import TYPE_CHECKING, Any
 
 from esp32emu.errors import TransportError
@@ -18,7 +19,16 @@ if TYPE_CHECKING:
     from esp32emu.runtime import Loop
     from esp32emu.serial_link import BoardPort, SerialLink
 
-__all__ = ["BACKENDS", "DEFAULT_HOST", "READ_CHUNK", "Transport", "make_transport", "parse_address"]
+__all__ = [
+    "BACKENDS",
+    "DEFAULT_HOST",
+    "LISTEN_BACKLOG",
+    "READ_CHUNK",
+    "Transport",
+    "listen_tcp",
+    "make_transport",
+    "parse_address",
+]
 
 #: Transport name -> "module:Class", imported on demand so unused transports cost nothing.
 BACKENDS: dict[str, str] = {
@@ -33,6 +43,12 @@ BACKENDS: dict[str, str] = {
 DEFAULT_HOST = "127.0.0.1"
 #: Largest read a transport makes at once.
 READ_CHUNK = 65536
+#: Connections the kernel completes and queues on a listening socket before the loop accepts
+#: them. A client reconnecting in a tight loop (connect, close, connect ...) outruns the accept
+#: on a busy host; once the queue is full the kernel drops the next SYN and that client waits a
+#: whole second for its retry (with a queue of 4, every fifth fast reconnect did). No real
+#: burst of reconnects comes near 128; the kernel caps it at ``net.core.somaxconn``.
+LISTEN_BACKLOG = 128
 
 
 def parse_address(text: str, *, default_host: str = DEFAULT_HOST) -> tuple[str, int]:
@@ -52,6 +68,24 @@ def parse_address(text: str, *, default_host: str = DEFAULT_HOST) -> tuple[str, 
     if not 0 <= port <= 65535:
         raise TransportError(f"address {text!r}: port {port} out of range 0..65535")
     return host, port
+
+
+def listen_tcp(host: str, port: int, what: str) -> socket.socket:
+    """A non-blocking socket listening on ``host:port`` (port 0 picks a free one).
+
+    Raises:
+        TransportError: naming ``what`` (the option or transport) when the address is refused.
+    """
+    listener = socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET, socket.SOCK_STREAM)
+    listener.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    try:
+        listener.bind((host, port))
+    except OSError as exc:
+        listener.close()
+        raise TransportError(f"{what}: cannot listen on {host}:{port}: {exc.strerror}") from None
+    listener.listen(LISTEN_BACKLOG)
+    listener.setblocking(False)
+    return listener
 
 
 class Transport(abc.ABC):

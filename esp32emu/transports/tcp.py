@@ -25,8 +25,7 @@ import errno
 import socket
 from typing import Any
 
-from esp32emu.errors import TransportError
-from esp32emu.transports.base import Transport, parse_address
+from esp32emu.transports.base import Transport, listen_tcp, parse_address
 
 __all__ = ["OUT_LIMIT", "TcpTransport"]
 
@@ -67,15 +66,7 @@ class TcpTransport(Transport):
         return self.url
 
     def _listen(self) -> None:
-        listener = socket.socket(socket.AF_INET6 if ":" in self.host else socket.AF_INET, socket.SOCK_STREAM)
-        listener.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        try:
-            listener.bind((self.host, self.port))
-        except OSError as exc:
-            listener.close()
-            raise TransportError(f"{self.name}: cannot listen on {self.host}:{self.port}: {exc.strerror}") from None
-        listener.listen(4)
-        listener.setblocking(False)
+        listener = listen_tcp(self.host, self.port, self.name)
         self.listener = listener
         self.port = listener.getsockname()[1]  # fixed from now on, also across hangups
         self.loop.add_reader(listener.fileno(), self._accept)
