@@ -33,6 +33,7 @@ from serial import rfc2217 as _rfc2217
 
 from esp32emu.line_gate import LineGate
 from esp32emu.transports.base import listen_tcp, parse_address
+from esp32emu.transports.rfc2217 import bad_sequence_reason
 from esp32emu.uart import MAX_CLIENT_BAUD, MIN_CLIENT_BAUD
 
 __all__ = ["JetsonPort", "TapRfc2217Server"]
@@ -205,7 +206,8 @@ class TapRfc2217Server:
         except Exception as exc:  # pyserial's state machine trusts its peer; the tap cannot
             self.bad_sequences += 1
             print(
-                f"esp32emu tap: rfc2217: closing the client connection after a bad Telnet/RFC 2217 sequence: {exc!r}",
+                "esp32emu tap: rfc2217: closing the client connection after a bad Telnet/RFC 2217 sequence: "
+                f"{bad_sequence_reason(manager.suboption, exc)}",
                 file=sys.stderr,
                 flush=True,
             )

@@ -33,9 +33,49 @@ from serial import rfc2217 as _rfc2217
 from esp32emu.transports.tcp import TcpTransport
 from esp32emu.uart import MAX_CLIENT_BAUD, MIN_CLIENT_BAUD
 
-__all__ = ["Rfc2217Transport", "VirtualPort"]
+__all__ = ["Rfc2217Transport", "VirtualPort", "bad_sequence_reason"]
 
 _IAC = b"\xff"
+#: RFC 2217 COM-PORT-OPTION commands a client sends, by code: the names a log line uses.
+_COMMANDS = {
+    0: "SIGNATURE",
+    1: "SET-BAUDRATE",
+    2: "SET-DATASIZE",
+    3: "SET-PARITY",
+    4: "SET-STOPSIZE",
+    5: "SET-CONTROL",
+    6: "NOTIFY-LINESTATE",
+    7: "NOTIFY-MODEMSTATE",
+    8: "FLOWCONTROL-SUSPEND",
+    9: "FLOWCONTROL-RESUME",
+    10: "SET-LINESTATE-MASK",
+    11: "SET-MODEMSTATE-MASK",
+    12: "PURGE-DATA",
+}
+#: Value bytes each setting command carries (SET-BAUDRATE a 32-bit rate, the others one code).
+_VALUE_BYTES = {1: 4, 2: 1, 3: 1, 4: 1, 5: 1, 10: 1, 11: 1, 12: 1}
+
+
+def bad_sequence_reason(suboption: bytes | bytearray | None, exc: Exception) -> str:
+    """What was wrong with the Telnet/RFC 2217 sequence pyserial's ``PortManager`` choked on.
+
+    ``suboption`` is the subnegotiation it was processing (``PortManager.suboption``; None when
+    none was open), ``exc`` what it raised (a KeyError is a code its tables lack). The answer is
+    a phrase for a log line, in protocol terms — never the Python exception text
+    (``KeyError(9)`` tells a user nothing about what their client sent).
+    """
+    if suboption is None:
+        return "an end of subnegotiation (IAC SE) with none begun"
+    if suboption[:1] != _rfc2217.COM_PORT_OPTION or len(suboption) < 2:
+        return f"a subnegotiation it could not apply (bytes {bytes(suboption).hex(' ') or 'none'})"
+    code, value = suboption[1], bytes(suboption[2:])
+    name = _COMMANDS.get(code, f"COM-PORT command {code}")
+    want = _VALUE_BYTES.get(code)
+    if want is not None and len(value) < want:
+        return f"{name} cut short ({len(value)} of its {want} value bytes)"
+    if want == 1 and isinstance(exc, KeyError):
+        return f"{name} with value {value[0]}, which RFC 2217 does not define"
+    return f"{name} with value bytes {value.hex(' ') or 'none'} that it could not apply"
 
 
 class VirtualPort:
@@ -149,7 +189,8 @@ class Rfc2217Transport(TcpTransport):
                 chunks.append(chunk)
         except Exception as exc:  # pyserial's state machine trusts its peer; we cannot
             print(
-                f"esp32emu: rfc2217: closing the client connection after a bad Telnet/RFC 2217 sequence: {exc!r}",
+                "esp32emu: rfc2217: closing the client connection after a bad Telnet/RFC 2217 sequence: "
+                f"{bad_sequence_reason(manager.suboption, exc)}",
                 file=sys.stderr,
                 flush=True,
             )

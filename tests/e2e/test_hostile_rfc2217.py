@@ -10,6 +10,7 @@ board model a 4-gigabaud receiver.
 from __future__ import annotations
 
 import contextlib
+import re
 import socket
 import struct
 import time
@@ -128,3 +129,29 @@ def test_a_fast_rfc2217_client_does_not_starve_the_loop(baud: int, start_board: 
             assert worst < 1.0, worst  # a 4 Mbaud client once made this time out at 10 s
     finally:
         assert d.stop() == 0
+
+
+#: What the stderr line says of each bad packet: what the client sent, in protocol terms.
+BAD_PACKET_REASONS = {
+    "stray IAC SE": "an end of subnegotiation (IAC SE) with none begun",
+    "short SET-BAUDRATE": "SET-BAUDRATE cut short (2 of its 4 value bytes)",
+    "parity code 9": "SET-PARITY with value 9, which RFC 2217 does not define",
+    "stop-bit code 9": "SET-STOPSIZE with value 9, which RFC 2217 does not define",
+    "empty SET-DATASIZE": "SET-DATASIZE cut short (0 of its 1 value bytes)",
+}
+#: Python's own text: an exception's repr (``KeyError(9)``, ``error('unpack requires ...')``).
+PYTHON_TEXT = re.compile(r"\b\w*(Error|error|Exception)\b|\w\(\S*\)|'")
+
+
+def test_each_bad_sequence_is_named_in_a_sentence_without_python_text(start_board: BoardFactory) -> None:
+    d, host, port = _rfc2217_daemon(start_board)
+    for packet in BAD_PACKETS.values():
+        with socket.create_connection((host, port), timeout=5) as sock:
+            sock.sendall(packet)
+            assert _closed_by_peer(sock)
+    assert d.stop() == 0
+    lines = [line for line in d.stderr_text().splitlines() if "rfc2217: closing the client connection" in line]
+    prefix = "esp32emu: rfc2217: closing the client connection after a bad Telnet/RFC 2217 sequence: "
+    assert lines == [prefix + reason for reason in BAD_PACKET_REASONS.values()]
+    for line in lines:
+        assert not PYTHON_TEXT.search(line), line

@@ -115,6 +115,11 @@ def test_a_bad_telnet_sequence_ends_only_that_connection(tmp_path: Path, echo: E
         assert tap.stop() == 0
     assert tap.stderr_text is not None and "bad Telnet/RFC 2217 sequence" in tap.stderr_text
     assert "Traceback" not in tap.stderr_text
+    said = [line for line in tap.stderr_text.splitlines() if "closing the client connection" in line]
+    assert said == [
+        "esp32emu tap: rfc2217: closing the client connection after a bad Telnet/RFC 2217 sequence: "
+        "SET-PARITY with value 9, which RFC 2217 does not define"
+    ], "named in protocol terms, not as a Python KeyError(9)"
     closed = [c for c in _controls(tap) if c["action"] == "client" and c.get("via") == "rfc2217"]
     assert {"action": "client", "state": "closed", "via": "rfc2217", "why": "bad telnet sequence"} in closed
 
