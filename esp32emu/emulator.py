@@ -64,6 +64,9 @@ class Emulator:
         self.rc_frames_lost = False
         #: What clients open (set by the daemon: link, pty, network endpoints), for dashboards.
         self.ports: list[str] = []
+        #: Figures of the host around the board, by ``state`` key (the daemon's control server
+        #: adds ``control``): each is called for every snapshot.
+        self.state_sections: dict[str, Callable[[], dict[str, Any]]] = {}
         self._listeners: list[Listener] = []
         self.serial = SerialLink(
             self.profile.serial,
@@ -412,4 +415,6 @@ class Emulator:
                 "last_ms": round(self.last_stall_ms, 1),
             },
         )
+        for name, section in self.state_sections.items():
+            snap[name] = section()
         return snap

@@ -20,6 +20,14 @@ keep a misbehaving client from costing the board its period:
   started is kept (up to :data:`HISTORY_LIMIT`) and a ``subscribe`` with ``"history": true``
   gets them replayed, in order, right after its reply and before any live message: a client
   that connects late (a loaded CI machine) still sees ``boot`` and ``ready``.
+- **Bounded connections and input.** At most :data:`MAX_CLIENTS` connections are served at
+  once; the next one gets one JSON error line and is closed. Request bytes received and not
+  yet answered (unfinished lines and the pipeline behind them) are held up to
+  :data:`MAX_BUFFERED` across all connections; past it, the connection holding the most is
+  sent one error line and closed (its buffers freed at once), so a crowd of clients each
+  sending most of a 1 MiB request cannot take the daemon's memory. ``state``'s ``control``
+  section shows the figures. Neither cap is near what a real user does: a test run holds two
+  or three connections, and a request is a few hundred bytes.
 - **One reply per request.** A line longer than :data:`MAX_REQUEST` bytes gets exactly one
   ``request too long`` reply; the rest of it is discarded up to its newline, never parsed.
 - **Nothing escapes.** A request that trips an unexpected exception gets an error reply; a
@@ -48,6 +56,8 @@ from esp32emu.streams import Stream
 
 __all__ = [
     "HISTORY_LIMIT",
+    "MAX_BUFFERED",
+    "MAX_CLIENTS",
     "MAX_REQUEST",
     "PENDING_LIMIT",
     "QUEUE_LIMIT",
@@ -68,6 +78,12 @@ HISTORY_STREAMS = (Stream.EVENT, Stream.CONTROL)
 PENDING_LIMIT = 8 << 20
 #: Longest request line; a longer one is answered once with "request too long" and skipped.
 MAX_REQUEST = 1 << 20
+#: Connections served at once; one more is sent an error line and closed. (This project's own
+#: tests hold about 70 at once; a real setup holds a handful.)
+MAX_CLIENTS = 128
+#: Request bytes received and not yet answered, across all connections (room for two clients at
+#: their own :data:`PENDING_LIMIT`); past it the connection holding the most is closed.
+MAX_BUFFERED = 16 << 20
 _ACCEPT_PAUSE_S = 0.1
 
 
@@ -112,7 +128,14 @@ class ControlServer:
         for item in emu.boot_emissions:
             self._on_emission(item)
         self._owned: OwnedSocket | None = None
-        self.stats = {"accepted": 0, "requests": 0, "dropped_clients": 0, "internal_errors": 0}
+        self.stats = {
+            "accepted": 0,
+            "requests": 0,
+            "dropped_clients": 0,
+            "internal_errors": 0,
+            "refused_connections": 0,
+            "closed_over_buffer": 0,
+        }
 
     # ------------------------------------------------------------------ lifecycle
     def start(self) -> None:
@@ -133,8 +156,25 @@ class ControlServer:
         self.sock = sock
         self._resume_accept()
         self.emu.add_listener(self._on_emission)
+        self.emu.state_sections["control"] = self.figures
+
+    def figures(self) -> dict[str, int]:
+        """``state``'s ``control`` section: connections and buffered request bytes, with their caps."""
+        return {
+            "clients": len(self.clients),
+            "max_clients": MAX_CLIENTS,
+            "buffered_bytes": self.buffered_bytes(),
+            "max_buffered_bytes": MAX_BUFFERED,
+            "refused_connections": self.stats["refused_connections"],
+            "closed_over_buffer": self.stats["closed_over_buffer"],
+        }
+
+    def buffered_bytes(self) -> int:
+        """Request bytes received and not yet answered, over every connection."""
+        return sum(len(c.inbuf) + c.pending_bytes for c in self.clients.values())
 
     def close(self) -> None:
+        self.emu.state_sections.pop("control", None)
         self.emu.remove_listener(self._on_emission)
         if self._serial_tap_on:
             self.emu.serial.taps.remove(self._on_serial)
@@ -171,10 +211,25 @@ class ControlServer:
                     self.loop.call_later(_ACCEPT_PAUSE_S, self._resume_accept)
                 return
             conn.setblocking(False)
+            if len(self.clients) >= MAX_CLIENTS:
+                self._turn_away(conn)
+                continue
             client = _Client(conn)
             self.clients[client.fd] = client
             self.stats["accepted"] += 1
             self._watch(client)
+
+    def _turn_away(self, conn: socket.socket) -> None:
+        """One connection past :data:`MAX_CLIENTS`: one error line, then closed."""
+        self.stats["refused_connections"] += 1
+        error = (
+            f"too many control connections: {MAX_CLIENTS} are open, the most this daemon serves at "
+            "once; this one is closed (close another and connect again)"
+        )
+        with contextlib.suppress(OSError):
+            conn.send(_encode({"ok": False, "error": error}))
+            conn.recv(65536)  # what it sent already: closing with it unread would reset the peer
+        conn.close()
 
     def _watch(self, client: _Client) -> None:
         self.loop.add_reader(client.fd, lambda: self._readable(client), after_input=True)
@@ -206,6 +261,31 @@ class ControlServer:
             return
         self._split(client, data)
         self._handle_lines(client)
+        if self.buffered_bytes() > MAX_BUFFERED:
+            self._shed_buffered()
+
+    def _shed_buffered(self) -> None:
+        """Over :data:`MAX_BUFFERED`: close the connections holding the most until back under it.
+
+        Each is sent one error line after the replies it already has coming, its unanswered
+        requests are discarded at once, and it is closed when that line has gone out.
+        """
+        total = self.buffered_bytes()
+        while total > MAX_BUFFERED:
+            client = max(self.clients.values(), key=lambda c: len(c.inbuf) + c.pending_bytes)
+            total -= len(client.inbuf) + client.pending_bytes
+            self.stats["closed_over_buffer"] += 1
+            client.inbuf.clear()
+            client.lines.clear()
+            client.pending_bytes = 0
+            client.skipping = False
+            self._set_reading(client, False)
+            client.closing = True
+            error = (
+                f"control socket full: more than {MAX_BUFFERED} bytes of requests are waiting across all "
+                "connections, this one holding the most; it is closed and its unanswered requests dropped"
+            )
+            self._send(client, {"ok": False, "error": error}, force=True)
 
     def _split(self, client: _Client, data: bytes) -> None:
         """Append received bytes: complete lines to ``client.lines``, the unfinished tail to ``inbuf``."""

@@ -157,25 +157,47 @@ def test_the_serial_stream_directions_are_the_ones_the_port_reports() -> None:
     assert seen == documented == {"in", "out"}
 
 
-def _state_table_keys() -> set[str]:
-    """The names in the key column of docs/control.md's ``ctl state`` table."""
+def _state_table_rows() -> dict[str, str]:
+    """Each name in the key column of docs/control.md's ``ctl state`` table, with its row."""
     text = (ROOT / "docs" / "control.md").read_text()
     section = text[text.index("## The state snapshot") :]
     section = section[: section.index("\n## ", 1)]
-    keys: set[str] = set()
+    rows: dict[str, str] = {}
     for line in section.splitlines():
         if line.startswith("| `"):
-            keys.update(re.findall(r"`(\w+)`", line.split("|")[1]))
-    return keys
+            rows.update((key, line) for key in re.findall(r"`(\w+)`", line.split("|")[1]))
+    return rows
 
 
-def test_every_state_key_is_in_the_state_table() -> None:
+def _daemon_state(tmp_path: Path) -> dict[str, object]:
+    """``ctl state`` as a daemon answers it: the emulator's snapshot and its control server's section."""
+    from esp32emu import MonotonicClock
+    from esp32emu.control.server import ControlServer
+    from esp32emu.runtime import Loop
+
+    emu = Emulator(seed=1, clock=MonotonicClock())
+    loop = Loop(emu)
+    server = ControlServer(emu, loop, str(tmp_path / "c.sock"))
+    server.start()
+    try:
+        return emu.state()
+    finally:
+        server.close()
+        loop.close()
+
+
+def test_every_state_key_is_in_the_state_table(tmp_path: Path) -> None:
     """``ctl state`` carries the telemetry fields (protocol.md) and exactly what control.md lists."""
-    state = Emulator(seed=1).state()
+    state = _daemon_state(tmp_path)
     beside_telemetry = set(state) - set(dialect.TELEMETRY_FIELDS)
-    documented = _state_table_keys()
+    rows = _state_table_rows()
+    documented = set(rows)
     assert beside_telemetry - documented == set(), "ctl state keys missing from docs/control.md"
     assert documented - beside_telemetry == set(), "docs/control.md lists keys ctl state does not carry"
+    control = state["control"]
+    assert isinstance(control, dict)
+    for field in control:
+        assert f"`{field}`" in rows["control"], f"state control.{field} is not described in docs/control.md"
 
 
 def test_tui_md_says_how_many_event_lines_the_dashboard_keeps() -> None:
