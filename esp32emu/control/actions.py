@@ -527,7 +527,12 @@ ACTIONS: dict[str, ActionSpec] = {
             "turn the connection into a stream (`ctl watch`)",
             (
                 Arg("streams", "streams", "the streams to receive (default: all)", default=list(SUBSCRIBABLE)),
-                Arg("history", "flag", "first replay every event and control message since start", default=False),
+                Arg(
+                    "history",
+                    "flag",
+                    "first replay every event and control message since start (the newest 256 KiB of them)",
+                    default=False,
+                ),
             ),
             reply="`streams`, `state` (and `history` when asked)",
             scenario=False,

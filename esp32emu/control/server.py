@@ -17,9 +17,14 @@ keep a misbehaving client from costing the board its period:
   per request as a single one; a client with :data:`PENDING_LIMIT` bytes of requests waiting
   is not read from until most are answered.
 - **History from boot.** Events (and the control log) are few, so every one since the daemon
-  started is kept (up to :data:`HISTORY_LIMIT`) and a ``subscribe`` with ``"history": true``
-  gets them replayed, in order, right after its reply and before any live message: a client
-  that connects late (a loaded CI machine) still sees ``boot`` and ``ready``.
+  started is kept, as the JSON line it was sent as, and a ``subscribe`` with ``"history":
+  true`` gets them replayed, in order, right after its reply and before any live message: a
+  client that connects late (a loaded CI machine) still sees ``boot`` and ``ready``. The lines
+  kept add up to at most :data:`HISTORY_BYTES`, hours of ordinary use; a fault storm (a
+  control message per fault set or cleared, the events it causes) reaches that in a minute
+  or two, and from then on the oldest go (``lost`` in the reply) and the memory stays put.
+  Kept as dicts and by count (20,000), the history grew the daemon by 0.4-0.8 MB a minute
+  for the first 10-20 minutes of a storm, to 8 MB.
 - **Bounded connections and input.** At most :data:`MAX_CLIENTS` connections are served at
   once; the next one gets one JSON error line and is closed. Request bytes received and not
   yet answered (unfinished lines and the pipeline behind them) are held up to
@@ -55,7 +60,7 @@ from esp32emu.runtime import Loop
 from esp32emu.streams import Stream
 
 __all__ = [
-    "HISTORY_LIMIT",
+    "HISTORY_BYTES",
     "MAX_BUFFERED",
     "MAX_CLIENTS",
     "MAX_REQUEST",
@@ -70,8 +75,9 @@ __all__ = [
 QUEUE_LIMIT = 4096
 #: Requests handled per client per loop iteration.
 REQUESTS_PER_WAKE = 32
-#: Event-stream and control-stream messages kept since the daemon started, for late subscribers.
-HISTORY_LIMIT = 20_000
+#: Bytes of event-stream and control-stream lines kept since the daemon started, for late
+#: subscribers (about 3,000 messages, some 600 KB of memory in all; the oldest go first once it is full).
+HISTORY_BYTES = 256 << 10
 #: The streams whose messages are kept in the history (telemetry and motor frames are not).
 HISTORY_STREAMS = (Stream.EVENT, Stream.CONTROL)
 #: Bytes of received, not yet answered requests per client before it is no longer read from.
@@ -123,7 +129,9 @@ class ControlServer:
         self.sock: socket.socket | None = None
         self._serial_tap_on = False
         self._accepting = False
-        self.history: collections.deque[tuple[str, dict[str, Any]]] = collections.deque(maxlen=HISTORY_LIMIT)
+        #: (stream, the JSON line sent for it) of every event and control message, oldest first.
+        self.history: collections.deque[tuple[str, bytes]] = collections.deque()
+        self.history_bytes = 0  # the lines' total length: at most HISTORY_BYTES
         self.history_total = 0
         for item in emu.boot_emissions:
             self._on_emission(item)
@@ -426,7 +434,7 @@ class ControlServer:
         reply: dict[str, Any] = {"ok": True, "streams": sorted(client.streams), "state": self.emu.state()}
         replay: list[bytes] = []
         if history:
-            replay = [_encode({**msg, "history": True}) for stream, msg in self.history if stream in client.streams]
+            replay = [_as_history(line) for stream, line in self.history if stream in client.streams]
             reply["history"] = {"replayed": len(replay), "lost": self.history_total - len(self.history)}
         return reply, replay
 
@@ -478,8 +486,8 @@ class ControlServer:
         elif not client.reading and len(client.out) < QUEUE_LIMIT // 2:
             self._handle_lines(client)  # answers the backlog, resumes reading once it is small
 
-    def _broadcast(self, stream: str, msg: dict[str, Any]) -> None:
-        plain: bytes | None = None
+    def _broadcast(self, stream: str, msg: dict[str, Any], plain: bytes | None = None) -> None:
+        """Send ``msg`` to the subscribers of ``stream`` (``plain``: it already encoded)."""
         for client in list(self.clients.values()):
             if stream not in client.streams:
                 continue
@@ -490,18 +498,24 @@ class ControlServer:
                     plain = _encode(msg)
                 self._enqueue(client, plain)
 
-    def _remember(self, stream: str, msg: dict[str, Any]) -> None:
-        self.history.append((stream, msg))
+    def _remember(self, stream: str, line: bytes) -> None:
+        """Keep ``line`` for late subscribers, letting the oldest go beyond :data:`HISTORY_BYTES`."""
+        history = self.history
+        history.append((stream, line))
         self.history_total += 1
+        self.history_bytes += len(line)
+        while self.history_bytes > HISTORY_BYTES:
+            self.history_bytes -= len(history.popleft()[1])
 
     def _on_emission(self, item: Emission) -> None:
         kind = item.kind
         if kind in ("event", "text", "control"):  # kept in the history; a text line rides the event stream
             stream = Stream.CONTROL if kind == "control" else Stream.EVENT
             msg = {"type": kind, "t": item.t, "data": item.data}
-            self._remember(stream, msg)
+            line = _encode(msg)
+            self._remember(stream, line)
             if self.clients:
-                self._broadcast(stream, msg)
+                self._broadcast(stream, msg, line)
             return
         if not self.clients:
             return
@@ -542,6 +556,11 @@ def _drop_oldest(out: collections.deque[bytes]) -> None:
 
 def _encode(msg: dict[str, Any]) -> bytes:
     return json.dumps(msg, separators=(",", ":"), default=str).encode() + b"\n"
+
+
+def _as_history(line: bytes) -> bytes:
+    """A kept line as it is replayed: the same object with ``"history":true`` last."""
+    return line[:-2] + b',"history":true}\n'
 
 
 def preload_control_plane() -> None:
