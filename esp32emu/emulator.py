@@ -67,6 +67,9 @@ class Emulator:
         #: The files the daemon writes (``--record``, ``--log``) and whether it still does (set by
         #: :class:`esp32emu.served_files.ServedFiles`; empty in library use).
         self.files: dict[str, dict[str, Any]] = {}
+        #: Figures of the host around the board, by ``state`` key (the daemon's control server
+        #: adds ``control``): each is called for every snapshot.
+        self.state_sections: dict[str, Callable[[], dict[str, Any]]] = {}
         self._listeners: list[Listener] = []
         self.serial = SerialLink(
             self.profile.serial,
@@ -416,4 +419,6 @@ class Emulator:
                 "last_ms": round(self.last_stall_ms, 1),
             },
         )
+        for name, section in self.state_sections.items():
+            snap[name] = section()
         return snap

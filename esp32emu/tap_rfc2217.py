@@ -31,9 +31,9 @@ from typing import Any, Protocol
 
 from serial import rfc2217 as _rfc2217
 
-from esp32emu.errors import TransportError
 from esp32emu.line_gate import LineGate
-from esp32emu.transports.base import parse_address
+from esp32emu.transports.base import listen_tcp, parse_address
+from esp32emu.transports.rfc2217 import bad_sequence_reason
 from esp32emu.uart import MAX_CLIENT_BAUD, MIN_CLIENT_BAUD
 
 __all__ = ["JetsonPort", "TapRfc2217Server"]
@@ -126,15 +126,7 @@ class TapRfc2217Server:
     def __init__(self, tap: BoardSide, address: str) -> None:
         self._tap = tap
         host, port = parse_address(address)
-        listener = socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET, socket.SOCK_STREAM)
-        listener.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        try:
-            listener.bind((host, port))
-        except OSError as exc:
-            listener.close()
-            raise TransportError(f"--rfc2217: cannot listen on {host}:{port}: {exc.strerror}") from None
-        listener.listen(4)
-        listener.setblocking(False)
+        listener = listen_tcp(host, port, "--rfc2217")
         self.listener = listener
         self.host = host
         self.port = listener.getsockname()[1]
@@ -214,7 +206,8 @@ class TapRfc2217Server:
         except Exception as exc:  # pyserial's state machine trusts its peer; the tap cannot
             self.bad_sequences += 1
             print(
-                f"esp32emu tap: rfc2217: closing the client connection after a bad Telnet/RFC 2217 sequence: {exc!r}",
+                "esp32emu tap: rfc2217: closing the client connection after a bad Telnet/RFC 2217 sequence: "
+                f"{bad_sequence_reason(manager.suboption, exc)}",
                 file=sys.stderr,
                 flush=True,
             )
