@@ -120,12 +120,14 @@ def run_virtual(
     seed: int = 1,
     tick_ms: float = 100.0,
     trace_from: float = 0.0,
+    sample_s: float = 60.0,
     on_sample: Callable[[Sample], None] | None = None,
 ) -> StormResult:
     """The storm on a virtual clock against the daemon's board and control server, in this process.
 
-    Memory is traced from board minute ``trace_from`` on (``memory_kib`` is what was allocated
-    since then and is still held), so a caller can skip the warm-up at full speed.
+    A sample is taken every ``sample_s`` of board time. Memory is traced from board minute
+    ``trace_from`` on (``memory_kib`` is what was allocated since then and is still held), so a
+    caller can skip the warm-up at full speed.
     """
     from esp32emu import Emulator, VirtualClock, load_profile
     from esp32emu.control.protocol import handle_request
@@ -138,16 +140,16 @@ def run_virtual(
     emu.serial.attach(lambda data: None, probe=lambda: emu.profile.serial.baud)
     storm = Storm(seed)
     result = StormResult()
-    ticks_per_minute = round(60_000 / tick_ms)
+    ticks_per_sample = round(sample_s * 1000 / tick_ms)
     handle_request(emu, {"cmd": "ping"})  # the request vocabulary is imported now, not traced
     tracing = False
     try:
-        for minute in range(1, int(minutes) + 1):
-            if not tracing and minute > trace_from:
+        for period in range(round(minutes * 60 / sample_s)):
+            if not tracing and period * sample_s >= trace_from * 60:
                 gc.collect()
                 tracemalloc.start()
                 tracing = True
-            for _ in range(ticks_per_minute):
+            for _ in range(ticks_per_sample):
                 for req in storm.tick():
                     handle_request(emu, req)
                 emu.feed(JETSON_TICK)
@@ -156,7 +158,7 @@ def run_virtual(
                 gc.collect()
                 ours = tracemalloc.take_snapshot().filter_traces([tracemalloc.Filter(True, _ESP32EMU_FILES)])
                 sample = Sample(
-                    minute,
+                    (period + 1) * sample_s / 60,
                     tracemalloc.get_traced_memory()[0] / 1024,
                     sum(stat.size for stat in ours.statistics("filename")) / 1024,
                     len(server.history),
@@ -239,7 +241,7 @@ def main(argv: list[str] | None = None) -> int:
 
         def show(s: Sample) -> None:
             print(
-                f"board minute {s.minute:4.0f}: traced {s.memory_kib:8.1f} KiB ({s.esp32emu_kib:.1f} by esp32emu), "
+                f"board minute {s.minute:4.1f}: traced {s.memory_kib:8.1f} KiB ({s.esp32emu_kib:.1f} by esp32emu), "
                 f"history {s.history_lines} lines "
                 f"({s.history_bytes} B) of {s.history_total} kept so far",
                 flush=True,

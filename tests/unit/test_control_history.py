@@ -17,23 +17,24 @@ import pytest
 from esp32emu.control import server as control_server
 from stress.fault_storm import Storm, run_virtual
 
-SMALL_LIMIT = 64 * 1024
+SMALL_LIMIT = 16 * 1024
 
 
 def test_a_long_storm_keeps_the_history_within_its_bytes_and_memory_flat(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(control_server, "HISTORY_BYTES", SMALL_LIMIT)
-    res = run_virtual(3, seed=2, tick_ms=50, trace_from=1)  # memory traced over board minutes 2 and 3
-    assert res.requests >= 3600  # a fault toggled every 50 ms of board time, and RC now and then
+    # 30 board seconds, a fault toggled every 10 ms; memory traced from 10 s on, sampled at 20 and 30 s
+    res = run_virtual(0.5, seed=2, tick_ms=10, trace_from=10 / 60, sample_s=10)
+    assert res.requests >= 3000
     for s in res.samples:
         assert s.history_bytes <= SMALL_LIMIT, s
         assert s.history_lines <= SMALL_LIMIT // 40, s  # no kept line is shorter than 40 bytes
     last = res.samples[-1]
-    assert last.history_total > 8 * last.history_lines, "the storm overflowed the limit many times over"
+    assert last.history_total > 20 * last.history_lines, "the storm overflowed the limit many times over"
     # What the board and the server hold did not grow with the faults: of the memory esp32emu's
-    # code allocated since minute 1, what is still held is noise (kept as before, the history
-    # alone would hold about 1 MiB more each board minute of this storm)
+    # code allocated after 10 s, what is still held is noise (kept as before, the history alone
+    # would hold about 1 MiB more every 10 board seconds of this storm)
     first, last = res.samples
-    assert first.esp32emu_kib < 256 and last.esp32emu_kib - first.esp32emu_kib < 32, res.samples
+    assert first.esp32emu_kib < 128 and last.esp32emu_kib - first.esp32emu_kib < 32, res.samples
 
 
 def test_a_storm_of_fault_requests_is_seeded() -> None:
