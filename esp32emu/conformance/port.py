@@ -23,7 +23,7 @@ from typing import Any, TextIO
 from esp32emu.control.client import ControlClient, default_control_path
 from esp32emu.errors import ControlError, EmuError
 from esp32emu.scenario.drivers import Driver
-from esp32emu.testing.handle import format_event
+from esp32emu.testing.handle import board_ms_passed, format_event
 
 __all__ = ["CONTROL_TIMEOUT_S", "CheckSkipped", "PortDriver", "PortLink", "Prompter", "discover_control"]
 
@@ -53,6 +53,9 @@ class PortLink:
         self.motor: list[dict[str, Any]] = []
         self.text: list[str] = []
         self._board_clock: tuple[float, int] | None = None  # (our ms, board t) of the last telemetry
+        #: Board ms the telemetry's ``t`` has shown passing since the port was opened (resets
+        #: included); None until a telemetry line carried one.
+        self.board_elapsed_ms: int | None = None
         self._write_lock = threading.Lock()
         self._stop = threading.Event()
         self._reader = threading.Thread(target=self._read, name="esp32emu-conformance-port", daemon=True)
@@ -93,6 +96,8 @@ class PortLink:
             self.events.append(obj)
         elif "st" in obj:
             if isinstance(obj.get("t"), int):
+                last = self._board_clock[1] if self._board_clock else None
+                self.board_elapsed_ms = (self.board_elapsed_ms or 0) + board_ms_passed(last, obj["t"])
                 self._board_clock = (self.now_ms(), obj["t"])
             self.telemetry.append(obj)
             if "ml" in obj and "mr" in obj:
@@ -209,6 +214,13 @@ class PortDriver(Driver):
 
     def now_ms(self) -> float:
         return self.link.now_ms() - self.t0
+
+    def board_time_ms(self) -> float:
+        """The board's own time, from its telemetry ``t``: a board that runs late (an emulator
+        starved of CPU) keeps a window open until its clock has passed it, as scenarios do.
+        The wall clock only for a board that prints no telemetry stamps."""
+        elapsed = self.link.board_elapsed_ms
+        return self.now_ms() if elapsed is None else float(elapsed)
 
     def advance_to(self, ms: float) -> None:
         delay = (ms - self.now_ms()) / 1000

@@ -39,7 +39,7 @@ from esp32emu.control.client import ControlClient
 from esp32emu.errors import ControlError, ControlUnreachable, EmuError
 from esp32emu.streams import Stream
 
-__all__ = ["BoardHandle", "MotorFrame", "StartError", "WaitTimeout", "format_event", "short_tmpdir"]
+__all__ = ["BoardHandle", "MotorFrame", "StartError", "WaitTimeout", "board_ms_passed", "format_event", "short_tmpdir"]
 
 #: Streams the background reader subscribes to (``serial`` is left out: it doubles the traffic).
 _STREAMS = [Stream.EVENT, Stream.MOTOR, Stream.TELEMETRY, Stream.CONTROL]
@@ -77,6 +77,16 @@ def short_tmpdir(prefix: str = "esp32emu-") -> str:
     if len(base) > 60:
         base = "/tmp"
     return tempfile.mkdtemp(prefix=prefix, dir=base)
+
+
+def board_ms_passed(last_t: int | None, t: int) -> int:
+    """Board ms between two successive stamps ``last_t`` and ``t`` of a board's output.
+
+    ``t`` restarts at 0 when the board resets, so a stamp below the last one counts from 0.
+    """
+    if last_t is None:
+        return 0
+    return t - last_t if t >= last_t else t
 
 
 def format_event(t: int | None, ev: dict[str, Any]) -> str:
@@ -420,9 +430,7 @@ class BoardHandle:
 
     def _board_time(self, t: int) -> None:
         """Count board time passing, as the stream shows it (``_cond`` held); ``t`` restarts at a reset."""
-        last = self._board_last_t
-        if last is not None:
-            self._board_elapsed_ms += t - last if t >= last else t
+        self._board_elapsed_ms += board_ms_passed(self._board_last_t, t)
         self._board_last_t = t
 
     # ================================================================== ports

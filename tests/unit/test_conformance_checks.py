@@ -99,3 +99,25 @@ def test_a_pipe_is_not_a_person() -> None:
 def test_check_files_are_packaged() -> None:
     pyproject = (Path(__file__).parents[2] / "pyproject.toml").read_text()
     assert re.search(r'"conformance/checks/\*\.toml"', pyproject)
+
+
+def test_a_check_window_counts_the_board_time_its_telemetry_shows() -> None:
+    """A late board (an emulator starved of CPU) is judged in its own time, as scenarios are:
+    the driver's board time is what the telemetry ``t`` has shown passing, resets included."""
+    from esp32emu.conformance.port import PortDriver, PortLink
+
+    master, slave = os.openpty()
+    link = PortLink(os.ttyname(slave))
+    try:
+        driver = PortDriver(link, control=None, prompter=None)
+        before = driver.now_ms()
+        assert before <= driver.board_time_ms() <= driver.now_ms()  # no stamp yet: the wall clock
+        for t in (4000, 4020, 4500):
+            link._file(f'{{"t":{t},"st":"DISARMED"}}')
+        assert driver.board_time_ms() == 500
+        link._file('{"t":40,"st":"CAL"}')  # a reset: t starts again from 0
+        assert driver.board_time_ms() == 540
+    finally:
+        link.close()
+        os.close(master)
+        os.close(slave)
