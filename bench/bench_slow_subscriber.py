@@ -20,7 +20,8 @@ Usage: ``python bench/bench_slow_subscriber.py [--seconds 10] [--stalled 3] [--f
 (``--rt``: SCHED_FIFO where permitted, so other load on the machine does not decide the numbers).
 Floor measured in the same run: the same pty reader on a bare pty board (``_floor.py``) printing
 50 Hz telemetry-length lines; ``pty_ratio_to_floor`` divides the pty-side percentiles by it.
-The test ``tests/e2e/test_control_slow_subscriber.py`` imports :func:`measure`.
+These wall-clock figures are this bench's alone: ``tests/e2e/test_control_slow_subscriber.py``
+checks what does not depend on the machine (every line and frame, one board period apart).
 """
 
 from __future__ import annotations
@@ -291,7 +292,7 @@ def measure(
     return res
 
 
-#: Absolute targets on a quiet machine (the test asserts only relative to its own baseline).
+#: Absolute targets on a quiet machine (reported here, asserted by no test).
 TARGETS_MS = {"p99": 2.0, "max": 50.0}
 
 

@@ -1,71 +1,99 @@
-"""A control client that never reads for 10 s must not cost the board its output period.
+"""Control clients that never read must not cost the board a line or a moment of board time.
 
-Motor frames and telemetry are timestamped on a second, well-behaved subscriber, and telemetry
-lines on the pty (what the Jetson sees), by blocking reader threads; the period error is
-``|interval - 20 ms|``. The measurement code is the bench's (``bench/bench_slow_subscriber.py``),
-which reports the absolute p99 against the 2 ms target on a quiet machine.
+Two subscribers to every stream stop reading while the board runs 10 s of board time. Another,
+well-behaved subscriber and a Jetson on the pty must see every telemetry line and motor frame
+of that time, one period (20 ms of board time) apart: a board held up by a stalled client's
+socket shows as a stream that stops (the wait for board time runs out) or as lost lines. The
+stalled clients themselves get what the contract promises once they read again: their
+oldest messages dropped, never more than counted in ``dropped``.
 
-CI runs this beside other tests on two loaded cores, where the machine alone moves the p99 by
-a few ms. So the test measures a baseline with no stalled client first and asserts that the
-stalled clients cost nothing beyond it (a stalled board shows as lost lines and period errors
-of seconds, far past this margin), plus the 2 ms bound wherever the baseline is within it.
+Nothing here depends on how fast the machine is: board time, counts and order only. How
+evenly the lines arrive on the wall clock is ``bench/bench_slow_subscriber.py``'s to report
+(p50/p99/max period error, against a bare pty board measured in the same run).
 """
 
 from __future__ import annotations
 
-import importlib.util
-import sys
-from pathlib import Path
-from types import ModuleType
+import json
+import socket
+from typing import Any
 
 import pytest
 
-from tests.e2e.test_faults_harness import start_daemon
+from tests.e2e.test_faults_harness import Jetson, StreamTap, start_daemon
+from tests.e2e.wire import missing_lines
 
 pytestmark = pytest.mark.e2e
 
-P99_LIMIT_MS = 2.0
+PERIOD_MS = 20  # telemetry.hz and firmware.motor_hz are 50 in the default profile
+BOARD_S = 10
+STALLED = 2
+WAIT_S = 60.0  # a wait on the wall clock for what the board has already sent: only a hang fails it
 
 
-def _bench() -> ModuleType:
-    path = Path(__file__).resolve().parents[2] / "bench" / "bench_slow_subscriber.py"
-    spec = importlib.util.spec_from_file_location("bench_slow_subscriber", path)
-    assert spec is not None and spec.loader is not None
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = mod
-    spec.loader.exec_module(mod)
-    return mod
+def _stalled_subscriber(control: str) -> socket.socket:
+    """A subscriber to every stream that never reads (a small receive buffer: it fills at once)."""
+    s = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+    s.connect(control)
+    s.sendall(b'{"cmd":"subscribe"}\n')
+    return s
 
 
-def _p99(res: object) -> tuple[float, float]:
-    summary = res.summary()  # type: ignore[attr-defined]
-    return summary["telemetry_period_err_ms"]["p99"], summary["motor_period_err_ms"]["p99"]
+def _drain(s: socket.socket, until_t: int) -> list[dict[str, Any]]:
+    """What a stalled subscriber has queued, read at last: up to its first message stamped at
+    or after board time ``until_t`` (the backlog is through; the stream itself goes on)."""
+    s.settimeout(WAIT_S)
+    buf = b""
+    msgs: list[dict[str, Any]] = []
+    while not msgs or msgs[-1].get("t", -1) < until_t:
+        chunk = s.recv(1 << 20)
+        assert chunk, "the daemon closed a stalled subscriber"
+        *lines, buf = (buf + chunk).split(b"\n")
+        msgs += [json.loads(line) for line in lines]
+    return msgs
 
 
-@pytest.mark.timeout(120)
-def test_stalled_subscriber_keeps_the_50hz_period() -> None:
-    bench = _bench()
+@pytest.mark.timeout(240)
+def test_stalled_subscribers_cost_no_line_and_no_board_time() -> None:
     with start_daemon(seed=11) as d:
-        baseline = bench.measure(d.control_path, d.port, d.proc.pid, seconds=3.0, stalled=0)
-        base = max(_p99(baseline))
-        res = bench.measure(d.control_path, d.port, d.proc.pid, seconds=10.0, stalled=2)
-        got = res.summary()
-        print(f"baseline {baseline.summary()}\nstalled  {got}")
-        # Nothing held back: ~500 lines and frames in 10 s, on the socket and on the pty. A board
-        # starved of CPU runs late, so a loaded machine may deliver a few fewer in the window
-        # (485 were seen at a load of 14 on two cores); stalled subscribers holding the board up
-        # would cost far more than 10 %.
-        assert min(res.telemetry_n, res.motor_n, res.pty_n) >= 450, got
-        limit = max(P99_LIMIT_MS, 3.0 * base + 5.0)
-        tel_p99, mot_p99 = _p99(res)
-        assert tel_p99 <= limit and mot_p99 <= limit, (
-            f"p99 period error {tel_p99}/{mot_p99} ms with 2 stalled clients; "
-            f"baseline without them {base} ms; limit {limit} ms"
-        )
-        # The worst single period, relative to the worst one without stalled clients: a loaded
-        # machine alone pauses the board ~100 ms now and then; a board blocked on a stalled
-        # client's socket pauses for as long as the client stalls (seconds).
-        base_max = max(baseline.summary()[k]["max"] for k in ("telemetry_period_err_ms", "motor_period_err_ms"))
-        max_limit = max(250.0, 4.0 * base_max)
-        assert got["telemetry_period_err_ms"]["max"] < max_limit, (got, base_max)
+        jetson = Jetson(d.port)
+        good = StreamTap(d.control_path, ["telemetry", "motor"])
+        stalled: list[socket.socket] = []
+        try:
+            jetson.wait_for(lambda m: "st" in m, 10)
+            good.wait_for(lambda m: m.get("type") == "telemetry", 10)
+            before = d.state()
+            stalled = [_stalled_subscriber(d.control_path) for _ in range(STALLED)]
+            t0 = before["t"]
+            t1 = t0 + BOARD_S * 1000
+            # 10 s of board time; the wait allows a starved board 4x that on the wall clock
+            good.wait_for(lambda m: m.get("type") == "telemetry" and m["t"] >= t1, BOARD_S)
+            jetson.wait_for(lambda m: "st" in m and m["t"] >= t1, BOARD_S)
+            after = d.state()
+            tel = [m["t"] for _, m in good.of("telemetry") if t0 <= m["t"] <= t1]
+            mot = [m["t"] for _, m in good.of("motor") if t0 <= m["t"] <= t1]
+            pty = [m["t"] for m in jetson.telemetry() if t0 <= m["t"] <= t1]
+            drained = [_drain(s, after["t"]) for s in stalled]
+        finally:
+            for s in stalled:
+                s.close()
+            good.close()
+            jetson.close()
+        # the well-behaved subscriber: every message of the 10 s, each one period after the last
+        assert len(tel) >= BOARD_S * 1000 // PERIOD_MS and missing_lines(tel, PERIOD_MS) == 0, tel[:3]
+        assert len(mot) >= BOARD_S * 1000 // PERIOD_MS and missing_lines(mot, PERIOD_MS) == 0, mot[:3]
+        assert not [m for _, m in good.msgs if "dropped" in m]
+        # the Jetson: every telemetry line, unless this test process itself stopped reading the
+        # pty long enough to fill it; the board drops such lines whole and counts each one
+        stall_drops = after["serial"]["tx_stall_lines"] - before["serial"]["tx_stall_lines"]
+        assert len(pty) > BOARD_S * 1000 // PERIOD_MS // 2
+        assert missing_lines(pty, PERIOD_MS) <= stall_drops, (missing_lines(pty, PERIOD_MS), stall_drops)
+        # the stalled ones: still served, their queue bounded, a gap only where a drop is counted
+        for msgs in drained:
+            stalled_tel = [m["t"] for m in msgs if m.get("type") == "telemetry" and m["t"] >= t0]
+            dropped = max((m.get("dropped", 0) for m in msgs), default=0)
+            assert stalled_tel, "a stalled subscriber got nothing once it read again"
+            assert missing_lines(stalled_tel, PERIOD_MS) <= dropped
         assert d.returncode is None
+        print(f"host stalls the board halted through: {after['stalls']}; pty stall drops: {stall_drops}")

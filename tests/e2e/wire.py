@@ -6,12 +6,13 @@ these are the wire-reading helpers the end-to-end tests add on top of it.
 
 from __future__ import annotations
 
+import itertools
 import json
 import os
 import subprocess
 import sys
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
 import serial
@@ -129,6 +130,43 @@ def ev(name: str, **fields: Any) -> Callable[[dict[str, Any]], bool]:
 def tel(**fields: Any) -> Callable[[dict[str, Any]], bool]:
     """Predicate: a telemetry line with these field values."""
     return lambda d: "st" in d and all(d.get(k) == v for k, v in fields.items())
+
+
+def missing_lines(ts: Sequence[int], period_ms: int) -> int:
+    """Lines missing from a stream the board stamps every ``period_ms`` of board time.
+
+    ``ts`` are the ``t`` fields in arrival order. 0 means consecutive lines are exactly one
+    period apart: nothing lost and no board time skipped, however late a loaded machine
+    delivered them (the board halts through a host stall, so its clock has no jumps). A ``t``
+    that goes back or leaves the period's grid is not a gap but a broken stream, and fails.
+    """
+    missing = 0
+    for a, b in itertools.pairwise(ts):
+        step = b - a
+        assert step > 0 and step % period_ms == 0, f"board time went from {a} to {b} ms (period {period_ms} ms)"
+        missing += step // period_ms - 1
+    return missing
+
+
+def run_board_for(
+    board: BoardHandle, ms: int, meanwhile: Callable[[], object] | None = None, timeout: float = 60.0
+) -> list[int]:
+    """Wait until the board's own stream shows ``ms`` of board time go by; the telemetry ``t``
+    of that time. ``meanwhile()`` is called in the loop (a client reading its port).
+
+    The wall-clock ``timeout`` only ends a wait for a board that has stopped keeping time
+    (a loop stuck for seconds per line): a board merely starved of CPU gets there late.
+    """
+    start, first = board.board_time_ms, len(board.telemetry)
+    deadline = time.monotonic() + timeout
+    while board.board_time_ms - start < ms:
+        assert time.monotonic() < deadline, f"{board.board_time_ms - start} of {ms} board ms in {timeout:g} s"
+        assert board.reader_alive, "the board's stream ended"
+        if meanwhile is not None:
+            meanwhile()
+        else:
+            time.sleep(0.02)
+    return [int(d["t"]) for d in board.telemetry[first:]]
 
 
 def process_cpu_seconds(pid: int) -> float:
