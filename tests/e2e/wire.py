@@ -43,13 +43,52 @@ def wait_state(board: BoardHandle, pred: Callable[[dict[str, Any]], bool], timeo
         time.sleep(0.02)
 
 
+class JetsonPort(serial.Serial):  # type: ignore[misc]  # pyserial ships no types
+    """pyserial's ``Serial``, reading ahead in blocks for ``readline``.
+
+    pyserial's ``readline`` asks the port for one byte per system call: 8.5 KB a second of
+    telemetry is some 17 000 calls, more CPU than a test process gets on two cores at a load of
+    ten. A client that slow fills the pty, and the board then drops whole lines (counted in
+    ``tx_stall_lines``), such as the event a test waits for. A Jetson program reads in blocks;
+    so does this one: ``read(1)`` takes everything waiting at once and serves it from memory.
+    Larger reads, ``in_waiting`` and ``reset_input_buffer`` see that read-ahead as pyserial's
+    own input buffer.
+    """
+
+    def __init__(self, *args: Any, **kw: Any) -> None:
+        self._ahead = bytearray()
+        super().__init__(*args, **kw)
+
+    def read(self, size: int = 1) -> bytes:
+        if size == 1 and not self._ahead:
+            first = super().read(1)  # waits up to the timeout, as pyserial does
+            self._ahead += first
+            waiting = super().in_waiting if first else 0
+            if waiting:
+                self._ahead += super().read(waiting)
+        taken = bytes(self._ahead[:size])
+        del self._ahead[:size]
+        if len(taken) < size:
+            taken += super().read(size - len(taken))
+        return taken
+
+    @property
+    def in_waiting(self) -> int:
+        return len(self._ahead) + int(super().in_waiting)
+
+    def reset_input_buffer(self) -> None:
+        self._ahead.clear()
+        super().reset_input_buffer()
+
+
 def open_port(board: BoardHandle, baud: int = 115200, **kw: Any) -> serial.Serial:
     """The board's pty opened with pyserial like a Jetson client (read timeout 0.2 s by default).
 
     Unlike ``board.serial()`` it neither waits for the daemon to notice the opener nor is it
-    tracked by the handle: these tests own the port, and close it themselves.
+    tracked by the handle: these tests own the port, and close it themselves. It reads in
+    blocks (:class:`JetsonPort`), so a test starved of CPU keeps up with the telemetry.
     """
-    return serial.Serial(board.port, baud, timeout=kw.pop("timeout", 0.2), **kw)
+    return JetsonPort(board.port, baud, timeout=kw.pop("timeout", 0.2), **kw)
 
 
 def lines(port: serial.Serial, timeout: float, keepalive: bytes = b"") -> Iterator[dict[str, Any] | str]:
