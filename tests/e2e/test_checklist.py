@@ -92,38 +92,46 @@ def test_rc_kill_switch_estops_without_disarming_and_jetson_rearms(ready_board: 
         assert wait_line(port, tel(st="ARMED"))["kill"] == 0
 
 
+def _event_board_t(board: BoardHandle, name: str, **fields: Any) -> int:
+    """Board time of the latest event ``name`` with ``fields``, as the board's control stream
+    stamps it (waiting for it, generously, if it is not there yet)."""
+    board.wait_for(name, timeout=10, **fields)
+    stamped = list(zip(board.event_times, board.events, strict=False))
+    return int(next(t for t, e in reversed(stamped) if ev(name, **fields)(e)))
+
+
 def test_rc_failsafe_disarms_after_500ms_of_lost_signal(ready_board: BoardHandle) -> None:
     b = ready_board
     with open_port(b) as port:
-        t_up = time.monotonic()
         b.request("rc", up=True)  # the socket, not a `ctl` subprocess (see the kill switch test)
         wait_line(port, ev("rc", link="live"))
-        reaction = time.monotonic() - t_up  # baseline: a ctl call and an immediate event, here and now
         port.write(b"H\nA\n")
         wait_line(port, ev("armed"))
-        t_down = time.monotonic()
-        b.request("rc", up=False)
-        lost = wait_line(port, ev("rc", link="lost"))
-        elapsed = time.monotonic() - t_down
-        assert lost
+        t_before = b.state()["t"]
+        b.request("rc", up=False)  # the last CRSF frame was at most one frame period (6.7 ms) ago
+        t_after = b.state()["t"]
+        assert wait_line(port, ev("rc", link="lost"))
         assert wait_line(port, ev("disarmed"))["why"] == "rc_failsafe"
-        assert 0.4 <= elapsed <= 0.5 + 3 * reaction + 1.5, (elapsed, reaction)
+    # board time: lost 500 ms (rc.failsafe_ms) after the last frame, disarmed at that moment
+    t_lost = _event_board_t(b, "rc", link="lost")
+    assert t_before + 500 - 7 <= t_lost <= t_after + 500 + 1, (t_before, t_after, t_lost)
+    assert _event_board_t(b, "disarmed", why="rc_failsafe") == t_lost
 
 
 def test_heartbeat_timeout_zeroes_the_drive(ready_board: BoardHandle) -> None:
     with open_port(ready_board) as port:
         port.write(b"H\nA\n")
         wait_line(port, ev("armed"))
-        t_sent = time.monotonic()
-        port.write(b"C300,0\n")
-        assert wait_line(port, tel(spd=300), keepalive=b"", timeout=5.0)
-        t_last = time.monotonic()
-        reaction = t_last - t_sent  # baseline: a line written and its effect read back, here and now
+        t_before = ready_board.state()["t"]
+        port.write(b"C300,0\n")  # the last heartbeat: nothing is written after it
+        t_seen = wait_line(port, tel(spd=300), keepalive=b"", timeout=5.0)["t"]
         wait_line(port, ev("jetson", link="lost"), keepalive=b"")
-        elapsed = time.monotonic() - t_last
         line = wait_line(port, tel(), keepalive=b"")
         assert line["jet"] == 0 and line["spd"] == 0
-        assert 0.3 <= elapsed <= 0.5 + 3 * reaction + 1.5, (elapsed, reaction)
+    # board time: the C arrived after t_before and before the line that showed it (t_seen);
+    # the link goes lost 500 ms (jetson.heartbeat_timeout_ms) after it
+    t_lost = _event_board_t(ready_board, "jetson", link="lost")
+    assert t_before + 500 <= t_lost <= t_seen + 500, (t_before, t_seen, t_lost)
 
 
 def test_emergency_stop_latch_and_clear(ready_board: BoardHandle) -> None:

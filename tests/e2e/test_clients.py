@@ -36,7 +36,7 @@ import serial
 from esp32emu.testing import BoardHandle
 from tests.e2e.clients import build_termios_client, json_lines, need, port_holders, run_c
 from tests.e2e.conftest import BoardFactory
-from tests.e2e.wire import ev, open_port, tel, wait_line, wait_state
+from tests.e2e.wire import JetsonPort, ev, lines, missing_lines, open_port, tel, wait_line, wait_state
 
 pytestmark = pytest.mark.e2e
 
@@ -577,7 +577,21 @@ def test_wrong_baud(client: str, request: pytest.FixtureRequest) -> None:
 
 
 # ====================================================================== several transports
+def _pty_telemetry(port: serial.Serial, board_ms: int) -> list[int]:
+    """The ``t`` of the telemetry the port receives until it has shown ``board_ms`` of board time."""
+    ts: list[int] = []
+    for item in lines(port, 60.0):
+        if isinstance(item, dict) and "st" in item:
+            ts.append(int(item["t"]))
+            if ts[-1] - ts[0] >= board_ms:
+                return ts
+    raise AssertionError(f"the pty client got {len(ts)} telemetry lines in 60 s")
+
+
 def test_a_tcp_client_coming_and_going_never_silences_the_pty_client(start_board: BoardFactory) -> None:
+    """Every telemetry line of the pty client's session arrives, one period after the last,
+    while a TCP client connects, leaves, and comes back to talk beside it; a line may be missing
+    only where the board counted a stall drop (this test process starved of CPU, not reading)."""
     import socket
 
     d = start_board(args=("--tcp", "127.0.0.1:0"))
@@ -586,21 +600,11 @@ def test_a_tcp_client_coming_and_going_never_silences_the_pty_client(start_board
         assert url is not None
         host, port_no = url.removeprefix("socket://").rsplit(":", 1)
         wait_state(d, lambda s: s["cal"] == 1)
-        with serial.Serial(d.link, 115200, timeout=0.1) as pty_client:
-
-            def rate() -> int:
-                pty_client.reset_input_buffer()
-                end = time.monotonic() + 1.0
-                n = 0
-                while time.monotonic() < end:
-                    n += len(pty_client.read(4096))
-                return n
-
-            before = rate()
+        with JetsonPort(d.link, 115200, timeout=0.1) as pty_client:
+            stalls_before = d.state()["serial"]["tx_stall_lines"]
+            across = _pty_telemetry(pty_client, 1000)
             socket.create_connection((host, int(port_no)), timeout=5).close()
-            time.sleep(0.2)
-            after = rate()
-            assert before > 2000 and after > before / 2, (before, after)
+            across += _pty_telemetry(pty_client, 1000)  # read on without a pause: one piece
             # both at once: each gets the board's lines, each one's commands count
             with serial.serial_for_url(url, timeout=0.2) as tcp_client:
                 tcp_client.write(b"H\n")
@@ -608,7 +612,10 @@ def test_a_tcp_client_coming_and_going_never_silences_the_pty_client(start_board
                 pty_client.write(b"E\n")
                 wait_line(tcp_client, ev("estop"), keepalive=b"")
                 wait_line(pty_client, tel(es=1), keepalive=b"")
-            assert rate() > 2000
+            after = _pty_telemetry(pty_client, 1000)
+            stall_drops = d.state()["serial"]["tx_stall_lines"] - stalls_before
+        gaps = missing_lines(across, 20) + missing_lines(after, 20)
+        assert gaps <= stall_drops, (gaps, stall_drops)  # each piece spans a second of board time
     finally:
         d.stop()
 
@@ -636,20 +643,26 @@ def test_partial_line_outlives_a_client_unless_the_profile_clears_it(tmp_path: P
 
 
 def test_echo_left_on_is_answered_but_err_events_are_rate_limited(rboard: BoardHandle) -> None:
-    """``stty sane; cat`` on the port: the tty echoes every board line back as a command."""
+    """``stty sane; cat`` on the port: the tty echoes every board line back as a command.
+
+    The limit is in board time, so it is checked against the stamps the event stream carries:
+    replaying the firmware's windows over what it printed, no window holds more than
+    ``serial.err_max_per_s`` (20) ``err`` events, a summary opening the next one.
+    """
     from esp32emu.control.client import ControlClient
 
+    errs: list[tuple[int, dict[str, object]]] = []
     with ControlClient(rboard.control_path) as sub:
         sub.request("subscribe", streams=["event"])
         tty = open(rboard.port, "rb")  # noqa: SIM115 - the shell's stdin for as long as it runs
         cat = subprocess.Popen(["sh", "-c", "stty sane; exec cat >/dev/null"], stdin=tty)
         tty.close()
         try:
-            t_end = time.monotonic() + 3.0
-            errs: list[dict[str, object]] = []
+            deadline = time.monotonic() + 60  # three windows with suppressions; only a dead loop runs this out
             sock = sub.sock
             buf = b""
-            while time.monotonic() < t_end:
+            while sum("suppressed" in e for _, e in errs) < 3:
+                assert time.monotonic() < deadline, f"{len(errs)} err events and too few summaries"
                 if select.select([sock], [], [], 0.1)[0]:
                     buf += sock.recv(65536)
                 *done, buf = buf.split(b"\n")
@@ -657,13 +670,20 @@ def test_echo_left_on_is_answered_but_err_events_are_rate_limited(rboard: BoardH
                     if b'"err"' in raw:
                         msg = json.loads(raw)
                         if msg.get("type") == "event" and msg["data"].get("ev") == "err":
-                            errs.append(msg["data"])
+                            errs.append((msg["t"], msg["data"]))
         finally:
             cat.terminate()
             cat.wait(timeout=10)
-    plain = [e for e in errs if "suppressed" not in e]
-    summaries = [e for e in errs if "suppressed" in e]
-    assert len(plain) <= 20 * 4, len(plain)  # serial.err_max_per_s = 20 by default
-    assert summaries and all(isinstance(e["suppressed"], int) and e["suppressed"] > 0 for e in summaries)
-    assert rboard.state()["serial"]["err_suppressed"] >= sum(int(str(e["suppressed"])) for e in summaries)
+    window_start, in_window = None, 0
+    for t, e in errs:
+        if "suppressed" in e:
+            assert isinstance(e["suppressed"], int) and e["suppressed"] > 0, e
+            window_start, in_window = t, 1
+            continue
+        if window_start is None or t - window_start >= 1000:
+            window_start, in_window = t, 0
+        in_window += 1
+        assert in_window <= 20, f"{in_window} err events in the board-time window from {window_start} ms"
+    suppressed = sum(int(str(e["suppressed"])) for _, e in errs if "suppressed" in e)
+    assert rboard.state()["serial"]["err_suppressed"] >= suppressed
     assert rboard.proc.poll() is None

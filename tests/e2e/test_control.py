@@ -21,6 +21,7 @@ from esp32emu.control.client import ControlClient
 from esp32emu.errors import ControlError
 from esp32emu.testing import BoardHandle
 from tests.e2e.test_faults_harness import Jetson, StreamTap, calibrated_board
+from tests.e2e.wire import missing_lines
 
 pytestmark = pytest.mark.e2e
 
@@ -99,6 +100,7 @@ def test_many_clients_at_once(rig: tuple[BoardHandle, Jetson]) -> None:
 
     subscribers = [StreamTap(d.control_path, ["telemetry"]) for _ in range(10)]
     try:
+        t_start = d.state()["t"]
         threads = [threading.Thread(target=worker, args=(i,)) for i in range(60)]
         for t in threads:
             t.start()
@@ -106,9 +108,10 @@ def test_many_clients_at_once(rig: tuple[BoardHandle, Jetson]) -> None:
             t.join(60)
         assert not errors, errors[:3]
         assert len(replies) == 60
-        time.sleep(0.3)
-        for tap in subscribers:
-            assert len(tap.of("telemetry")) > 5, "a subscriber starved while others requested"
+        for tap in subscribers:  # none starved while the others requested: every line, in order
+            tap.wait_for(lambda m: m.get("type") == "telemetry" and m["t"] >= t_start + 500, 5)
+            ts = [m["t"] for _, m in tap.of("telemetry")]
+            assert missing_lines(ts, 20) == 0 and not [m for _, m in tap.msgs if "dropped" in m]
         _still_serving(d, j)
     finally:
         for tap in subscribers:

@@ -10,7 +10,7 @@ from __future__ import annotations
 import os
 import statistics
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from typing import Any
 
 import pytest
@@ -110,30 +110,47 @@ def test_serial_corrupt_tx_garbles_output(rig: tuple[BoardHandle, Jetson]) -> No
     assert len(bad) > len(lines) // 2, f"{len(bad)} of {len(lines)} lines garbled"
 
 
+def _board_times_of_a_bad_line(d: BoardHandle, j: Jetson, tap: StreamTap) -> tuple[int, int, int]:
+    """Board ms at which an ``X`` crossed the port in, its ``err`` was raised, and the ``err``
+    line crossed the port out: the board's own stamps on its ``serial`` and ``event`` streams."""
+
+    def first(pred: Callable[[dict[str, Any]], bool]) -> dict[str, Any]:
+        deadline = time.monotonic() + 30  # for what the board has stamped already: only a hang fails
+        while True:
+            hit = next((m for _, m in list(tap.msgs) if pred(m)), None)
+            if hit is not None:
+                return hit
+            assert time.monotonic() < deadline, f"not on the streams: {tap.msgs[-5:]}"
+            time.sleep(0.01)
+
+    floor = d.state()["t"]
+    mark = j.mark()
+    j.send("X")  # unknown command: an err event, a reply with no side effects
+    j.wait_event("err", 5, mark=mark)  # the Jetson gets its reply
+    t_in = first(lambda m: m["type"] == "serial" and m["dir"] == "in" and m["data"] == "X\n" and m["t"] >= floor)["t"]
+    t_err = first(lambda m: m["type"] == "event" and m["data"].get("ev") == "err" and m["t"] >= t_in)["t"]
+    t_out = first(lambda m: m["type"] == "serial" and m["dir"] == "out" and '"err"' in m["data"] and m["t"] >= t_err)
+    return t_in, t_err, t_out["t"]
+
+
 @pytest.mark.parametrize("direction", ["rx", "tx"])
 def test_serial_latency_delays_the_reply(rig: tuple[BoardHandle, Jetson], direction: str) -> None:
+    """400 ms of ``serial_latency`` one way: the line is held that long in board time, on the
+    way in (``rx``: the firmware raises its ``err`` 400 ms after the ``X`` arrived) or out
+    (``tx``: the ``err`` line leaves 400 ms after it was raised); without it, not."""
     d, j = rig
-    mark = j.mark()
-    baselines = []
-    for _ in range(3):  # the best of three round trips without the fault (a loaded machine adds noise)
-        mark = j.mark()
-        t0 = time.monotonic()
-        j.send("Z")  # harmless: no latch, no reply; then a measurable round trip
-        j.send("X")  # unknown command -> err event, a reply with no side effects
-        j.wait_event("err", 5, mark=mark)
-        baselines.append(next(ln for ln in j.since(mark) if ln.ev == "err").t - t0)
-    baseline = min(baselines)
-    d.request("fault", name="serial_latency", params={"direction": direction, "ms": 400})
-    time.sleep(0.6)  # let already-delayed output drain
-    mark = j.mark()
-    t0 = time.monotonic()
-    j.send("X")
-    j.wait_event("err", 5, mark=mark)
-    err_line = next(ln for ln in j.since(mark) if ln.ev == "err")
-    delayed = err_line.t - t0
-    assert delayed >= 0.38, f"reply after {delayed:.3f}s with 400 ms {direction} latency"
-    assert delayed - baseline >= 0.3, f"reply after {delayed:.3f}s, {baseline:.3f}s without the fault"
-    d.request("clear", name="serial_latency")
+    tap = StreamTap(d.control_path, ["serial", "event"])
+    try:
+        t_in, t_err, t_out = _board_times_of_a_bad_line(d, j, tap)
+        assert t_err - t_in < 400 and t_out - t_err < 400, (t_in, t_err, t_out)
+        d.request("fault", name="serial_latency", params={"direction": direction, "ms": 400})
+        t_in, t_err, t_out = _board_times_of_a_bad_line(d, j, tap)
+        held = t_err - t_in if direction == "rx" else t_out - t_err
+        other = t_out - t_err if direction == "rx" else t_err - t_in
+        assert held >= 400 and other < 400, (direction, t_in, t_err, t_out)
+        d.request("clear", name="serial_latency")
+    finally:
+        tap.close()
 
 
 def test_hangup_read_fails_then_port_returns_at_link(rig: tuple[BoardHandle, Jetson]) -> None:

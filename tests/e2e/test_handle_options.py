@@ -47,9 +47,11 @@ def test_raw_args_and_options_both_give_their_urls(start_board: BoardFactory) ->
     assert both.endpoints[0].startswith("/dev/pts/")
     assert both.url is not None and both.url.startswith("socket://127.0.0.1:")
     assert both.request("profile")["profile"]["telemetry"]["hz"] == 2  # the raw flag reached the daemon
+    before = time.monotonic()
     raw_only = start_board(args=("--tcp", "0"))
+    took = time.monotonic() - before
     assert raw_only.url is not None and raw_only.url.startswith("socket://127.0.0.1:")
-    assert raw_only.startup_s is not None and 0 < raw_only.startup_s < 60
+    assert raw_only.startup_s is not None and 0 < raw_only.startup_s <= took  # measured inside the start
 
 
 def test_watch_false_holds_no_subscription(start_board: BoardFactory) -> None:

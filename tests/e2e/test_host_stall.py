@@ -1,9 +1,11 @@
 """A suspended daemon (SIGSTOP … SIGCONT) halts the board instead of replaying the gap.
 
-``A`` reaches the board, the host freezes for 1.5 s while the Jetson keeps heartbeating and
+``A`` reaches the board, the host freezes for 4 s while the Jetson keeps heartbeating and
 sends ``D`` 0.3 s in; on resume the board's clock continues from where it stopped, so the
-arming hold cannot have completed: ``D`` aborts it. No ``jetson lost``/``active`` pair, a
-stderr line, and ``state.stalls`` counts the stall.
+arming hold (3 s here) cannot have completed: ``D`` aborts it. No ``jetson lost``/``active``
+pair, no jump in the telemetry's board time, a stderr line, and ``state.stalls`` counts the
+stall. The hold and the heartbeat timeout are long so that a test process starved of CPU for
+a moment still stops the board inside them: what is checked is board time and order.
 """
 
 from __future__ import annotations
@@ -12,20 +14,28 @@ import os
 import re
 import signal
 import time
+from pathlib import Path
 
 from esp32emu.testing import BoardHandle
-from tests.e2e.wire import ev, lines, open_port, tel, wait_line
+from tests.e2e.conftest import BoardFactory
+from tests.e2e.wire import ev, lines, missing_lines, open_port, tel, wait_line, wait_state
 
-FROZEN_S = 1.5
+FROZEN_S = 4.0
+HOLD_MS = 3000  # shorter than the freeze: a board that replayed the gap would arm
 
 
-def test_sigstop_halts_the_board_and_d_aborts_the_hold(ready_board: BoardHandle) -> None:
-    board = ready_board
+def test_sigstop_halts_the_board_and_d_aborts_the_hold(tmp_path: Path, start_board: BoardFactory) -> None:
+    prof = tmp_path / "long-hold.toml"
+    prof.write_text(
+        f'extends = "esp32s3-balance"\nname = "long-hold"\n[safety]\narm_hold_ms = {HOLD_MS}\n'
+        f"[jetson]\nheartbeat_timeout_ms = {HOLD_MS}\n"
+    )
+    board = start_board(profile=str(prof))
+    wait_state(board, lambda s: s["cal"] == 1)
     with open_port(board) as port:
         wait_line(port, tel(jet=1))
-        port.write(b"A\n")
-        wait_line(port, ev("arming", src="jetson"), keepalive=b"")
-        t_before = board.state()["t"]
+        port.write(b"H\nA\n")
+        wait_line(port, ev("arming", src="jetson"), keepalive=b"H\n")
         assert board.proc is not None
         os.kill(board.proc.pid, signal.SIGSTOP)
         try:
@@ -39,17 +49,21 @@ def test_sigstop_halts_the_board_and_d_aborts_the_hold(ready_board: BoardHandle)
                 time.sleep(0.1)
         finally:
             os.kill(board.proc.pid, signal.SIGCONT)
-        t_cont = time.monotonic()
         seen = [item for item in lines(port, 1.5, keepalive=b"H\n") if isinstance(item, dict)]
-        wall_s = time.monotonic() - t_cont
+        board.wait_for("arm_aborted", why="cmd", timeout=10)
     events = [d for d in seen if "ev" in d]
     assert any(d["ev"] == "arm_aborted" and d["why"] == "cmd" for d in events), events
     assert not any(d["ev"] == "armed" for d in events), events
     assert not any(d["ev"] == "jetson" for d in events), events  # no lost/active pair
-    telem = [d["t"] for d in seen if "st" in d]
-    # Board time from the hold's start to the last line is the time the host ran, not the
-    # time it was frozen: well under the 0.5 s hold plus the frozen 1.5 s.
-    assert telem[-1] - t_before < (wall_s + 0.5) * 1000, (t_before, telem[-1], wall_s)
+    # Board time, from the control stream: the hold was aborted before it had run its 3 s
+    # (the 4 s freeze was not board time), and the telemetry has no jump across the freeze.
+    stamped = list(zip(board.event_times, board.events, strict=False))
+    t_arming = max(t for t, e in stamped if e.get("ev") == "arming")
+    t_aborted = max(t for t, e in stamped if e.get("ev") == "arm_aborted")
+    assert 0 <= t_aborted - t_arming < HOLD_MS, (t_arming, t_aborted)
+    telem = [d["t"] for d in board.telemetry if d["t"] >= t_arming]
+    assert telem and telem[-1] > t_aborted and missing_lines(telem, 20) == 0
+    # the loop's own record: one halt at least as long as the freeze (SIGSTOP guarantees it)
     stalls = board.state()["stalls"]
     assert stalls["count"] >= 1
     assert stalls["total_ms"] >= FROZEN_S * 1000 * 0.8

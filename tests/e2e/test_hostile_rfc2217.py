@@ -4,7 +4,9 @@ pyserial's ``PortManager`` trusts its peer: a stray ``IAC SE``, a truncated SET-
 unknown parity or stop-bit code raise inside it. Each such packet must close only the client
 that sent it (with a line on stderr), and the board keeps serving the next client. A client
 asking for an absurd baud is refused (the reply carries the rate kept) instead of making the
-board model a 4-gigabaud receiver.
+board model a 4-gigabaud receiver. That the loop stays responsive is checked in board time:
+the board keeps its clock (2 s of it pass, every telemetry line a period after the last) and
+answers requests; how fast a ping comes back is the bench's business.
 """
 
 from __future__ import annotations
@@ -13,12 +15,14 @@ import contextlib
 import socket
 import struct
 import time
+from collections.abc import Callable
 
 import pytest
 import serial
 
 from esp32emu.testing import BoardHandle
 from tests.e2e.conftest import BoardFactory
+from tests.e2e.wire import missing_lines, run_board_for
 
 pytestmark = [pytest.mark.e2e, pytest.mark.filterwarnings("ignore::DeprecationWarning:serial.rfc2217")]
 
@@ -39,7 +43,7 @@ def _rfc2217_daemon(start_board: BoardFactory) -> tuple[BoardHandle, str, int]:
     return d, host, int(port)
 
 
-def _closed_by_peer(sock: socket.socket, timeout: float = 5.0) -> bool:
+def _closed_by_peer(sock: socket.socket, timeout: float = 30.0) -> bool:
     sock.settimeout(0.2)
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
@@ -53,10 +57,11 @@ def _closed_by_peer(sock: socket.socket, timeout: float = 5.0) -> bool:
     return False
 
 
-def _ping_s(d: BoardHandle) -> float:
-    t0 = time.monotonic()
+def _keeps_time(d: BoardHandle, meanwhile: Callable[[], object] | None = None) -> None:
+    """The loop still serves: requests are answered and 2 s of board time pass, no line missing."""
     assert d.request("ping")["pong"] is True
-    return time.monotonic() - t0
+    telemetry = run_board_for(d, 2000, meanwhile)
+    assert len(telemetry) >= 2000 // 20 - 1 and missing_lines(telemetry, 20) == 0, telemetry[:5]
 
 
 def test_each_bad_telnet_sequence_closes_only_that_connection(start_board: BoardFactory) -> None:
@@ -67,12 +72,13 @@ def test_each_bad_telnet_sequence_closes_only_that_connection(start_board: Board
                 sock.sendall(packet)
                 assert _closed_by_peer(sock), f"{name}: connection not closed"
             assert d.returncode is None, f"{name}: the daemon died"
-            assert _ping_s(d) < 5.0
+            assert d.request("ping")["pong"] is True
+        _keeps_time(d)
         # a good client still gets the port afterwards
         with serial.serial_for_url(f"rfc2217://{host}:{port}", baudrate=115200, timeout=0.3) as port_:
             port_.reset_input_buffer()
             got = b""
-            deadline = time.monotonic() + 5
+            deadline = time.monotonic() + 30
             while b'"st"' not in got and time.monotonic() < deadline:
                 got += port_.read(4096)
             assert b'"st"' in got
@@ -101,16 +107,14 @@ def test_an_absurd_baud_is_refused_and_the_loop_stays_responsive(start_board: Bo
             sock.settimeout(0.2)
             got = b""
             reply = b"\xff\xfa\x2c\x65" + struct.pack("!I", 115200)  # SERVER-SET-BAUDRATE, rate kept
-            deadline = time.monotonic() + 5
+            deadline = time.monotonic() + 30
             while reply not in got and time.monotonic() < deadline:
                 with contextlib.suppress(TimeoutError):
                     got += sock.recv(65536)
             assert reply in got, got[:200]
             assert d.state()["serial"]["client_baud"] in (None, 115200)
-            assert _ping_s(d) < 2.0
-        t0 = time.monotonic()
-        assert d.stop() == 0
-        assert time.monotonic() - t0 < 5.0
+            _keeps_time(d)
+        assert d.stop() == 0  # within the handle's SIGTERM grace; a daemon it had to kill is not 0
     finally:
         d.stop()
 
@@ -121,10 +125,6 @@ def test_a_fast_rfc2217_client_does_not_starve_the_loop(baud: int, start_board: 
     try:
         with serial.serial_for_url(f"rfc2217://{host}:{port}", baudrate=baud, timeout=0.05) as client:
             assert d.state()["serial"]["client_baud"] == baud
-            worst = 0.0
-            for _ in range(10):
-                client.read(65536)
-                worst = max(worst, _ping_s(d))
-            assert worst < 1.0, worst  # a 4 Mbaud client once made this time out at 10 s
+            _keeps_time(d, meanwhile=lambda: client.read(65536))  # it once made a ping time out at 10 s
     finally:
         assert d.stop() == 0

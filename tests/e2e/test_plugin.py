@@ -129,14 +129,19 @@ def test_wait_for_timeouts_count_board_time_so_a_starved_board_is_not_a_failure(
             os.kill(board.proc.pid, signal.SIGCONT)
         else:
             raise AssertionError("could not stop the board within 500 ms of a heartbeat")
-        resume = threading.Timer(2.5, os.kill, (board.proc.pid, signal.SIGCONT))
-        resume.start()
+        resumed = threading.Event()
+
+        def resume(pid: int) -> None:
+            resumed.set()  # before the signal: the board can say nothing until after it
+            os.kill(pid, signal.SIGCONT)
+
+        timer = threading.Timer(2.5, resume, (board.proc.pid,))
+        timer.start()
         try:
-            t0 = time.monotonic()
             assert board.wait_for("jetson", link="lost", timeout=1.0) == {"ev": "jetson", "link": "lost"}
-            assert time.monotonic() - t0 >= 2.0  # it really waited out the stop, past the 1 s
+            assert resumed.is_set()  # it really waited out the stop, past the 1 s
         finally:
-            resume.join()
+            timer.join()
 
 
 def test_a_handle_that_connects_late_still_sees_boot_and_ready() -> None:

@@ -231,8 +231,9 @@ def test_board_unplug_is_survived_and_recorded(tmp_path: Path, start_board: Boar
         try:
             with serial.Serial(tap.port, 115200, timeout=0.1) as jetson:
                 assert b'"st"' in _read_until(jetson, b'"st"')
-                patient_request(board, "fault", name="hangup", params={"ms": 1000})
-                # the board port is gone for a second; then telemetry flows through the tap again
+                patient_request(board, "fault", name="hangup", params={"ms": 3000})
+                # the board port is gone for 3 s (long enough for the H below to be said while it
+                # is away, even by a test starved of CPU); then telemetry flows through the tap again
                 time.sleep(0.3)
                 jetson.write(b"H\n")  # said while the board is away: never reaches it
                 time.sleep(0.7)
@@ -246,8 +247,7 @@ def test_board_unplug_is_survived_and_recorded(tmp_path: Path, start_board: Boar
     recs = list(read_recording(tap.record))  # type: ignore[arg-type]
     port = [(r.ts, r.data["state"]) for r in recs if r.stream == "control" and r.data.get("action") == "port"]
     assert [s for _, s in port][:2] == ["lost", "back"], port
-    lost, back = port[0][0], port[1][0]
-    assert 500 < back - lost < 10_000, "away about as long as the cable was out"
+    lost, back = port[0][0], port[1][0]  # the tap's wall clock: their order, not their distance
     assert any(r.stream == "telemetry" and r.ts > back for r in recs), "recording continues after the comeback"
     dropped = [r for r in recs if r.stream == "control" and r.data.get("action") == "dropped"]
     assert [d.data["data"] for d in dropped] == ["H\n"] and lost < dropped[0].ts < back

@@ -5,7 +5,6 @@ from __future__ import annotations
 import itertools
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -38,12 +37,15 @@ def test_two_hz_sends_two_lines_a_second(start_board: BoardFactory) -> None:
     d = start_board(args=("--telemetry-hz", "2"))
     try:
         wait_state(d, lambda s: s["cal"] == 1)
-        t0 = time.monotonic()
-        got = [x for x in _read(d, 3.0) if isinstance(x, dict) and "st" in x]
-        elapsed = time.monotonic() - t0
-        assert 2 * elapsed - 3 <= len(got) <= 2 * elapsed + 2, (len(got), elapsed)
-        ts = [x["t"] for x in got]  # type: ignore[index]
-        assert all(b - a == 500 for a, b in itertools.pairwise(ts)), ts
+        got: list[dict[str, object]] = []
+        with open_port(d) as port:  # 6 lines: 2.5 s of board time, however long the wall clock takes
+            for item in lines(port, 60.0, keepalive=b"H\n"):
+                if isinstance(item, dict) and "st" in item:
+                    got.append(item)
+                    if len(got) == 6:
+                        break
+        ts = [x["t"] for x in got]
+        assert len(ts) == 6 and all(b - a == 500 for a, b in itertools.pairwise(ts)), ts  # type: ignore[operator]
     finally:
         assert d.stop() == 0
 

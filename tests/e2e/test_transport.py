@@ -212,28 +212,31 @@ def test_tcp_reconnects_any_number_of_times(start_board: BoardFactory) -> None:
 
 
 def test_a_cable_pull_drops_the_tcp_client_and_refuses_until_the_port_is_back(start_board: BoardFactory) -> None:
+    """The hangup lasts 3 s, so that the refused connection comes while the cable is out even
+    from a test process starved of CPU for a moment; the daemon's timer brings it back, and a
+    timer never fires early: that lower bound holds on any machine."""
     rig = Rig("tcp", start_board)
     try:
         rig.wait(tel())
         assert rig.daemon is not None
         pulled = time.monotonic()
-        rig.daemon.request("fault", name="hangup", params={"ms": 600})
-        deadline = time.monotonic() + 3.0
+        rig.daemon.request("fault", name="hangup", params={"ms": 3000})
+        deadline = time.monotonic() + 30.0
         with pytest.raises(serial.SerialException):
             while time.monotonic() < deadline:
                 rig.port.read(4096)
         rig.port.close()
-        gone = time.monotonic()
         with pytest.raises(serial.SerialException):
             serial.serial_for_url(rig.url, timeout=0.2)
+        deadline = time.monotonic() + 30.0
         while True:
             try:
                 rig.port = serial.serial_for_url(rig.url, timeout=0.2)
                 break
             except serial.SerialException:
-                assert time.monotonic() < gone + 5.0
+                assert time.monotonic() < deadline, "the port never came back"
                 time.sleep(0.02)
-        assert time.monotonic() - pulled >= 0.5  # the device really was away
+        assert time.monotonic() - pulled >= 3.0  # the device really was away for the hangup
         rig.wait(tel(), timeout=2.0)
     finally:
         rig.close()

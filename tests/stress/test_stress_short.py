@@ -2,7 +2,8 @@
 
 Each asserts the script's oracle at a size that keeps the whole file well under a minute on a
 loaded two-core machine. Counts that depend on the machine keeping up (lines a slow reader
-missed) are bounded loosely; crashes, hangs, arming and motor output must be exactly zero.
+missed) are bounded by what the board counted; crashes, hangs, arming and motor output must be
+exactly zero.
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ def test_pty_fuzz_lines_never_carry_a_valid_arm_as_the_board_reads_them() -> Non
 
 def test_pty_fuzz_short() -> None:
     res = pty_fuzz.run(1500, seed=3)
-    assert res["crashes"] == 0 and res["hangs (SIGTERM > 5 s)"] == 0
+    assert res["crashes"] == 0  # includes exiting 0 on SIGTERM (a daemon that had to be killed is not 0)
     assert res["spurious arms"] == 0 and res["_nonzero"] == 0
     expected, on_pty = res["_errs"]
     assert 0 < on_pty <= expected  # at most one err per bad line (a slow reader may miss some)
@@ -43,7 +44,7 @@ def test_net_fuzz_short() -> None:
 def test_control_fuzz_short() -> None:
     res = control_fuzz.run(400, huge=1, stalled=2, seed=3, pipeline=2000)
     counts = res["_counts"]
-    assert res["crashes"] == 0 and res["hangs (SIGTERM > 5 s)"] == 0
+    assert res["crashes"] == 0  # includes exiting 0 on SIGTERM (a daemon that had to be killed is not 0)
     assert counts["sent"] == counts["replies"] == 400 and counts["mismatch"] == 0
     assert counts["internal"] == 0 and counts["unparsable"] == 0
     assert res["_pongs_ok"] == 2000 and res["_faults_left"] == 0
@@ -58,6 +59,8 @@ def test_file_fuzz_short() -> None:
 
 def test_soak_short() -> None:
     res = soak.run(0.1, seed=3)
-    assert res["crashes"] == 0 and res["hangs (SIGTERM > 5 s)"] == 0
-    assert res["_telemetry"] > 0.8 * res["_expected"]
-    assert res["_lost"] <= 0.1 * res["_expected"]
+    assert res["crashes"] == 0  # includes exiting 0 on SIGTERM (a daemon that had to be killed is not 0)
+    # lines lost only where the board dropped them whole and counted them (a reader starved of
+    # CPU); none torn. How many arrive in the wall time is the machine's, not asserted.
+    assert res["_telemetry"] > 0 and res["_torn"] == 0
+    assert res["_lost"] <= res["board tx_overflow_lines"], res

@@ -60,7 +60,9 @@ def test_mcap_read_back_with_the_mcap_reader(tmp_path: Path) -> None:
     from mcap.reader import make_reader
 
     path = tmp_path / "run.mcap"
+    wall_before = time.time()
     _session(path)
+    wall_after = time.time()
     with path.open("rb") as f:
         reader = make_reader(f)
         summary = reader.get_summary()
@@ -85,7 +87,7 @@ def test_mcap_read_back_with_the_mcap_reader(tmp_path: Path) -> None:
         # meta message by emulator time; the body keeps emulator ms (ts) and board ms (t)
         f.seek(0)
         meta = next(m for _, c, m in make_reader(f).iter_messages(topics=["/esp32emu/meta"]))
-        assert abs(meta.log_time / 1e9 - time.time()) < 600
+        assert wall_before - 1e-3 <= meta.log_time / 1e9 <= wall_after + 1e-3  # when it started, on the wall clock
         assert meta.log_time / 1e9 == pytest.approx(json.loads(meta.data)["wall_start"], abs=1e-3)
         assert first_tel.log_time - meta.log_time == body["ts"] * 1_000_000
 

@@ -136,7 +136,7 @@ def test_with_nobody_connected_the_loop_sleeps_longer_and_says_so() -> None:
 
 
 def test_a_quiet_board_wakes_less_and_input_finds_it_caught_up() -> None:
-    """In real time: nobody connected, the loop wakes about 10 times a second (not 50), and an
+    """In real time: nobody connected, the loop wakes once per quiet sleep (not 50 times a second), and an
     fd that becomes ready is handled with the board already caught up to the moment it was
     written (the backlog of up to 100 ms runs first). Both hold on a loaded machine: a late
     loop only wakes less, and catches up further."""
@@ -167,6 +167,11 @@ def test_a_quiet_board_wakes_less_and_input_finds_it_caught_up() -> None:
         loop.close()
         os.close(r)
         os.close(w)
-    assert 1 <= wakes[0] <= 40, wakes[0]  # ~23 expected; 50 Hz pacing would be ~115
+    # Each wake not caused by the fd follows a QUIET_SLEEP_S sleep, which never ends early, and
+    # moves the board on by at least that (a late wake runs late or halts; it never runs
+    # less): so in board time, not the machine's, at most one wake per quiet sleep, plus the
+    # fd's. 50 Hz pacing would be 50 a second.
+    board_s = emu.us / 1_000_000
+    assert 1 <= wakes[0] <= board_s / QUIET_SLEEP_S + 2, (wakes[0], board_s)
     assert len(board_ms_at_read) == 1
     assert board_ms_at_read[0] >= written_ms - 1.0  # caught up first (to within a step)
