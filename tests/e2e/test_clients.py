@@ -630,14 +630,15 @@ def test_partial_line_outlives_a_client_unless_the_profile_clears_it(tmp_path: P
             wait_state(d, lambda s: s["cal"] == 1)
             fd = os.open(d.port, os.O_RDWR | os.O_NOCTTY)
             os.write(fd, b"H\nA")  # half a command, then the session ends
-            time.sleep(0.2)
+            wait_state(d, lambda s: s["serial"]["rx_delivered"] >= 3 and s["serial"]["connected"])
             os.close(fd)
-            time.sleep(0.2)
+            wait_state(d, lambda s: not s["serial"]["connected"])  # the board saw the session end
             fd = os.open(d.port, os.O_RDWR | os.O_NOCTTY)
             os.write(fd, b"\n")
-            time.sleep(0.3)
+            t_done = wait_state(d, lambda s: s["serial"]["rx_delivered"] >= 4)["t"]
+            st = wait_state(d, lambda s: s["t"] >= t_done + 20)["st"]  # noqa: B023 - called at once; then the firmware has read the line
             os.close(fd)
-            assert (d.state()["st"] in ("ARMING", "ARMED")) is arms
+            assert (st in ("ARMING", "ARMED")) is arms, st
         finally:
             d.stop()
 

@@ -34,7 +34,9 @@ def test_actions_change_the_board(ready_board: BoardHandle) -> None:
     assert wait_state(b, lambda s: "battery_sag" in s["faults"])["faults"]["battery_sag"]["volts"] == 4.0
     assert ctl(b, "clear", "battery_sag").returncode == 0
     assert ctl(b, "send", "H").returncode == 0
-    assert wait_state(b, lambda s: s["jet"] == 1)
+    # the link is active for 500 ms of board time after the H, which a ctl process exiting on
+    # a loaded machine can outlast: the event says it happened, whenever this test looks
+    assert b.wait_for("jetson", link="active", timeout=10) == {"ev": "jetson", "link": "active"}
     boots = b.state()["boots"]
     assert ctl(b, "reset").returncode == 0
     assert b.state()["boots"] == boots + 1

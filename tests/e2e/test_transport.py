@@ -135,9 +135,15 @@ def rig(request: pytest.FixtureRequest, start_board: BoardFactory) -> Iterator[R
 
 # ====================================================================== the protocol session
 def test_boot_banner_then_boot_then_ready(rig: Rig) -> None:
+    # A round trip on the client's own line first: the board answers this client, so the daemon
+    # has attached it and handled what its open sent before the reset prints the banner. The
+    # reset goes by the control socket, which can overtake a loaded client's open (at a load of
+    # 13 the RFC 2217 client saw none of the banner).
+    rig.write(b"X\n")
+    rig.wait(ev("err"))
     rig.reset()
     seen: list[Any] = []
-    for item in rig.lines(5.0):
+    for item in rig.lines(5.0 if rig.emu is not None else 5.0 * WALL_MARGIN):
         seen.append(item)
         if isinstance(item, dict) and item.get("ev") == "ready":
             break
