@@ -18,7 +18,7 @@ from esp32emu.testing import BoardHandle
 from tests.e2e.conftest import BoardFactory
 from tests.e2e.wire import WALL_MARGIN, ask, ctl, ev, lines, open_port, tel, wait_line, wait_state
 
-pytestmark = pytest.mark.e2e
+pytestmark = [pytest.mark.e2e, pytest.mark.smoke]  # the checklist on every Python and build
 
 
 def test_boot_then_imu_calibration_required_before_arm(tmp_path: Path, start_board: BoardFactory) -> None:

@@ -240,6 +240,7 @@ SESSIONS: dict[str, Callable[[Any, pytest.FixtureRequest], None]] = {
 OWN_DAEMON = ("socket", "rfc2217")
 
 
+@pytest.mark.smoke
 @pytest.mark.parametrize("client", list(SESSIONS))
 def test_session(client: str, request: pytest.FixtureRequest) -> None:
     board = None if client in OWN_DAEMON else request.getfixturevalue("rboard")

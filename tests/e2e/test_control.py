@@ -119,6 +119,7 @@ def test_many_clients_at_once(rig: tuple[BoardHandle, Jetson]) -> None:
     assert _wait_sockets(d.proc.pid, base) == base, "the daemon kept sockets of finished clients"
 
 
+@pytest.mark.smoke
 def test_pipelined_requests_all_answered_in_order(rig: tuple[BoardHandle, Jetson]) -> None:
     d, j = rig
     s = _raw(d)

@@ -12,6 +12,7 @@ from tests.e2e.wire import ctl, wait_state
 pytestmark = pytest.mark.e2e
 
 
+@pytest.mark.smoke
 def test_state_prints_json(ready_board: BoardHandle) -> None:
     out = ctl(ready_board, "state")
     assert out.returncode == 0
@@ -19,6 +20,7 @@ def test_state_prints_json(ready_board: BoardHandle) -> None:
     assert state["st"] == "DISARMED" and state["profile"] == "esp32s3-balance"
 
 
+@pytest.mark.smoke
 def test_actions_change_the_board(ready_board: BoardHandle) -> None:
     b = ready_board
     assert ctl(b, "rc", "up").returncode == 0

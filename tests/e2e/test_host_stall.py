@@ -16,6 +16,8 @@ import signal
 import time
 from pathlib import Path
 
+import pytest
+
 from esp32emu.testing import BoardHandle
 from tests.e2e.conftest import BoardFactory
 from tests.e2e.wire import ev, lines, missing_lines, open_port, tel, wait_line, wait_state
@@ -24,6 +26,7 @@ FROZEN_S = 4.0
 HOLD_MS = 3000  # shorter than the freeze: a board that replayed the gap would arm
 
 
+@pytest.mark.smoke
 def test_sigstop_halts_the_board_and_d_aborts_the_hold(tmp_path: Path, start_board: BoardFactory) -> None:
     prof = tmp_path / "long-hold.toml"
     prof.write_text(
@@ -72,6 +75,7 @@ def test_sigstop_halts_the_board_and_d_aborts_the_hold(tmp_path: Path, start_boa
     assert "host stalled" in err and "board halted" in err, err
 
 
+@pytest.mark.smoke
 def test_a_healthy_daemon_reports_no_stall(board: BoardHandle) -> None:
     """Start-up work (numpy's import for the IMU noise) is not a stall of the running board."""
     with open_port(board) as port:

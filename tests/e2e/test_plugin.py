@@ -28,6 +28,7 @@ pytestmark = pytest.mark.e2e
 
 
 # ---------------------------------------------------------------------- the fixtures in-process
+@pytest.mark.smoke
 def test_fixture_arms_over_the_pty(esp32emu: BoardHandle) -> None:
     assert esp32emu.port.startswith("/dev/pts/")
     with esp32emu.serial() as ser:
@@ -110,6 +111,7 @@ class _LateHandle(BoardHandle):
         raise AssertionError("the board never calibrated")
 
 
+@pytest.mark.smoke
 def test_wait_for_timeouts_count_board_time_so_a_starved_board_is_not_a_failure() -> None:
     """A board that gets no CPU for 2.5 s (SIGSTOP: the extreme of a loaded machine) and then
     catches up still meets a 1 s ``wait_for``: the event is 500 ms of *board* time away."""
@@ -249,6 +251,7 @@ def project(tmp_path: Path) -> Path:
     return proj
 
 
+@pytest.mark.smoke
 def test_client_project_passes_with_only_the_fixture(project: Path) -> None:
     (project / "test_robot.py").write_text(textwrap.dedent(_CLIENT_TESTS))
     res = _pytest(project)

@@ -17,6 +17,7 @@ from tests.e2e.wire import ev, lines, open_port, process_cpu_seconds, tel, wait_
 pytestmark = pytest.mark.e2e
 
 
+@pytest.mark.smoke
 def test_startup_prints_the_port_first_and_keeps_the_link(board: BoardHandle) -> None:
     assert os.readlink(board.link) == board.endpoints[0] == board.port
     # how soon the port line comes (the target, ≤ 300 ms) is bench_startup's to report
@@ -96,6 +97,7 @@ def test_baud_change_mid_session_takes_effect(ready_board: BoardHandle) -> None:
         wait_line(port, tel(), timeout=2.0)
 
 
+@pytest.mark.smoke
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
 def test_signal_exits_cleanly_and_removes_link_and_socket(start_board: BoardFactory, sig: int) -> None:
     d = start_board()
@@ -184,6 +186,7 @@ def test_subscribe_streams_events_and_motor_frames(ready_board: BoardHandle) -> 
         assert json.dumps(msg)
 
 
+@pytest.mark.smoke
 def test_port_capture_idiom_returns_and_the_board_serves_on(tmp_path: Path) -> None:
     """``PORT=$(esp32emu --pty | head -1)`` returns at once; ``ctl shutdown`` stops the board."""
     import subprocess
@@ -255,6 +258,7 @@ def test_sigterm_right_after_the_port_line_is_still_clean(start_board: BoardFact
         assert not os.path.exists(d.control_path) and not os.path.lexists(d.link)
 
 
+@pytest.mark.smoke
 def test_detached_daemon_lets_go_of_the_callers_stdio(tmp_path: Path) -> None:
     """``bash -c 'PORT=$(esp32emu --pty | head -1)' 2>&1 | cat`` returns: the daemon holds no pipe.
 

@@ -58,6 +58,7 @@ _PASSING = """
 """
 
 
+@pytest.mark.smoke
 def test_exit_0_pass_with_junit(tmp_path: Path) -> None:
     junit = tmp_path / "out" / "junit.xml"
     res = _scenario(str(_write(tmp_path, _PASSING)), "--pty", "--junit", str(junit))
@@ -128,6 +129,7 @@ def test_exit_4_timeout_stops_a_hanging_client(tmp_path: Path) -> None:
     assert suite is not None and suite.get("errors") == "1"
 
 
+@pytest.mark.smoke
 def test_client_talks_to_the_board_over_the_link(tmp_path: Path) -> None:
     link = tmp_path / "esp32"
     client = tmp_path / "client.py"

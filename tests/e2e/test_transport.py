@@ -158,6 +158,7 @@ def test_boot_banner_then_boot_then_ready(rig: Rig) -> None:
     assert seen[-1] == {"ev": "ready"}
 
 
+@pytest.mark.smoke
 def test_heartbeat_and_arm_go_arming_then_armed(rig: Rig) -> None:
     rig.wait(tel(cal=1))
     rig.write(b"H\nA\n")

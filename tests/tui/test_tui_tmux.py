@@ -57,6 +57,7 @@ def _wait(pred: object, timeout: float = 5.0) -> None:
     raise AssertionError("condition not reached")
 
 
+@pytest.mark.smoke
 def test_80x24_shows_state_and_changes(board: tuple[BoardHandle, Jetson], tui: Tmux) -> None:
     _, j = board
     screen = tui.capture()
@@ -217,6 +218,7 @@ def test_resize_relayouts(board: tuple[BoardHandle, Jetson], tui: Tmux) -> None:
     assert max(len(ln.rstrip()) for ln in lines) <= 80
 
 
+@pytest.mark.smoke
 def test_sigterm_restores_the_terminal(board: tuple[BoardHandle, Jetson], tmp_path: Path) -> None:
     d, _ = board
     before, after = tmp_path / "before", tmp_path / "after"

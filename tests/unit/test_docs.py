@@ -138,7 +138,8 @@ def test_the_readme_test_command_is_the_one_ci_runs() -> None:
     quoted = re.search(r"runs the test command:\n\n```sh\n(.+)\n```", readme)
     assert quoted, "README.md no longer quotes the test command .ci/run runs"
     command = quoted.group(1).strip()
-    assert f"if ! {command}; then" in ci, f".ci/run does not run README's test command {command!r}"
+    ran = re.search(rf"^{re.escape(command)}( \|\| .+)?$", ci, re.MULTILINE)  # a command line of its own
+    assert ran, f".ci/run does not run README's test command {command!r}"
 
 
 def test_the_serial_stream_directions_are_the_ones_the_port_reports() -> None:
