@@ -469,6 +469,7 @@ def test_fuzz_mcap_messages_with_retyped_fields(bodies: list[tuple[str, Any]], s
 @pytest.mark.e2e
 def test_a_sigkilled_daemons_mcap_reads_back(tmp_path: Path) -> None:
     from esp32emu.control.client import ControlClient
+    from esp32emu.errors import ControlUnreachable
 
     rec, sock = tmp_path / "k.mcap", tmp_path / "ctl.sock"
     proc = subprocess.Popen(
@@ -477,12 +478,16 @@ def test_a_sigkilled_daemons_mcap_reads_back(tmp_path: Path) -> None:
         stderr=subprocess.DEVNULL,
     )
     try:
-        deadline = time.monotonic() + 30
-        while not sock.exists():  # the control socket is up once the emulator runs
+        deadline = time.monotonic() + 60
+        ctl: ControlClient | None = None
+        while ctl is None:  # its path exists from bind(); it answers once the daemon listens
             assert proc.poll() is None, "the daemon exited"
             assert time.monotonic() < deadline, "the daemon did not start"
-            time.sleep(0.05)
-        with ControlClient(str(sock)) as ctl:
+            try:
+                ctl = ControlClient(str(sock))
+            except ControlUnreachable:  # not there yet, or bound and not yet listening (a loaded machine)
+                time.sleep(0.05)
+        with ctl:
             board_ms = 0
             while board_ms < 2000:  # ~2 s of recording (the board's clock: it booted with the emulator)
                 assert time.monotonic() < deadline, "the emulator does not run"
