@@ -12,6 +12,7 @@ from tests.e2e.wire import ctl, wait_state
 pytestmark = pytest.mark.e2e
 
 
+@pytest.mark.smoke
 def test_state_prints_json(ready_board: BoardHandle) -> None:
     out = ctl(ready_board, "state")
     assert out.returncode == 0
@@ -19,6 +20,7 @@ def test_state_prints_json(ready_board: BoardHandle) -> None:
     assert state["st"] == "DISARMED" and state["profile"] == "esp32s3-balance"
 
 
+@pytest.mark.smoke
 def test_actions_change_the_board(ready_board: BoardHandle) -> None:
     b = ready_board
     assert ctl(b, "rc", "up").returncode == 0
@@ -34,7 +36,9 @@ def test_actions_change_the_board(ready_board: BoardHandle) -> None:
     assert wait_state(b, lambda s: "battery_sag" in s["faults"])["faults"]["battery_sag"]["volts"] == 4.0
     assert ctl(b, "clear", "battery_sag").returncode == 0
     assert ctl(b, "send", "H").returncode == 0
-    assert wait_state(b, lambda s: s["jet"] == 1)
+    # the link is active for 500 ms of board time after the H, which a ctl process exiting on
+    # a loaded machine can outlast: the event says it happened, whenever this test looks
+    assert b.wait_for("jetson", link="active", timeout=10) == {"ev": "jetson", "link": "active"}
     boots = b.state()["boots"]
     assert ctl(b, "reset").returncode == 0
     assert b.state()["boots"] == boots + 1

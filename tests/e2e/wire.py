@@ -6,12 +6,13 @@ these are the wire-reading helpers the end-to-end tests add on top of it.
 
 from __future__ import annotations
 
+import itertools
 import json
 import os
 import subprocess
 import sys
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
 import serial
@@ -42,13 +43,52 @@ def wait_state(board: BoardHandle, pred: Callable[[dict[str, Any]], bool], timeo
         time.sleep(0.02)
 
 
+class JetsonPort(serial.Serial):  # type: ignore[misc]  # pyserial ships no types
+    """pyserial's ``Serial``, reading ahead in blocks for ``readline``.
+
+    pyserial's ``readline`` asks the port for one byte per system call: 8.5 KB a second of
+    telemetry is some 17 000 calls, more CPU than a test process gets on two cores at a load of
+    ten. A client that slow fills the pty, and the board then drops whole lines (counted in
+    ``tx_stall_lines``), such as the event a test waits for. A Jetson program reads in blocks;
+    so does this one: ``read(1)`` takes everything waiting at once and serves it from memory.
+    Larger reads, ``in_waiting`` and ``reset_input_buffer`` see that read-ahead as pyserial's
+    own input buffer.
+    """
+
+    def __init__(self, *args: Any, **kw: Any) -> None:
+        self._ahead = bytearray()
+        super().__init__(*args, **kw)
+
+    def read(self, size: int = 1) -> bytes:
+        if size == 1 and not self._ahead:
+            first = super().read(1)  # waits up to the timeout, as pyserial does
+            self._ahead += first
+            waiting = super().in_waiting if first else 0
+            if waiting:
+                self._ahead += super().read(waiting)
+        taken = bytes(self._ahead[:size])
+        del self._ahead[:size]
+        if len(taken) < size:
+            taken += super().read(size - len(taken))
+        return taken
+
+    @property
+    def in_waiting(self) -> int:
+        return len(self._ahead) + int(super().in_waiting)
+
+    def reset_input_buffer(self) -> None:
+        self._ahead.clear()
+        super().reset_input_buffer()
+
+
 def open_port(board: BoardHandle, baud: int = 115200, **kw: Any) -> serial.Serial:
     """The board's pty opened with pyserial like a Jetson client (read timeout 0.2 s by default).
 
     Unlike ``board.serial()`` it neither waits for the daemon to notice the opener nor is it
-    tracked by the handle: these tests own the port, and close it themselves.
+    tracked by the handle: these tests own the port, and close it themselves. It reads in
+    blocks (:class:`JetsonPort`), so a test starved of CPU keeps up with the telemetry.
     """
-    return serial.Serial(board.port, baud, timeout=kw.pop("timeout", 0.2), **kw)
+    return JetsonPort(board.port, baud, timeout=kw.pop("timeout", 0.2), **kw)
 
 
 def lines(port: serial.Serial, timeout: float, keepalive: bytes = b"") -> Iterator[dict[str, Any] | str]:
@@ -129,6 +169,43 @@ def ev(name: str, **fields: Any) -> Callable[[dict[str, Any]], bool]:
 def tel(**fields: Any) -> Callable[[dict[str, Any]], bool]:
     """Predicate: a telemetry line with these field values."""
     return lambda d: "st" in d and all(d.get(k) == v for k, v in fields.items())
+
+
+def missing_lines(ts: Sequence[int], period_ms: int) -> int:
+    """Lines missing from a stream the board stamps every ``period_ms`` of board time.
+
+    ``ts`` are the ``t`` fields in arrival order. 0 means consecutive lines are exactly one
+    period apart: nothing lost and no board time skipped, however late a loaded machine
+    delivered them (the board halts through a host stall, so its clock has no jumps). A ``t``
+    that goes back or leaves the period's grid is not a gap but a broken stream, and fails.
+    """
+    missing = 0
+    for a, b in itertools.pairwise(ts):
+        step = b - a
+        assert step > 0 and step % period_ms == 0, f"board time went from {a} to {b} ms (period {period_ms} ms)"
+        missing += step // period_ms - 1
+    return missing
+
+
+def run_board_for(
+    board: BoardHandle, ms: int, meanwhile: Callable[[], object] | None = None, timeout: float = 60.0
+) -> list[int]:
+    """Wait until the board's own stream shows ``ms`` of board time go by; the telemetry ``t``
+    of that time. ``meanwhile()`` is called in the loop (a client reading its port).
+
+    The wall-clock ``timeout`` only ends a wait for a board that has stopped keeping time
+    (a loop stuck for seconds per line): a board merely starved of CPU gets there late.
+    """
+    start, first = board.board_time_ms, len(board.telemetry)
+    deadline = time.monotonic() + timeout
+    while board.board_time_ms - start < ms:
+        assert time.monotonic() < deadline, f"{board.board_time_ms - start} of {ms} board ms in {timeout:g} s"
+        assert board.reader_alive, "the board's stream ended"
+        if meanwhile is not None:
+            meanwhile()
+        else:
+            time.sleep(0.02)
+    return [int(d["t"]) for d in board.telemetry[first:]]
 
 
 def process_cpu_seconds(pid: int) -> float:
