@@ -29,7 +29,6 @@ from __future__ import annotations
 import math
 
 from esp32emu.config import BalanceConfig
-from esp32emu.firmware.rounding import round_even
 
 __all__ = ["BalanceController"]
 
@@ -172,4 +171,4 @@ class BalanceController:
         left = -m if x < -m else (m if x > m else x)
         x = u + d
         right = -m if x < -m else (m if x > m else x)
-        return (round_even(left), round_even(right))
+        return (round(left), round(right))

@@ -21,7 +21,7 @@ from esp32emu.firmware.dialect import Dialect, make_dialect
 from esp32emu.firmware.err_limit import ErrLimiter
 from esp32emu.firmware.mode import blend_drive, select_mode, stick_to_drive
 from esp32emu.firmware.protocol import Command, CommandKind, DecodeError
-from esp32emu.firmware.rounding import round_decimals, round_even
+from esp32emu.firmware.rounding import round_decimals
 from esp32emu.firmware.safety import ArmState, Conditions, Safety
 
 if TYPE_CHECKING:
@@ -219,7 +219,7 @@ class Board:
         count = self._tick_count
         if count % self._motor_every == 0:
             n = self._acc_n
-            self.motor_cmd = (round_even(self._acc_l / n), round_even(self._acc_r / n))
+            self.motor_cmd = (round(self._acc_l / n), round(self._acc_r / n))
             self._acc_l = self._acc_r = 0
             self._acc_n = 0
             self._send_motor_frame(cut=False)

@@ -1,15 +1,8 @@
-"""Rounding floats as ``round()`` does, for less: to an int, and to a number of decimals.
-
-The board rounds its motor commands twice per control tick. ``round()`` is a generic call in
-the compiled build (``esp32emu.build``: mypyc has no native ``round``), where
-:func:`round_even` compiles to a few machine instructions. It returns the same int as
-``round(x)`` for every finite float (tested against it over random and boundary values); like
-``round`` it raises for NaN and infinity.
+"""Rounding a float to a number of decimals as ``round(x, n)`` does, for less.
 
 Every telemetry line rounds five readings to 1 or 2 decimals. ``round(x, n)`` prints ``x`` to
-a decimal string and parses it back (about 6 k instructions a call, a tenth of a compiled
-control tick's cost at 50 Hz); :func:`round_decimals` scales, rounds and divides, and keeps
-``round`` for the values where that could differ (tested bit for bit against it).
+a decimal string and parses it back; :func:`round_decimals` scales, rounds and divides, and
+keeps ``round`` for the values where that could differ (tested bit for bit against it).
 
 Pure module: no I/O, no clock.
 """
@@ -19,17 +12,7 @@ from __future__ import annotations
 import math
 from typing import Final
 
-__all__ = ["round_decimals", "round_even"]
-
-
-def round_even(x: float) -> int:
-    """``round(x)`` for a finite float: the nearest int, and the even one of two at a tie."""
-    low = math.floor(x)
-    # low + 0.5 is exact below 2**52; above, every float is an integer and x == low.
-    half = low + 0.5
-    if x > half or (x == half and low % 2 == 1):
-        return low + 1
-    return low
+__all__ = ["round_decimals"]
 
 
 #: Scaled values below this are rounded here: a product's error (half an ulp, under 1.2e-7
