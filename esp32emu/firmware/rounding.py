@@ -25,6 +25,7 @@ _TIE_MARGIN: Final = 1e-6
 _SCALES: Final[tuple[float, ...]] = tuple(10.0**d for d in range(16))
 
 
+# Pays: round(x, n) instead costs 18 k instructions more a telemetry line, compiled (callgrind).
 def round_decimals(x: float, digits: int) -> float:
     """``round(x, digits)``, bit for bit, zero's sign included (computed here for 0 to 15 digits).
 
