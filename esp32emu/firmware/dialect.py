@@ -155,6 +155,7 @@ def _c_encoder() -> Callable[[Any, int], Any] | None:
     return enc  # type: ignore[no-any-return]
 
 
+# Pays: a telemetry line costs 41 k instructions through it, 49 k through ``_ENCODER.encode`` (callgrind).
 _C_ENCODE = _c_encoder()
 
 
