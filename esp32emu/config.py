@@ -37,6 +37,7 @@ __all__ = [
 ]
 
 
+# Pays: the generated repr, == and hash instead cost 25 M instructions (7.5 %) of the daemon's start-up (callgrind).
 class FieldwiseMethods:
     """``repr``, ``==`` and ``hash`` of a dataclass, written once instead of generated per class.
 
