@@ -9,8 +9,6 @@ dotted key, the value and what is allowed, and nothing half-loaded escapes.
 from __future__ import annotations
 
 import dataclasses
-import inspect
-import sys
 import typing
 from dataclasses import dataclass
 from pathlib import Path
@@ -234,38 +232,12 @@ def _coerce(key: str, value: Any, tp: Any, meta: typing.Mapping[str, Any]) -> An
     raise ProfileError(f"{key}: unsupported type {tp!r}", key=key, value=value)  # pragma: no cover
 
 
-#: Annotations a section field may spell with a builtin type's name.
-_BUILTIN_TYPES: dict[str, type] = {"bool": bool, "int": int, "float": float, "str": str}
-
-
-def _field_types(cls: type) -> dict[str, Any]:
-    """The class's annotations resolved as ``typing.get_type_hints`` resolves them, only cheaper.
-
-    The section classes' annotations are strings (``from __future__ import annotations``): a
-    builtin's name or a ``Literal`` alias defined in the class's module. ``get_type_hints`` compiles
-    each one as an expression, milliseconds per profile before the daemon can print its port;
-    looking the names up where it would (the declaring module, then builtins) gives the same
-    objects. Any other annotation, or a name the class itself also defines, goes to it.
-    """
-    types: dict[str, Any] = {}
-    for base in reversed(cls.__mro__):
-        module_names = vars(sys.modules[base.__module__])
-        for name, annotation in inspect.get_annotations(base).items():
-            tp = None
-            if isinstance(annotation, str) and annotation not in base.__dict__:
-                tp = module_names.get(annotation, _BUILTIN_TYPES.get(annotation))
-            if tp is None or isinstance(tp, str):
-                return typing.get_type_hints(cls)
-            types[name] = tp
-    return types
-
-
 def build_section(section: str, table: Any, *, cls: type | None = None) -> Any:
     """Validate one TOML table into its section dataclass."""
     cls = cls or cfg.SECTIONS[section]
     if not isinstance(table, dict):
         raise ProfileError(f"[{section}] must be a table, got {table!r}", key=section, value=table)
-    hints = _field_types(cls)
+    hints = typing.get_type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls)}
     kwargs: dict[str, Any] = {}
     for key, value in table.items():

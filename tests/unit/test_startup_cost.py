@@ -2,8 +2,7 @@
 
 The daemon prints its port after importing only what serving needs (what it leaves out is
 checked in ``test_startup_imports.py``). What stands in for the rest: shared dataclass methods,
-field types found by name, the shipped profiles parsed ahead of time, argparse's width without
-shutil.
+the shipped profiles parsed ahead of time, argparse's width without shutil.
 """
 
 from __future__ import annotations
@@ -11,14 +10,12 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import shutil
-import typing
 from pathlib import Path
 
 import pytest
 
 from esp32emu import _shipped_profiles, cli, config, profile_memo
 from esp32emu.profile import PROFILE_DIR, available_profiles, load_profile
-from esp32emu.profile import _field_types as field_types
 
 
 def test_the_parsed_shipped_profiles_are_current() -> None:
@@ -125,20 +122,6 @@ def test_a_profile_keeps_its_generated_behaviour() -> None:
     assert prof == load_profile() and prof != prof.replace(extra={"x": 1})
     with pytest.raises(TypeError, match="unhashable type: 'dict'"):
         hash(prof)  # its extra field is a dict, as with the generated __hash__
-
-
-@pytest.mark.parametrize("cls", list(config.SECTIONS.values()), ids=list(config.SECTIONS))
-def test_field_types_are_what_get_type_hints_finds(cls: type) -> None:
-    hints = typing.get_type_hints(cls)
-    found = field_types(cls)
-    assert found == hints and all(found[k] is hints[k] for k in hints)
-
-
-def test_field_types_defer_to_get_type_hints_for_anything_else() -> None:
-    class Plain:
-        __annotations__ = {"x": int, "y": "list[int]"}
-
-    assert field_types(Plain) == {"x": int, "y": list[int]}
 
 
 # ---------------------------------------------------------------- the daemon's help width
