@@ -111,6 +111,7 @@ def _read(path: Path) -> dict[str, Any]:
         data = path.read_bytes()
     except OSError as exc:
         raise ProfileError(f"{path}: cannot read: {exc.strerror}", value=str(path)) from None
+    # Pays: parsing a shipped file here instead costs 22 M instructions (6.6 %) of the daemon's start-up (callgrind).
     shipped = _shipped_profiles.parsed(data)  # a shipped file, parsed ahead of time (profile_memo)
     if shipped is not None:
         return shipped
