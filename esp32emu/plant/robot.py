@@ -116,7 +116,6 @@ class Robot:
         self._imax = p.motor_i_max_a
         self._coast = p.esc_zero_coasts
         self._rk4 = p.integrator == "rk4"
-        self._fast_motors = True
         self._skip_rest = skip_rest
         # The current rest (see step()): its token, the state it holds and the inputs it
         # was proven for. The token is None while moving.
@@ -350,7 +349,6 @@ class Robot:
         """
         if dt <= 0.0:
             return
-        self._fast_motors = not self.motor_dead
         dl = -1.0 if duty_left < -1.0 else (1.0 if duty_left > 1.0 else duty_left)
         dr = -1.0 if duty_right < -1.0 else (1.0 if duty_right > 1.0 else duty_right)
         if dl == 0.0 and dr == 0.0:
@@ -478,7 +476,7 @@ class Robot:
             if dr == 0.0:
                 er = 0.0
         dead = self.motor_dead
-        if dead:
+        if len(dead) != 0:  # Pays: `if dead:` is a generic call compiled, 72 instructions a step more (callgrind).
             if "left" in dead:
                 dl = el = 0.0
             if "right" in dead:
@@ -509,32 +507,11 @@ class Robot:
         rather than a closure over the constants: in the compiled build (``esp32emu.build``) a
         method call and its attribute reads are direct, a closure's call is a generic one.
         """
-        b, r, ke, coast = self._b, self._r, self._ke, self._coast
+        b, r = self._b, self._r
         bp = b * psid
         vl = v - bp
         vr = v + bp
-        if self._fast_motors:
-            # _motors() inlined for the common case (no dead motor, no current limit hit).
-            wl = vl / r - thd
-            wr = vr / r - thd
-            el = ke * wl if dl != 0.0 or not coast else 0.0
-            er = ke * wr if dr != 0.0 or not coast else 0.0
-            voc = self._voc - self.battery_sag_v
-            rb_r = self._rb_r
-            vbus = (voc + rb_r * (dl * el + dr * er)) / (1.0 + rb_r * (dl * dl + dr * dr))
-            res, imax = self._res, self._imax
-            il = (dl * vbus - el) / res
-            ir = (dr * vbus - er) / res
-            if -imax <= il <= imax and -imax <= ir <= imax:
-                self.battery_v = vbus
-                self.current_a = (il, ir)
-                kt, cb = self._kt, self._cb
-                tl = kt * il - cb * wl
-                tr = kt * ir - cb * wr
-            else:
-                tl, tr = self._motors(dl, dr, wl, wr)
-        else:
-            tl, tr = self._motors(dl, dr, vl / r - thd, vr / r - thd)
+        tl, tr = self._motors(dl, dr, vl / r - thd, vr / r - thd)
         c, sn = math.cos(th), math.sin(th)
         # Rolling resistance, sign() regularised over _V_SLIP.
         crr = self._crr
