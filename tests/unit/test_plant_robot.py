@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import struct
 
 import numpy as np
 import pytest
@@ -145,18 +144,6 @@ def test_gyro_body_projects_yaw() -> None:
     gx, _, gz = robot.gyro_body
     assert gz == pytest.approx(10.0 * math.cos(math.radians(30)))
     assert gx == pytest.approx(-10.0 * math.sin(math.radians(30)))
-
-
-def test_imu_body_is_accel_body_and_gyro_body_to_the_bit() -> None:
-    """The IMU's one-call read shares a cos/sin; it must give exactly the two properties' values."""
-    robot = Robot(RobotConfig(), FREE)
-    seen = 0
-    for k in range(400):
-        robot.step(0.001, 0.4 if k % 50 < 25 else -0.3, 0.2)  # pitch, drive and turn
-        body = robot.imu_body()
-        assert struct.pack("6d", *body) == struct.pack("6d", *robot.accel_body, *robot.gyro_body)
-        seen += body[0] != 0.0 and body[3] != 0.0
-    assert seen > 300  # the robot moved: every axis was exercised
 
 
 # ------------------------------------------------------------------ ground and supports
