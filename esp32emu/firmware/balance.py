@@ -86,7 +86,6 @@ class BalanceController:
 
     def update(
         self,
-        *,
         pitch_deg: float,
         pitch_rate_dps: float,
         speed_mps: float,
@@ -99,19 +98,6 @@ class BalanceController:
 
         Non-finite inputs (a faulted IMU) give ``(0, 0)`` and leave the state untouched.
         """
-        return self.step(pitch_deg, pitch_rate_dps, speed_mps, yaw_rate_dps, drive_speed, drive_steer, dt)
-
-    def step(
-        self,
-        pitch_deg: float,
-        pitch_rate_dps: float,
-        speed_mps: float,
-        yaw_rate_dps: float,
-        drive_speed: int,
-        drive_steer: int,
-        dt: float,
-    ) -> tuple[int, int]:
-        """:meth:`update` with positional arguments: the board's 1 kHz call, kept lean."""
         chk = pitch_deg + pitch_rate_dps + speed_mps + yaw_rate_dps
         if chk - chk != 0.0:  # NaN or inf somewhere
             return (0, 0)

@@ -194,7 +194,7 @@ class Board:
         enabled = self._motors_enabled()
         if enabled:
             drive = self.drive
-            self.motor_cmd = self.controller.step(
+            self.motor_cmd = self.controller.update(
                 self.pitch_deg,
                 self.attitude.pitch_rate_dps,
                 self.speed_mps,
