@@ -376,10 +376,7 @@ class Robot:
                 self._rest_token = None
             return
         self._rest_token = None
-        if dt * self._sub_hz <= 1.000001:  # one substep: _integrate()'s common case, inlined
-            self._substep(dt, dl, dr)
-        else:
-            self._integrate(dt, dl, dr)
+        self._integrate(dt, dl, dr)
 
     def _step_unpowered_reference(self, dt: float) -> None:
         """An unpowered step of a robot that never skips (``skip_rest=False``): always
