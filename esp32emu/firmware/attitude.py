@@ -53,8 +53,8 @@ def accel_pitch_roll(s: ImuSample) -> tuple[float, float]:
     ``ax``: pitch = atan2(-ax, az). Roll + is the left side up: roll = atan2(ay, az).
     """
     return (
-        math.atan2(-s.ax, math.hypot(s.ay, s.az)) * _DEG,
-        math.atan2(s.ay, s.az) * _DEG,
+        _atan2(-s.ax, _hypot(s.ay, s.az)) * _DEG,
+        _atan2(s.ay, s.az) * _DEG,
     )
 
 
@@ -105,10 +105,8 @@ class ComplementaryFilter(AttitudeFilter):
             self.pitch_deg = self.roll_deg = self.pitch_rate_dps = _NAN
             self._fresh = True
             return
-        ax, ay, az, gy = s.ax, s.ay, s.az, s.gy
-        # accel_pitch_roll(s), inlined: this runs at the control rate
-        ap = _atan2(-ax, _hypot(ay, az)) * _DEG
-        ar = _atan2(ay, az) * _DEG
+        gy = s.gy
+        ap, ar = accel_pitch_roll(s)
         if self._fresh:
             self.reset(ap, ar)
         a = self.alpha
