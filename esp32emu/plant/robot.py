@@ -348,6 +348,7 @@ class Robot:
         dl = -1.0 if duty_left < -1.0 else (1.0 if duty_left > 1.0 else duty_left)
         dr = -1.0 if duty_right < -1.0 else (1.0 if duty_right > 1.0 else duty_right)
         if dl == 0.0 and dr == 0.0:
+            # Pays: a held robot integrated every step instead costs 5.6 k instructions a step, compiled (callgrind).
             if not self._skip_rest:
                 self._step_unpowered_reference(dt)
                 return
