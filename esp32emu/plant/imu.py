@@ -129,6 +129,7 @@ class Imu:
             self._walk_x += sw * g(0.0, 1.0)
             self._walk_y += sw * g(0.0, 1.0)
             self._walk_z += sw * g(0.0, 1.0)
+        # Pays: held, imu_body() each sample costs 123 instructions a step more compiled; moving, 19 less (callgrind).
         token = robot.rest_token
         if token is not None and token is self._rest_token:
             ax, ay, az, wx, wy, wz = self._rest_body
