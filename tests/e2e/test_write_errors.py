@@ -164,7 +164,7 @@ def test_a_recording_removed_while_it_is_written_stops(start_board: BoardFactory
     (stop,) = _stops(d, "record")
     assert stop["error"] == "the file was removed (no directory entry leads to it any more)"
     assert d.proc is not None
-    assert not [p for p in _open_files(d.proc.pid) if "(deleted)" in p]  # closed: the disk space is free
+    assert not [p for p in _open_files(d.proc.pid) if p.startswith(str(moved))]  # closed: the disk space is free
     assert d.state()["files"]["record"]["state"] == "stopped"
     t0 = d.telemetry[-1]["t"]
     d.wait_for(lambda _: d.telemetry[-1]["t"] >= t0 + 1000, timeout=30)  # the board runs on
