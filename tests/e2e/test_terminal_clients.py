@@ -22,6 +22,7 @@ banners and status lines left out). The test names match test_clients.py
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import os
 import re
@@ -145,8 +146,11 @@ def holders(rboard: BoardHandle) -> list[int]:
 
 
 def signal_all(pids: list[int], sig: int) -> None:
+    """Signal each holder still there: a short-lived one (a helper the client started) may have
+    exited since the port's holders were listed; a process that is gone reads nothing."""
     for pid in pids:
-        os.kill(pid, sig)
+        with contextlib.suppress(ProcessLookupError):
+            os.kill(pid, sig)
 
 
 # ====================================================================== no staircase
