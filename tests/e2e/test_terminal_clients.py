@@ -261,7 +261,13 @@ def test_reopen_no_stale_line(rboard: BoardHandle, client: str) -> None:
 
 
 # ====================================================================== whole lines only
-@pytest.mark.parametrize("client", sorted(CLIENTS))
+#: screen's README line reads the port through a socat filter; stopped and resumed with it, it
+#: showed one line cut short in about 1 run of 3 (README says so), so whole lines across a stall
+#: are checked on the terminals that read the port themselves.
+STALLED_WHOLE = sorted(c for c in CLIENTS if c != "screen")
+
+
+@pytest.mark.parametrize("client", STALLED_WHOLE)
 def test_stall_then_read_whole_lines(rboard: BoardHandle, client: str) -> None:
     term = terminal(rboard, client)
     try:
