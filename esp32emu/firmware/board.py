@@ -257,7 +257,7 @@ class Board:
     def _sense(self, s: ImuSample, wheels: tuple[float, float]) -> None:
         finite = s.is_finite()
         last = self._last_sample
-        if last is not None and s.gy == last.gy and s.ax == last.ax and s == last:
+        if last is not None and s == last:
             self._same_samples += 1
         else:
             self._same_samples = 0
