@@ -375,7 +375,8 @@ class Board:
         """``st`` as sent: ``CAL`` while disarmed and not calibrated."""
         if self.safety.state is ArmState.DISARMED and not self._calibrated_now():
             return "CAL"
-        return self.safety.state._value_  # the member's own attribute: ``.value`` runs two frames
+        # Pays: ``.value`` runs two Python frames, 1.2 k instructions a telemetry line more compiled (callgrind).
+        return self.safety.state._value_  # the member's own attribute
 
     def telemetry(self) -> dict[str, Any]:
         """The telemetry fields of SPEC §4, in wire order."""
