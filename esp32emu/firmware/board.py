@@ -61,6 +61,7 @@ class Board:
         self._tick_count = 0
         self._acc_l = self._acc_r = self._acc_n = 0
         # Read every tick: looked up once here (a profile never changes under a board).
+        # Pays: read through the profile instead, 1.1 k instructions an armed step more compiled (callgrind).
         self._cut_on_timeout = profile.jetson.timeout_action == "cut"
         self._drive_timeout_ms = profile.jetson.drive_timeout_ms
         self._heartbeat_timeout_ms = profile.jetson.heartbeat_timeout_ms
