@@ -68,6 +68,7 @@ class Imu:
         self.params = params
         # Read every sample: plain attributes are direct loads in the compiled build
         # (esp32emu.build), where the profile's dataclass is a generic look-up.
+        # Pays: read from the profile's dataclass instead, 613 instructions a step more (callgrind).
         self._gyro_noise_dps = float(params.gyro_noise_dps)
         self._accel_noise_mps2 = float(params.accel_noise_mps2)
         self._gyro_drift_dps_per_s = float(params.gyro_drift_dps_per_s)
