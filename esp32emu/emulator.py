@@ -74,7 +74,6 @@ class Emulator:
             err_suppressed=lambda: self.board.err_limit.total,
             board=self,
         )
-        self._serial_queue = self.serial.queue
         self.board_on_us: int | None = None  # board held in reset until then (brownout)
         self.board = self._new_board("poweron")
         self.boots = 1
@@ -125,8 +124,7 @@ class Emulator:
         inv = self._inv_motor_max
         robot.step(dt, left * inv, right * inv)
         self.us = us + self._dt_us
-        if self._serial_queue:
-            self.serial.poll()
+        self.serial.poll()
 
     def run_for(self, seconds: float) -> None:
         """Step the emulator ``seconds`` of board time (advancing a virtual clock to match)."""

@@ -157,10 +157,7 @@ class SerialLink:
         self.board_taps: list[Callable[[bytes], None]] = []
         #: The serial_* faults' effect on each direction (set by :meth:`set_line_fault`).
         self.line_faults = {"rx": LineFaults(), "tx": LineFaults()}
-        #: Delayed bytes, a heap of (due us, sequence, direction, bytes). One list for the link's
-        #: life (:meth:`purge` edits it in place), so the emulator's step keeps a reference and
-        #: tests it for emptiness directly: a property call there costs an interpreted frame
-        #: every step.
+        #: Delayed bytes, a heap of (due us, sequence, direction, bytes), released by :meth:`poll`.
         self.queue: list[tuple[float, int, str, bytes]] = []
         self._seq = 0
         self._wire_free = {"rx": 0.0, "tx": 0.0}  # emulator us at which each wire is idle
