@@ -17,6 +17,7 @@ if TYPE_CHECKING:
 __all__ = ["Emission", "ImuSample"]
 
 
+# Pays: ImuSample and Emission as frozen dataclasses cost 24.5 k instructions a step more, compiled (callgrind).
 class ImuSample:
     """One IMU reading in the body frame (x forward, y left, z up).
 
