@@ -64,6 +64,7 @@ class ImuSample:
         and then ``v - v`` is NaN (``math.isfinite`` would be a generic call in the compiled
         build).
         """
+        # Pays: all(math.isfinite(...)) over the axes costs 7.8 k instructions a step more, compiled (callgrind).
         v = self.ax + self.ay + self.az + self.gx + self.gy + self.gz
         return v - v == 0.0
 
