@@ -51,6 +51,7 @@ __all__ = ["GRAVITY", "Robot"]
 GRAVITY: Final = 9.80665
 
 # Final: the compiled build (esp32emu.build) reads these as constants, not module globals.
+# Pays: the hot path's module constants without Final cost 1.8 k instructions an armed step more (callgrind).
 _DEG: Final = 180.0 / math.pi
 _RAD: Final = math.pi / 180.0
 #: Speed over which Coulomb-like friction ramps from zero to full (regularises the sign()).
