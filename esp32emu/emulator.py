@@ -165,9 +165,8 @@ class Emulator:
             self._halt(late_us)
             lag_us -= late_us
         n = lag_us // self._dt_us if lag_us > 0 else 0
-        step = self.step
         for _ in range(n):
-            step()
+            self.step()
         return n
 
     def resume_clock(self) -> None:
