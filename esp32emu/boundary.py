@@ -17,6 +17,7 @@ if TYPE_CHECKING:
 __all__ = ["Emission", "ImuSample"]
 
 
+# Pays: ImuSample and Emission as frozen dataclasses cost 24.5 k instructions a step more, compiled (callgrind).
 class ImuSample:
     """One IMU reading in the body frame (x forward, y left, z up).
 
@@ -63,6 +64,7 @@ class ImuSample:
         and then ``v - v`` is NaN (``math.isfinite`` would be a generic call in the compiled
         build).
         """
+        # Pays: all(math.isfinite(...)) over the axes costs 7.8 k instructions a step more, compiled (callgrind).
         v = self.ax + self.ay + self.az + self.gx + self.gy + self.gz
         return v - v == 0.0
 

@@ -80,7 +80,6 @@ class Emulator:
             err_suppressed=lambda: self.board.err_limit.total,
             board=self,
         )
-        self._serial_queue = self.serial.queue
         self.board_on_us: int | None = None  # board held in reset until then (brownout)
         self.board = self._new_board("poweron")
         self.boots = 1
@@ -131,8 +130,7 @@ class Emulator:
         inv = self._inv_motor_max
         robot.step(dt, left * inv, right * inv)
         self.us = us + self._dt_us
-        if self._serial_queue:
-            self.serial.poll()
+        self.serial.poll()
 
     def run_for(self, seconds: float) -> None:
         """Step the emulator ``seconds`` of board time (advancing a virtual clock to match)."""
@@ -173,9 +171,8 @@ class Emulator:
             self._halt(late_us)
             lag_us -= late_us
         n = lag_us // self._dt_us if lag_us > 0 else 0
-        step = self.step
         for _ in range(n):
-            step()
+            self.step()
         return n
 
     def resume_clock(self) -> None:

@@ -61,6 +61,7 @@ class Board:
         self._tick_count = 0
         self._acc_l = self._acc_r = self._acc_n = 0
         # Read every tick: looked up once here (a profile never changes under a board).
+        # Pays: read through the profile instead, 1.1 k instructions an armed step more compiled (callgrind).
         self._cut_on_timeout = profile.jetson.timeout_action == "cut"
         self._drive_timeout_ms = profile.jetson.drive_timeout_ms
         self._heartbeat_timeout_ms = profile.jetson.heartbeat_timeout_ms
@@ -258,7 +259,7 @@ class Board:
     def _sense(self, s: ImuSample, wheels: tuple[float, float]) -> None:
         finite = s.is_finite()
         last = self._last_sample
-        if last is not None and s.gy == last.gy and s.ax == last.ax and s == last:
+        if last is not None and s == last:
             self._same_samples += 1
         else:
             self._same_samples = 0
@@ -317,7 +318,8 @@ class Board:
         return self.jetson_drive
 
     def _update_mode(self) -> None:
-        if self.rc_link != "LIVE":  # the common case, kept cheap: it runs every control tick
+        # Pays: without RC, select_mode() and blend_drive() each tick cost 2.4 k instructions more compiled (callgrind).
+        if self.rc_link != "LIVE":  # the common case: it runs every control tick
             self.mode = "AUTO"
             self.drive = self._jetson_setpoint()
             return
@@ -376,7 +378,8 @@ class Board:
         """``st`` as sent: ``CAL`` while disarmed and not calibrated."""
         if self.safety.state is ArmState.DISARMED and not self._calibrated_now():
             return "CAL"
-        return self.safety.state._value_  # the member's own attribute: ``.value`` runs two frames
+        # Pays: ``.value`` runs two Python frames, 1.2 k instructions a telemetry line more compiled (callgrind).
+        return self.safety.state._value_  # the member's own attribute
 
     def telemetry(self) -> dict[str, Any]:
         """The telemetry fields of SPEC §4, in wire order."""
