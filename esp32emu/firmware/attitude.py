@@ -60,6 +60,7 @@ def accel_pitch_roll(s: ImuSample) -> tuple[float, float]:
     )
 
 
+# Pays: as a Protocol, the board's calls and reads cost 1.1 k instructions a step more, compiled (callgrind).
 class AttitudeFilter:
     """What the board needs from an attitude estimator.
 
