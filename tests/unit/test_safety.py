@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+import math
+
 import pytest
 
+from esp32emu.config import EstopConfig, SafetyConfig
 from esp32emu.firmware.dialect import TELEMETRY_FIELDS
+from esp32emu.firmware.safety import ArmState, Conditions, Safety
 from tests.unit.rig import Rig, profile_with
 
 
@@ -75,6 +79,26 @@ def test_tilt_during_hold_aborts() -> None:
     assert abs(rig.emu.board.pitch_deg) > 10.0
     assert rig.take_evs()[-1:] == ["arm_aborted:tilt"]
     assert rig.st == "DISARMED"
+
+
+@pytest.mark.parametrize(
+    ("pitch", "disarms"), [(34.9, False), (-35.0, False), (35.1, True), (-40.0, True), (math.nan, True)]
+)
+@pytest.mark.parametrize("through", ["watch_tilt", "tick"])
+def test_the_armed_tilt_rule_disarms_past_tilt_fault_deg_and_on_nan(pitch: float, disarms: bool, through: str) -> None:
+    """One rule, whether the board hands over the pitch alone (armed) or the whole Conditions."""
+    events: list[dict[str, str]] = []
+    safety = Safety(SafetyConfig(arm_hold_ms=0), EstopConfig(), events.append)
+    level = Conditions(calibrated=True, pitch_deg=0.0, roll_deg=0.0, remote_estop=False)
+    assert safety.request_arm("jetson", 0, level)
+    safety.tick(0, level)
+    assert safety.state is ArmState.ARMED
+    if through == "watch_tilt":
+        safety.watch_tilt(pitch)
+    else:
+        safety.tick(1, Conditions(calibrated=True, pitch_deg=pitch, roll_deg=0.0, remote_estop=False))
+    assert (safety.state is ArmState.DISARMED) == disarms
+    assert (events[-1] == {"ev": "disarmed", "why": "tilt"}) == disarms
 
 
 def test_already_armed_refused() -> None:
