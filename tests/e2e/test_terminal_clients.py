@@ -58,7 +58,8 @@ def readme_clients() -> dict[str, tuple[str, str]]:
     lines = {}
     for line in block.group(1).splitlines():
         command, _, comment = line.partition("  # ")
-        lines[command.split()[0]] = (command.strip(), comment.strip())
+        program = command.split(" && ")[-1].split()[0]  # screen's line writes its rc file first
+        lines[program] = (command.strip(), comment.strip())
     return lines
 
 
@@ -118,8 +119,9 @@ class ClientTerminal(Tmux):
         assert command.count(README_PORT) >= 1 and command.count(README_BAUD) == 1, command
         command = command.replace(README_PORT, shlex.quote(link)).replace(README_BAUD, str(baud))
         self.screendir = tempfile.mkdtemp(prefix="esp32emu-screen-")  # mode 0700, as screen wants
-        self.session = m.group(1) if (m := re.search(r"screen -dmS (\S+)", command)) else None
-        super().__init__(f"export SCREENDIR={self.screendir}; {command}", width=200, height=ROWS)
+        self.workdir = tempfile.mkdtemp(prefix="esp32emu-client-")  # where the line writes its files
+        self.session = m.group(1) if (m := re.search(r"screen -S (\S+)", command)) else None
+        super().__init__(f"cd {self.workdir}; export SCREENDIR={self.screendir}; {command}", width=200, height=ROWS)
 
     def kill(self) -> None:
         super().kill()
@@ -127,6 +129,7 @@ class ClientTerminal(Tmux):
             env = {**os.environ, "SCREENDIR": self.screendir}
             subprocess.run(["screen", "-S", self.session, "-X", "quit"], env=env, capture_output=True, timeout=20)
         shutil.rmtree(self.screendir, ignore_errors=True)
+        shutil.rmtree(self.workdir, ignore_errors=True)
 
 
 def terminal(rboard: BoardHandle, client: str, baud: int = 115200) -> Tmux:
