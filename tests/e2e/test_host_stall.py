@@ -82,7 +82,10 @@ def test_a_healthy_daemon_reports_no_stall(board: BoardHandle) -> None:
         wait_line(port, tel(cal=1))
     assert board.stop() == 0
     err = board.stderr_text()
-    # A busy machine may really stall the daemon later on; start-up must never (it used to
-    # halt at t=23 ms, inside the first control ticks, for the whole numpy import).
+    # Start-up must never stall the board (it used to halt at t=23 ms, inside the first control
+    # ticks, for the whole numpy import, and nowhere else). A machine so busy that it stalls the
+    # daemon all along (seen at a load of 35 on 2 cores: a stall every ~100 ms from t=0) may stall
+    # it there too, which says nothing of start-up.
     resumed_at = [int(t) for t in re.findall(r"resumes at t=(\d+) ms", err)]
-    assert not [t for t in resumed_at if t < 100], err
+    early, later = [t for t in resumed_at if t < 100], [t for t in resumed_at if t >= 100]
+    assert not early or len(later) >= 2, err

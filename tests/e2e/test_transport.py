@@ -21,6 +21,7 @@ from esp32emu.testing import BoardHandle
 from esp32emu.transports.base import make_transport
 from esp32emu.transports.loop import LoopTransport
 from tests.e2e.conftest import BoardFactory
+from tests.e2e.wire import BoardTimeBudget, wall_limit
 
 pytestmark = [pytest.mark.e2e, pytest.mark.filterwarnings("ignore::DeprecationWarning:serial.rfc2217")]
 
@@ -101,16 +102,19 @@ class Rig:
     def wait(self, pred: Callable[[dict[str, Any]], bool], timeout: float = 5.0) -> dict[str, Any]:
         """The first line matching ``pred``: ``timeout`` is board time on the virtual clock.
 
-        A daemon is given ``WALL_MARGIN`` times as long on the wall clock: on a loaded CI
-        machine its board runs late, and the test is about what arrives, not how fast.
+        A daemon's wait counts the board time its telemetry shows, within a wall limit: on a
+        loaded CI machine its board runs late, and the test is about what arrives, not how fast.
         """
-        limit = timeout if self.emu is not None else timeout * WALL_MARGIN
+        limit = timeout if self.emu is not None else wall_limit(timeout)
+        budget = BoardTimeBudget(timeout)
         seen: list[Any] = []
         for item in self.lines(limit):
             if isinstance(item, dict) and pred(item):
                 return item
             seen.append(item)
-        raise AssertionError(f"{self.kind}: nothing matched in {limit} s; last: {seen[-6:]}")
+            if self.emu is None and budget.spent(item):
+                break
+        raise AssertionError(f"{self.kind}: nothing matched in {timeout} s of board time; last: {seen[-6:]}")
 
     def close(self) -> None:
         self.port.close()

@@ -21,6 +21,41 @@ from esp32emu.testing import BoardHandle
 
 #: How much longer than a board-time timeout a wait may take on the wall clock.
 WALL_MARGIN = 4.0
+#: The least wall time a wait on a daemon may take: a board starved of CPU (a load of 35 on two
+#: cores ran one 20 times slower than real time) is judged by its own clock, within this.
+WALL_FLOOR_S = 30.0
+
+
+class BoardTimeBudget:
+    """A wait's timeout in board time, read off the telemetry ``t`` of the lines it sees.
+
+    The budget is spent once the wait has lasted ``timeout`` × ``WALL_MARGIN`` on the wall
+    clock (what a wait allowed before) *and* the board's own clock has run ``timeout`` seconds
+    plus ``BACKLOG_MS`` past the first telemetry line seen (lines queued in the port before the
+    wait began carry older times). A board reset (``t`` back near 0) starts the count again;
+    a stream without telemetry leaves only the wall limit.
+    """
+
+    BACKLOG_MS = 1000.0
+
+    def __init__(self, timeout: float) -> None:
+        self.limit_ms = timeout * 1000.0 + self.BACKLOG_MS
+        self.wall_end = time.monotonic() + timeout * WALL_MARGIN
+        self.first_ms: int | None = None
+        self.board_done = False
+
+    def spent(self, item: object) -> bool:
+        if isinstance(item, dict) and "st" in item and isinstance(item.get("t"), int):
+            t = item["t"]
+            if self.first_ms is None or t < self.first_ms:
+                self.first_ms = t
+            self.board_done = self.board_done or t - self.first_ms >= self.limit_ms
+        return self.board_done and time.monotonic() >= self.wall_end
+
+
+def wall_limit(timeout: float) -> float:
+    """The wall-clock cap on a wait whose board-time timeout is ``timeout``."""
+    return max(timeout * WALL_MARGIN, WALL_FLOOR_S)
 
 
 def ctl(board: BoardHandle, *args: str) -> subprocess.CompletedProcess[str]:
@@ -123,17 +158,21 @@ def wait_line(
 ) -> dict[str, Any]:
     """The first JSON line matching ``pred``; fails with what was seen. Heartbeats meanwhile.
 
-    ``timeout`` is what the board needs; the wait lasts ``WALL_MARGIN`` times as long on the
-    wall clock, since a board starved of CPU on a loaded CI machine runs late. A match returns
-    at once, so the margin costs time only when the test fails.
+    ``timeout`` is board time (:class:`BoardTimeBudget`), within :func:`wall_limit` on the wall
+    clock, since a board starved of CPU on a loaded CI machine runs late. A match returns at
+    once, so the margin costs time only when the test fails.
     """
-    limit = timeout * WALL_MARGIN
+    limit, budget = wall_limit(timeout), BoardTimeBudget(timeout)
     seen: list[Any] = []
     for item in lines(port, limit, keepalive):
         if isinstance(item, dict) and pred(item):
             return item
         seen.append(item)
-    raise AssertionError(f"no matching line within {limit}s ({timeout}s x {WALL_MARGIN:g}); last lines: {seen[-8:]}")
+        if budget.spent(item):
+            break
+    raise AssertionError(
+        f"no matching line in {timeout} s of board time (wall limit {limit} s); last lines: {seen[-8:]}"
+    )
 
 
 def ask(
