@@ -43,7 +43,9 @@ from typing import IO, Any, Protocol
 
 from esp32emu.emulator import Emission, Emulator
 from esp32emu.errors import EmuError
-from esp32emu.streams import RECORDED
+from esp32emu.fields import TELEMETRY
+from esp32emu.streams import RECORDED, Stream
+from esp32emu.topics import LOG_TOPIC, channels, log_message, message, stream_of, topic_of
 
 __all__ = [
     "FORMAT_VERSION",
@@ -179,7 +181,7 @@ class _JsonlSink:
         now = time.monotonic()
         # events, control and meta are rare and precious: on disk at once even if the daemon is
         # killed; the rest within FLUSH_INTERVAL_S
-        if rec.stream in ("event", "control", "meta") or now - self._flushed >= FLUSH_INTERVAL_S:
+        if rec.stream in (Stream.EVENT, Stream.CONTROL, Stream.META) or now - self._flushed >= FLUSH_INTERVAL_S:
             self._flushed = now
             self._f.flush()
 
@@ -191,114 +193,6 @@ class _JsonlSink:
 
 
 # ---------------------------------------------------------------------- MCAP
-def _obj(props: dict[str, Any], title: str) -> dict[str, Any]:
-    return {
-        "$schema": "https://json-schema.org/draft/2020-12/schema",
-        "title": title,
-        "type": "object",
-        "properties": props,
-    }
-
-
-_INT, _NUM, _STR = {"type": "integer"}, {"type": "number"}, {"type": "string"}
-#: Foxglove's well-known log message, so its Log panel lists events and control actions.
-FOXGLOVE_LOG_SCHEMA: dict[str, Any] = {
-    "$schema": "https://json-schema.org/draft/2020-12/schema",
-    "title": "foxglove.Log",
-    "description": "A log message",
-    "type": "object",
-    "properties": {
-        "timestamp": {
-            "type": "object",
-            "title": "time",
-            "properties": {"sec": {"type": "integer", "minimum": 0}, "nsec": {"type": "integer", "minimum": 0}},
-        },
-        "level": {"title": "foxglove.LogLevel", "type": "integer", "description": "1 DEBUG ... 5 FATAL"},
-        "message": {"type": "string"},
-        "name": {"type": "string"},
-        "file": {"type": "string"},
-        "line": {"type": "integer", "minimum": 0},
-    },
-}
-_LOG_INFO, _LOG_WARNING, _LOG_ERROR = 2, 3, 4
-#: Events that stop the robot are errors in the log; refusals and aborts warnings.
-_EVENT_LEVEL = {"disarmed": _LOG_ERROR, "estop": _LOG_ERROR, "arm_refused": _LOG_WARNING,
-                "arm_aborted": _LOG_WARNING, "err": _LOG_WARNING}  # fmt: skip
-_TELEMETRY_PROPS = {
-    "t": _INT,
-    "st": _STR,
-    "es": _INT,
-    "kill": _INT,
-    "p": _NUM,
-    "r": _NUM,
-    "gz": _NUM,
-    "v": _NUM,
-    "ml": _INT,
-    "mr": _INT,
-    "spd": _INT,
-    "str": _INT,
-    "mode": _STR,
-    "rc": _STR,
-    "jet": _INT,
-    "cal": _INT,
-    "bat": _NUM,
-}
-#: topic -> (schema name, JSON schema); every message is a flat object with the board time ``t``.
-MCAP_CHANNELS: dict[str, tuple[str, dict[str, Any]]] = {
-    "/esp32emu/meta": (
-        "esp32emu.Meta",
-        _obj({"profile": _STR, "seed": _INT, "state": {"type": "object"}}, "meta"),
-    ),
-    "/esp32emu/telemetry": ("esp32emu.Telemetry", _obj(_TELEMETRY_PROPS, "telemetry")),
-    "/esp32emu/events": ("esp32emu.Event", _obj({"t": _INT, "ev": _STR, "src": _STR, "why": _STR}, "event")),
-    "/esp32emu/text": ("esp32emu.Text", _obj({"t": _INT, "line": _STR}, "text")),
-    "/esp32emu/motor": ("esp32emu.MotorFrame", _obj({"t": _INT, "l": _INT, "r": _INT}, "motor frame")),
-    "/esp32emu/control": ("esp32emu.Control", _obj({"t": _INT, "action": _STR, "fault": _STR}, "control")),
-    "/esp32emu/serial/in": ("esp32emu.Serial", _obj({"t": _INT, "dir": _STR, "data": _STR}, "serial")),
-    "/esp32emu/serial/out": ("esp32emu.Serial", _obj({"t": _INT, "dir": _STR, "data": _STR}, "serial")),
-    "/esp32emu/truth": (
-        "esp32emu.Truth",
-        _obj({"t": _INT, "pitch": _NUM, "v": _NUM, "held": {"type": "boolean"}}, "physical robot"),
-    ),
-    "/esp32emu/log": ("foxglove.Log", FOXGLOVE_LOG_SCHEMA),
-}
-_TOPIC = {
-    "meta": "/esp32emu/meta",
-    "telemetry": "/esp32emu/telemetry",
-    "event": "/esp32emu/events",
-    "text": "/esp32emu/text",
-    "motor": "/esp32emu/motor",
-    "control": "/esp32emu/control",
-    "truth": "/esp32emu/truth",
-}
-
-
-def _flat(rec: Record) -> dict[str, Any]:
-    """The Foxglove-friendly message body: the board time plus the payload's fields."""
-    if rec.stream == "serial":
-        return {"t": rec.t, "dir": rec.dir, "data": rec.data}
-    if rec.stream == "text":
-        return {"t": rec.t, "line": rec.data}
-    if isinstance(rec.data, dict):
-        return {"t": rec.t, **rec.data}
-    return {"t": rec.t, "data": rec.data}
-
-
-def _log_line(rec: Record) -> tuple[int, str] | None:
-    """An event or control record as a (level, message) for the foxglove.Log channel."""
-    data = rec.data if isinstance(rec.data, dict) else {}
-    stamp = f"[board t={rec.t / 1000:.3f} s]"
-    if rec.stream == "event":
-        name = str(data.get("ev"))
-        rest = " ".join(f"{k}={v}" for k, v in data.items() if k != "ev")
-        return _EVENT_LEVEL.get(name, _LOG_INFO), f"{stamp} {name} {rest}".rstrip()
-    if rec.stream == "control":
-        rest = " ".join(f"{k}={v}" for k, v in data.items() if k != "action")
-        level = _LOG_WARNING if data.get("action") == "fault" and data.get("set") else _LOG_INFO
-        return level, f"{stamp} control {data.get('action')} {rest}".rstrip()
-    return None
-
-
 class _McapSink:
     """MCAP with wall-clock log times (Foxglove shows the date and time of the run); every message
     body keeps ``ts`` (emulator ms) and ``t`` (board ms), so the file reads back like JSONL."""
@@ -317,28 +211,23 @@ class _McapSink:
         self._ids: dict[str, int] = {}
         self._seq = 0
         schema_ids: dict[str, int] = {}
-        for topic, (name, schema) in MCAP_CHANNELS.items():
-            if name not in schema_ids:
-                schema_ids[name] = self._w.register_schema(
-                    name=name, encoding="jsonschema", data=json.dumps(schema).encode()
+        for ch in channels():
+            if ch.schema_name not in schema_ids:
+                schema_ids[ch.schema_name] = self._w.register_schema(
+                    name=ch.schema_name, encoding="jsonschema", data=json.dumps(ch.schema).encode()
                 )
-            self._ids[topic] = self._w.register_channel(
-                topic=topic, message_encoding="json", schema_id=schema_ids[name]
+            self._ids[ch.topic] = self._w.register_channel(
+                topic=ch.topic, message_encoding="json", schema_id=schema_ids[ch.schema_name]
             )
 
     def write(self, rec: Record) -> None:
-        topic = f"/esp32emu/serial/{rec.dir}" if rec.stream == "serial" else _TOPIC[rec.stream]
         ns = self.wall_start_ns + int(rec.ts * 1_000_000)
-        body = rec.data if rec.stream == "meta" else {"ts": rec.ts, **_flat(rec)}
-        self._add(topic, ns, body)
-        log = _log_line(rec)
+        self._add(topic_of(rec.stream, rec.dir), ns, message(rec.stream, rec.ts, rec.t, rec.data, rec.dir))
+        log = log_message(rec.stream, rec.t, rec.data, ns)
         if log is not None:
-            level, message = log
-            stamp = {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
-            self._add("/esp32emu/log", ns, {"timestamp": stamp, "level": level, "message": message,
-                                            "name": "esp32emu", "file": "", "line": 0})  # fmt: skip
+            self._add(LOG_TOPIC, ns, log)
         now = time.monotonic()
-        if rec.stream == "meta" or now - self._flushed >= FLUSH_INTERVAL_S:
+        if rec.stream == Stream.META or now - self._flushed >= FLUSH_INTERVAL_S:
             self._flushed = now
             self._flush()
 
@@ -411,7 +300,7 @@ class Recorder:
         }
         if isinstance(self.sink, _McapSink):  # emulator time 0 is this wall-clock instant
             self.sink.wall_start_ns = int((wall_start - emu.now_ms / 1000) * 1e9)
-        self._put(Record(0, "meta", 0, meta), counted=False)
+        self._put(Record(0, Stream.META, 0, meta), counted=False)
         if emu.keep_outputs and emu.boots == 1:
             for item in emu.outputs:  # a virtual-clock emulator kept what it emitted before us
                 self._write(item, ts=item.t)
@@ -422,8 +311,8 @@ class Recorder:
         emu.serial.taps.append(self._on_serial)
 
     def _write(self, item: Emission, *, ts: float) -> None:
-        if item.kind == "motor":
-            data: Any = {"l": item.data["l"], "r": item.data["r"]}
+        if item.kind == "motor":  # the frame's own "t" is the record's
+            data: Any = {k: v for k, v in item.data.items() if k != "t"}
         else:
             data = item.data
         if item.kind not in STREAMS:
@@ -452,10 +341,10 @@ class Recorder:
         if item.kind == "motor":  # the physical robot beside what the firmware believes, at 50 Hz
             robot = self.emu.robot
             truth = {"pitch": round(robot.pitch_deg, 3), "v": round(robot.v_mps, 4), "held": robot.held}
-            self._put(Record(self.emu.now_ms, "truth", item.t, truth))
+            self._put(Record(self.emu.now_ms, Stream.TRUTH, item.t, truth))
 
     def _on_serial(self, direction: str, data: bytes) -> None:
-        self._put(Record(self.emu.now_ms, "serial", self.emu.board_ms, data.decode("latin-1"), direction))
+        self._put(Record(self.emu.now_ms, Stream.SERIAL, self.emu.board_ms, data.decode("latin-1"), direction))
 
     def close(self) -> None:
         """Unsubscribe and finish the file (MCAP writes its summary here). Idempotent."""
@@ -581,13 +470,14 @@ def _integer(x: Any) -> bool:
 def _telemetry_problem(data: dict[str, Any]) -> str | None:
     if "t" not in data:
         return "telemetry without its board time 't'"
-    for key, spec in _TELEMETRY_PROPS.items():
+    for f in TELEMETRY:
+        key = f.key
         if key not in data:
             continue
         value = data[key]
         if key == "t":  # replay aligns on it and tells board resets apart by it going back
             ok, want = _integer(value), "an integer"
-        elif spec is _STR:
+        elif f.type is str:
             ok, want = isinstance(value, str), "a string"
         else:
             ok, want = _number(value), "a finite number"
@@ -640,28 +530,28 @@ def record_problem(rec: Record) -> str | None:
     if not isinstance(rec.dir, str):
         return f"dir is {_short(rec.dir)}, not a string"
     data, stream = rec.data, rec.stream
-    if stream == "serial":
+    if stream == Stream.SERIAL:
         if rec.dir not in ("in", "out"):
             return f"serial dir is {_short(rec.dir)}, not 'in' or 'out'"
         if not isinstance(data, str) or any(ord(c) > 0xFF for c in data):
             return f"serial data is {_short(data)}, not bytes as a latin-1 string"
         return None
-    if stream == "text":
+    if stream == Stream.TEXT:
         return None if isinstance(data, str) else f"text data is {_short(data)}, not a string"
     if not isinstance(data, dict):
         return f"{stream} data is {_short(data)}, not an object"
-    if stream == "telemetry":
+    if stream == Stream.TELEMETRY:
         return _telemetry_problem(data)
-    if stream == "meta":
+    if stream == Stream.META:
         return _meta_problem(data)
-    if stream == "event":
+    if stream == Stream.EVENT:
         return None if isinstance(data.get("ev"), str) else f"event name 'ev' is {_short(data.get('ev'))}, not a string"
-    if stream == "control":
+    if stream == Stream.CONTROL:
         return _control_problem(data)
-    if stream == "motor":
+    if stream == Stream.MOTOR:
         bad = next((k for k in ("l", "r") if not _number(data.get(k))), None)
         return None if bad is None else f"motor {_short(bad)} is {_short(data.get(bad))}, not a finite number"
-    if stream == "truth":
+    if stream == Stream.TRUTH:
         bad = next((k for k in ("pitch", "v") if k in data and not _number(data[k])), None)
         return None if bad is None else f"truth {_short(bad)} is {_short(data[bad])}, not a finite number"
     return None
@@ -741,9 +631,6 @@ def _jsonl_record(obj: Any) -> tuple[Record | None, str | None]:
     return rec, record_problem(rec)
 
 
-_STREAM_OF = {topic: stream for stream, topic in _TOPIC.items()}
-
-
 class _EndWatch:
     """A binary file that remembers whether a read hit its end (got fewer bytes than asked).
 
@@ -804,13 +691,13 @@ def _read_mcap(path: str, warn: Warn) -> Iterator[Record]:
                 where = "before its first message" if n == 0 else f"after message {n}"
                 raise RecordError(f"{path}: not an esp32emu record (damaged MCAP {where}: {what})") from None
             n += 1
-            stream = "serial" if channel.topic.startswith("/esp32emu/serial/") else _STREAM_OF.get(channel.topic)
+            stream = stream_of(channel.topic)
             if stream is None:
                 continue  # the foxglove.Log copy of events and control actions, or a topic we do not read
             rec, problem = _mcap_record(stream, message.data, message.log_time, wall_start_ns)
             if problem is not None or rec is None:
                 raise RecordError(f"{path}: message {n} on {channel.topic}: not an esp32emu record ({problem})")
-            if stream == "meta" and _number(rec.data.get("wall_start")):
+            if stream == Stream.META and _number(rec.data.get("wall_start")):
                 wall_start_ns = message.log_time  # older files: 0 (log time was emulator time)
             last_ts = rec.ts
             yield rec
@@ -824,20 +711,20 @@ def _mcap_record(stream: str, raw: bytes, log_time: int, wall_start_ns: int) -> 
         return None, _why(exc)
     if not isinstance(body, dict):
         return None, f"a JSON {type(body).__name__}, not an object"
-    if stream == "meta":  # emulator time 0; its log time is the wall-clock start (older files: 0)
+    if stream == Stream.META:  # emulator time 0; its log time is the wall-clock start (older files: 0)
         ts: Any = 0 if _number(body.get("wall_start")) else (log_time - wall_start_ns) / 1e6
     else:
         ts = body.pop("ts") if "ts" in body else (log_time - wall_start_ns) / 1e6
-    if stream == "serial":
+    if stream == Stream.SERIAL:
         missing = [k for k in ("t", "data", "dir") if k not in body]
         if missing:
             return None, "no " + ", ".join(repr(k) for k in missing)
-        rec = Record(ts, "serial", body["t"], body["data"], body["dir"])
-    elif stream == "meta":
+        rec = Record(ts, Stream.SERIAL, body["t"], body["data"], body["dir"])
+    elif stream == Stream.META:
         rec = Record(ts, stream, 0, body)
-    elif stream == "telemetry":  # telemetry carries its own "t" in the payload; the others got it added
+    elif stream == Stream.TELEMETRY:  # telemetry carries its own "t" in the payload; the others got it added
         rec = Record(ts, stream, body.get("t", 0), body)
     else:
         t = body.pop("t", 0)
-        rec = Record(ts, stream, t, body.get("line", "") if stream == "text" else body)
+        rec = Record(ts, stream, t, body.get("line", "") if stream == Stream.TEXT else body)
     return rec, record_problem(rec)

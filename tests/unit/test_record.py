@@ -10,7 +10,8 @@ from pathlib import Path
 import pytest
 
 from esp32emu import Emulator, VirtualClock
-from esp32emu.record import MCAP_CHANNELS, Record, RecordError, open_recorder, read_recording
+from esp32emu.record import Record, RecordError, open_recorder, read_recording
+from esp32emu.topics import MCAP_CHANNELS
 
 
 def _session(path: Path) -> Emulator:
@@ -163,3 +164,55 @@ def test_the_shipped_foxglove_layout_names_recorded_topics_and_fields() -> None:
         return panels(node["first"]) + panels(node["second"])
 
     assert sorted(panels(layout["layout"])) == sorted(layout["configById"])
+
+
+def _record_an_estop(path: Path) -> None:
+    """Arm, then an e-stop: one extra motor frame marked "cut"."""
+    emu = Emulator(clock=VirtualClock(), seed=3)
+    with open_recorder(path, emu):
+        emu.run_for(1.5)
+        emu.feed(b"H\nA\n")
+        emu.run_for(0.6)
+        emu.feed(b"E\n")
+        emu.run_for(0.1)
+
+
+def test_every_mcap_message_matches_its_schema_ts_and_cut_included(tmp_path: Path) -> None:
+    """Each body's keys are properties of its topic's schema with the declared JSON type; the
+    telemetry and motor schemas are the field tables', with the emulator time ``ts``."""
+    from mcap.reader import make_reader
+
+    from esp32emu import fields
+    from esp32emu.topics import LOG_TOPIC, channels
+
+    path = tmp_path / "cut.mcap"
+    _record_an_estop(path)
+    schemas = {c.topic: c.schema["properties"] for c in channels()}
+    assert tuple(schemas["/esp32emu/telemetry"]) == ("ts", *fields.TELEMETRY_KEYS)
+    assert tuple(schemas["/esp32emu/motor"]) == ("ts", *fields.MOTOR_FRAME_KEYS)
+    json_type = {int: "integer", float: "number", str: "string", bool: "boolean", dict: "object"}
+    seen: Counter[str] = Counter()
+    with path.open("rb") as f:
+        for _schema, channel, msg in make_reader(f).iter_messages():
+            body = json.loads(msg.data)
+            props = schemas[channel.topic]
+            if channel.topic not in ("/esp32emu/meta", LOG_TOPIC):
+                assert "ts" in body and "t" in body, channel.topic
+            for key, value in body.items():
+                if key not in props:  # only meta's free-form extras, and events' extra fields
+                    assert channel.topic in ("/esp32emu/meta", "/esp32emu/events"), (channel.topic, key)
+                    continue
+                want = props[key]["type"]
+                got = json_type[type(value)]
+                assert got == want or (want == "number" and got == "integer"), (channel.topic, key, value)
+            seen[channel.topic] += 1
+            seen["cut"] += body.get("cut") is True
+    assert seen["cut"] == 1
+    assert seen["/esp32emu/telemetry"] > 100
+
+
+def test_a_recorded_cut_frame_reads_back_with_cut(tmp_path: Path) -> None:
+    path = tmp_path / "cut.jsonl"
+    _record_an_estop(path)
+    motor = [r.data for r in read_recording(path) if r.stream == "motor"]
+    assert [d for d in motor if "cut" in d] == [{"l": 0, "r": 0, "cut": True}]

@@ -28,8 +28,9 @@ from hypothesis import strategies as st
 from esp32emu import Emulator, VirtualClock, record
 from esp32emu.cli import main
 from esp32emu.plot import collect
-from esp32emu.record import MCAP_CHANNELS, Record, RecordError, open_recorder, read_recording, record_problem
+from esp32emu.record import Record, RecordError, open_recorder, read_recording, record_problem
 from esp32emu.replay import ReplayError, load_session
+from esp32emu.topics import MCAP_CHANNELS
 
 
 def _make(path: Path, *, seconds: float = 1.2) -> Path:
