@@ -3,7 +3,7 @@
 ``python -m esp32emu.docgen`` rewrites every block between ``<!-- BEGIN generated: NAME -->``
 and ``<!-- END generated: NAME -->`` in ``docs/*.md``; ``--check`` only reports blocks that are
 out of date and names missing documentation (exit 1). The test suite runs the check, so adding
-a telemetry field, an event, a ``why`` value, a fault, a profile key or a control request
+a telemetry or motor frame field, an event, a ``why`` value, a fault, a profile key or a control request
 without documenting it fails the build.
 """
 
@@ -21,7 +21,8 @@ from esp32emu import reference as ref
 from esp32emu.config import SECTIONS
 from esp32emu.control.actions import ACTIONS
 from esp32emu.faults import FAULTS
-from esp32emu.firmware.dialect import EVENT_FIELDS, TELEMETRY_FIELDS
+from esp32emu.fields import MOTOR_FRAME, TELEMETRY, Field
+from esp32emu.firmware.dialect import EVENT_FIELDS
 from esp32emu.firmware.protocol import ERR_REASONS
 from esp32emu.streams import SUBSCRIBABLE
 
@@ -49,9 +50,17 @@ def _commands() -> str:
     return _table(["line", "what the board does"], [(f"`{k}`", v) for k, v in ref.COMMAND_DOCS.items()])
 
 
+def _field_table(fields: Sequence[Field]) -> str:
+    rows = [(f"`{f.key}`", f.meaning or "UNDOCUMENTED", f.unit, f.json_type, f.rounding) for f in fields]
+    return _table(["key", "meaning", "unit / values", "type", "rounding"], rows)
+
+
 def _telemetry() -> str:
-    rows = [(f"`{k}`", *ref.TELEMETRY_DOCS.get(k, ("UNDOCUMENTED", ""))) for k in TELEMETRY_FIELDS]
-    return _table(["key", "meaning", "unit / values"], rows)
+    return _field_table(TELEMETRY)
+
+
+def _motor_frame() -> str:
+    return _field_table(MOTOR_FRAME)
 
 
 def _events() -> str:
@@ -176,6 +185,7 @@ def _tui_keys() -> str:
 BLOCKS: dict[str, Callable[[], str]] = {
     "commands": _commands,
     "telemetry": _telemetry,
+    "motor_frame": _motor_frame,
     "events": _events,
     "whys": _whys,
     "srcs": _srcs,
@@ -219,7 +229,9 @@ def problems() -> list[str]:
         for name in sorted(set(docs) - set(code)):
             out.append(f"{what} {name!r} is documented but does not exist")
 
-    compare("telemetry field", TELEMETRY_FIELDS, ref.TELEMETRY_DOCS)
+    for kind, fields in (("telemetry", TELEMETRY), ("motor frame", MOTOR_FRAME)):
+        out += [f"{kind} field {f.key!r} has no meaning or unit (esp32emu/fields.py)"
+                for f in fields if not (f.meaning and f.unit)]  # fmt: skip
     compare("event", list(EVENT_FIELDS), ref.EVENT_DOCS)
     for action in ACTIONS.values():
         if not action.help:

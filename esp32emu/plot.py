@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from esp32emu.record import Record, RecordError, Warn, read_recording
+from esp32emu.streams import Stream
 
 __all__ = ["Series", "collect", "main", "plot_recording"]
 
@@ -83,7 +84,7 @@ def collect(records: Iterable[Record]) -> Series:
     tel_motor: list[tuple[float, int, int]] = []
     for rec in records:
         ts = rec.ts / 1000
-        if rec.stream == "telemetry":
+        if rec.stream == Stream.TELEMETRY:
             d = rec.data
             if "ml" in d and "mr" in d:
                 tel_motor.append((ts, int(d["ml"]), int(d["mr"])))
@@ -96,20 +97,20 @@ def collect(records: Iterable[Record]) -> Series:
             s.state.append(str(d.get("st", "?")))
             s.estop.append(int(d.get("es") or 0))
             s.kill.append(int(d.get("kill") or 0))
-        elif rec.stream == "truth" and isinstance(rec.data, dict):
+        elif rec.stream == Stream.TRUTH and isinstance(rec.data, dict):
             s.truth_t.append(ts)
             s.true_pitch.append(_nan(rec.data.get("pitch")))
             s.true_speed.append(_nan(rec.data.get("v")))
-        elif rec.stream == "motor":
+        elif rec.stream == Stream.MOTOR:
             s.motor_t.append(ts)
             s.left.append(int(rec.data["l"]))
             s.right.append(int(rec.data["r"]))
-        elif rec.stream == "control" and isinstance(rec.data, dict) and rec.data.get("action") not in _UNMARKED:
+        elif rec.stream == Stream.CONTROL and isinstance(rec.data, dict) and rec.data.get("action") not in _UNMARKED:
             label, is_set = _control_label(rec.data)
             s.markers.append((ts, label, is_set))
-        elif rec.stream == "event":
+        elif rec.stream == Stream.EVENT:
             s.events.append((ts, str(rec.data.get("ev"))))
-        elif rec.stream == "meta":
+        elif rec.stream == Stream.META:
             s.profile = str(rec.data.get("profile", ""))
     if not s.motor_t:  # a tap recording: frames never cross the serial line, telemetry's ml/mr do
         for ts, left, right in tel_motor:

@@ -1,8 +1,9 @@
 """What every name on the wire and on the control socket means, in one place.
 
-The firmware and the control socket define their vocabularies as code (telemetry keys in
+The firmware and the control socket define their vocabularies as code (events in
 :mod:`esp32emu.firmware.dialect`, faults in :mod:`esp32emu.faults`, control requests in
-:mod:`esp32emu.control.protocol`); this module holds the meaning and unit of each name.
+:mod:`esp32emu.control.protocol`); this module holds the meaning of each name. Telemetry and
+motor frame fields carry their meaning and unit in their own table, :mod:`esp32emu.fields`.
 :mod:`esp32emu.docgen` turns both into the tables of ``docs/``, and a test fails when a name is
 added to the code without an entry here, so the reference cannot fall behind the product.
 """
@@ -14,7 +15,6 @@ __all__ = [
     "EVENT_DOCS",
     "SRC_DOCS",
     "STATE_DOCS",
-    "TELEMETRY_DOCS",
     "WHY_DOCS",
 ]
 
@@ -26,36 +26,6 @@ COMMAND_DOCS: dict[str, str] = {
     "E": "emergency stop: latches `es` 1, cuts the motors at once and disarms (why `estop`)",
     "Z": "clear the e-stop latch (`estop_cleared`); never arms; ignored while a remote e-stop is active",
     "C<speed>,<steer>": "drive setpoint, integers clamped to +/-1000; also a heartbeat; stale after 200 ms",
-}
-
-#: Telemetry key -> (meaning, unit or values).
-TELEMETRY_DOCS: dict[str, tuple[str, str]] = {
-    "t": ("board time since the last boot (restarts at 0 after every reset)", "ms"),
-    "st": ("arming state (see the state machine)", "CAL, DISARMED, ARMING, ARMED"),
-    "es": ("e-stop latch: set by `E`, a remote e-stop; cleared by `Z`", "0 / 1"),
-    "kill": ("RC kill: still ARMED but motors cut by CH5 going OFF", "0 / 1"),
-    "p": (
-        "pitch as the firmware estimates it, + leaning forward (frozen at its last value while the IMU gives NaN)",
-        "degrees",
-    ),
-    "r": ("roll as the firmware estimates it (frozen while the IMU gives NaN)", "degrees"),
-    "gz": ("yaw rate from the bias-corrected gyro, + turning left", "deg/s"),
-    "v": ("measured speed: mean of the two wheels' odometry, + forward", "m/s"),
-    "ml": ("left motor command sent to the ESC; +/-1000 is full duty (`motor.max`)", "-1000 to 1000"),
-    "mr": ("right motor command sent to the ESC; +/-1000 is full duty (`motor.max`)", "-1000 to 1000"),
-    "spd": (
-        "speed setpoint in effect (Jetson `C`, or RC stick); 1000 = `balance.speed_max_mps` (1 m/s)",
-        "-1000 to 1000",
-    ),
-    "str": (
-        "steer setpoint in effect, + left; 1000 = `balance.yaw_rate_max_dps` (90 deg/s)",
-        "-1000 to 1000",
-    ),
-    "mode": ("who drives: AUTO (Jetson), ASSIST (Jetson speed, blended steer), RC (sticks)", "AUTO, ASSIST, RC"),
-    "rc": ("ELRS receiver link", "NONE (never seen), LIVE, LOST"),
-    "jet": ("Jetson link active (an `H` or `C` within the last 500 ms)", "0 / 1"),
-    "cal": ("gyro calibrated (1 s of stillness after boot)", "0 / 1"),
-    "bat": ("battery voltage at the motor controllers (sags under load)", "volts"),
 }
 
 #: Event name -> when it is sent.

@@ -37,18 +37,18 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from esp32emu.errors import EmuError
+from esp32emu.fields import TELEMETRY, TELEMETRY_KEYS
 from esp32emu.junit_file import check_junit_path, write_junit_file
 from esp32emu.record import Record, RecordError, Warn, read_recording
+from esp32emu.streams import Stream
 
 __all__ = ["DEFAULT_TOLERANCES", "Comparison", "ReplayResult", "Session", "load_session", "main", "replay"]
 
 #: The emulator runs at most this long on its own before the recording's first telemetry.
 MAX_WARMUP_MS = 60_000
-#: Field -> allowed difference. 0: must be equal (discrete fields). Fields not listed: ignored.
-DEFAULT_TOLERANCES: dict[str, float] = {
-    "st": 0, "es": 0, "kill": 0, "mode": 0, "rc": 0, "jet": 0, "cal": 0, "spd": 0, "str": 0,
-    "p": 3.0, "r": 3.0, "gz": 20.0, "v": 0.25, "bat": 1.0,
-}  # fmt: skip
+#: Field -> allowed difference (from :data:`esp32emu.fields.TELEMETRY`). 0: must be equal
+#: (discrete fields). Fields not listed: ignored.
+DEFAULT_TOLERANCES: dict[str, float] = {f.key: f.tolerance for f in TELEMETRY if f.tolerance is not None}
 _LEAD_MS = 1000  # emulator telemetry kept from before the first real line, for matching windows
 _WINDOW = 3  # items either side of a divergence in the report
 
@@ -131,8 +131,8 @@ def load_session(path: str, *, warn: Warn | None = None) -> Session:
     told when the recording was read only in part (a killed recorder's file).
     """
     records: list[Record] = list(read_recording(path, warn=warn))
-    meta: dict[str, Any] = next((r.data for r in records if r.stream == "meta"), {}) or {}
-    first_tel = next((r for r in records if r.stream == "telemetry" and isinstance(r.data, dict)), None)
+    meta: dict[str, Any] = next((r.data for r in records if r.stream == Stream.META), {}) or {}
+    first_tel = next((r for r in records if r.stream == Stream.TELEMETRY and isinstance(r.data, dict)), None)
     if first_tel is None:
         raise ReplayError(f"{path}: no telemetry line to align on (is the board's dialect json?)")
     board_t0 = int(first_tel.data.get("t", first_tel.t))
@@ -147,23 +147,23 @@ def load_session(path: str, *, warn: Warn | None = None) -> Session:
     # the first thing the tap saw, either way: from there on, the real board was being listened to
     # (a recording that starts late may still carry the board's boot from its history: what lies
     # further before the first telemetry line than a telemetry period or two was not listened to)
-    board_out = [offset(r) for r in records if r.stream in ("telemetry", "event", "text", "serial")]
+    board_out = [offset(r) for r in records if r.stream in (Stream.TELEMETRY, Stream.EVENT, Stream.TEXT, Stream.SERIAL)]
     board_out = [o for o in board_out if o >= -_HISTORY_GAP_MS]
     for r in records:
         off = offset(r)
-        if off < -_HISTORY_GAP_MS and r.stream in ("event", "text"):
+        if off < -_HISTORY_GAP_MS and r.stream in (Stream.EVENT, Stream.TEXT):
             continue
-        if r.stream == "telemetry" and isinstance(r.data, dict) and isinstance(r.data.get("t"), int):
+        if r.stream == Stream.TELEMETRY and isinstance(r.data, dict) and isinstance(r.data.get("t"), int):
             off = r.data["t"] - board_t0  # the board's own clock, exact
-        if r.stream == "serial" and r.dir == "in":
+        if r.stream == Stream.SERIAL and r.dir == "in":
             inputs.append((off, "bytes", str(r.data).encode("latin-1")))
-        elif r.stream == "control" and isinstance(r.data, dict) and r.data.get("action") == "baud":
+        elif r.stream == Stream.CONTROL and isinstance(r.data, dict) and r.data.get("action") == "baud":
             inputs.append((off, "baud", r.data.get("baud")))
-        elif r.stream == "event" and isinstance(r.data, dict):
+        elif r.stream == Stream.EVENT and isinstance(r.data, dict):
             real.events.append((off, r.data))
             if r.data.get("ev") == "boot" and not profile:
                 profile = str(r.data.get("profile") or "")
-        elif r.stream == "telemetry" and isinstance(r.data, dict):
+        elif r.stream == Stream.TELEMETRY and isinstance(r.data, dict):
             real.telemetry.append((off, r.data))
     return Session(
         path=path,
@@ -189,7 +189,7 @@ def _clock_skew(records: list[Record]) -> float:
     best = -math.inf
     last_t = -1
     for r in records:
-        if r.stream != "telemetry" or not isinstance(r.data, dict) or not isinstance(r.data.get("t"), int):
+        if r.stream != Stream.TELEMETRY or not isinstance(r.data, dict) or not isinstance(r.data.get("t"), int):
             continue
         t = r.data["t"]
         if t < last_t:
@@ -481,6 +481,8 @@ def _parse_tols(items: Sequence[str]) -> dict[str, float]:
         key, sep, value = item.partition("=")
         if not sep or not key:
             raise ValueError(f"--tol {item!r}: expected FIELD=VALUE (VALUE a number, or 'skip')")
+        if key not in TELEMETRY_KEYS:
+            raise ValueError(f"--tol {item!r}: {key!r} is not a telemetry field ({', '.join(TELEMETRY_KEYS)})")
         if value == "skip":
             tol[key] = math.inf
             continue

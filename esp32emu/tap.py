@@ -55,6 +55,7 @@ from esp32emu.errors import TransportError
 from esp32emu.line_gate import LineGate
 from esp32emu.owned_paths import OwnedSymlink
 from esp32emu.record import FORMAT_VERSION, Record, RecordWriteError, open_sink
+from esp32emu.streams import Stream
 from esp32emu.transports.pty import baud_from_termios, flush_unread, set_raw
 from esp32emu.transports.tty_watch import OpenWatch
 
@@ -281,7 +282,7 @@ class Tap:
         if direction != "out":
             return
         for stream, payload in self._decoder.feed(data):
-            if stream == "telemetry" and isinstance(payload.get("t"), int):
+            if stream == Stream.TELEMETRY and isinstance(payload.get("t"), int):
                 self._board_t = (now, payload["t"])
             self._record(Record(ts, stream, self._board_time(now), payload))
 

@@ -39,6 +39,7 @@ from collections.abc import Callable
 from typing import Any, Protocol
 
 from esp32emu.errors import ProfileError
+from esp32emu.fields import TELEMETRY, TELEMETRY_KEYS
 from esp32emu.firmware.protocol import Command, DecodeError, LineDecoder
 
 __all__ = [
@@ -54,17 +55,10 @@ __all__ = [
 ]
 
 #: Telemetry keys in wire order (an interface: clients parse these names).
-TELEMETRY_FIELDS = (
-    "t", "st", "es", "kill", "p", "r", "gz", "v", "ml", "mr",
-    "spd", "str", "mode", "rc", "jet", "cal", "bat",
-)  # fmt: skip
+TELEMETRY_FIELDS = TELEMETRY_KEYS
 
 #: A representative value of each telemetry field, to try format specs on at load.
-_TELEMETRY_SAMPLE: dict[str, Any] = {
-    "t": 12345, "st": "ARMED", "es": 0, "kill": 0, "p": 0.42, "r": -0.1, "gz": 0.0, "v": 0.01,
-    "ml": 103, "mr": 97, "spd": 250, "str": 0, "mode": "AUTO", "rc": "NONE", "jet": 1, "cal": 1,
-    "bat": 24.62,
-}  # fmt: skip
+_TELEMETRY_SAMPLE: dict[str, Any] = {f.key: f.sample for f in TELEMETRY}
 
 #: Every event of SPEC §4 and the fields it carries (all strings).
 EVENT_FIELDS: dict[str, tuple[str, ...]] = {

@@ -16,12 +16,14 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import Any
 
-from esp32emu.firmware.dialect import EVENT_FIELDS, TELEMETRY_FIELDS
+from esp32emu.fields import MOTOR_FRAME_KEYS, TELEMETRY_KEYS
+from esp32emu.firmware.dialect import EVENT_FIELDS
+from esp32emu.streams import Stream
 
 __all__ = ["KINDS", "MOTOR_FIELDS", "OPS", "Condition", "did_you_mean", "parse_condition"]
 
 #: Fields of a motor frame an expectation can test (``cut`` marks the extra frame of a cut).
-MOTOR_FIELDS = ("t", "l", "r", "cut")
+MOTOR_FIELDS = MOTOR_FRAME_KEYS
 #: Long names people write for the short telemetry keys, for the did-you-mean hint.
 _TELEMETRY_HINTS = {
     "pitch": "p", "roll": "r", "yaw": "gz", "yaw_rate": "gz", "gyro_z": "gz", "speed": "v", "velocity": "v",
@@ -29,7 +31,7 @@ _TELEMETRY_HINTS = {
     "right": "mr", "motor_left": "ml", "motor_right": "mr", "steer": "str", "time": "t",
 }  # fmt: skip
 
-KINDS = ("event", "telemetry", "motor")
+KINDS = (Stream.EVENT, Stream.TELEMETRY, Stream.MOTOR)
 
 OPS: dict[str, Callable[[Any, Any], bool]] = {
     "eq": operator.eq,
@@ -95,13 +97,13 @@ class Condition:
     tests: tuple[Test, ...]
 
     def match(self, data: dict[str, Any]) -> bool:
-        if self.kind == "event" and data.get("ev") != self.name:
+        if self.kind == Stream.EVENT and data.get("ev") != self.name:
             return False
         return all(t(data) for t in self.tests)
 
     def describe(self) -> str:
         fields = " ".join(t.describe() for t in self.tests)
-        head = f"event {self.name}" if self.kind == "event" else self.kind
+        head = f"event {self.name}" if self.kind == Stream.EVENT else self.kind
         return f"{head} {fields}".rstrip()
 
 
@@ -158,7 +160,7 @@ def parse_condition(value: Any) -> Condition:
     if len(kinds) != 1:
         raise ValueError(f"name exactly one of {', '.join(KINDS)} (got {', '.join(value) or 'nothing'})")
     kind = kinds[0]
-    if kind == "event":
+    if kind == Stream.EVENT:
         name = value["event"]
         if not isinstance(name, str) or not name:
             raise ValueError(f'event: expected an event name like "armed", got {name!r}')
@@ -173,10 +175,10 @@ def parse_condition(value: Any) -> Condition:
         raise ValueError(f"{kind}: put the fields inside the {kind} table (stray keys: {extra})")
     table = value[kind]
     if not isinstance(table, dict) or not table:
-        example = "st" if kind == "telemetry" else "l"
+        example = "st" if kind == Stream.TELEMETRY else "l"
         raise ValueError(f"{kind}: expected a table of fields, e.g. {kind} = {{ {example} = 0 }}")
-    if kind == "telemetry":
-        _check_fields(table, TELEMETRY_FIELDS, kind, _TELEMETRY_HINTS)
+    if kind == Stream.TELEMETRY:
+        _check_fields(table, TELEMETRY_KEYS, kind, _TELEMETRY_HINTS)
     else:
         _check_fields(table, MOTOR_FIELDS, kind, {"left": "l", "right": "r"})
     return Condition(kind, "", _tests(table, kind))

@@ -21,6 +21,7 @@ from typing import Any, overload
 
 from esp32emu.control.actions import Request
 from esp32emu.errors import ControlRefused
+from esp32emu.streams import Stream
 from esp32emu.testing.handle import BoardHandle, MotorFrame, format_event
 
 __all__ = ["Driver", "RealtimeDriver", "VirtualDriver"]
@@ -111,9 +112,9 @@ class RealtimeDriver(Driver):
         return self.board.request(cmd, **fields)
 
     def stream(self, kind: str) -> Sequence[dict[str, Any]]:
-        if kind == "event":
+        if kind == Stream.EVENT:
             return self.board.events
-        if kind == "telemetry":
+        if kind == Stream.TELEMETRY:
             return self.board.telemetry
         return _MotorFramesAsDicts(self.board.motor_frames)
 

@@ -33,6 +33,7 @@ from esp32emu.control.actions import ACTIONS, Request
 from esp32emu.errors import EmuError
 from esp32emu.scenario.drivers import Driver
 from esp32emu.scenario.model import Scenario, Step
+from esp32emu.streams import Stream
 
 __all__ = [
     "EXIT_BAD_FILE",
@@ -248,7 +249,7 @@ class _Run:
             # Events: anything after the event the previous event expectation matched (or
             # after its window, for expect_not), so an action step's immediate reply counts.
             # Telemetry and motor frames mean "from now on": only items arriving from here.
-            first = self.event_mark if v.kind == "event" else len(self.d.stream(v.kind))
+            first = self.event_mark if v.kind == Stream.EVENT else len(self.d.stream(v.kind))
             return self._expect(step, t, first)
         if a == "wait":
             self.wait(t + v)
@@ -285,7 +286,7 @@ class _Run:
         board0 = self.d.board_time_ms()
         met = self.wait(t + step.within, seen) or self._wait_board_time(step.within, board0, seen)
         elapsed = self.d.now_ms() - t
-        if cond.kind == "event":
+        if cond.kind == Stream.EVENT:
             self.event_mark = found[0][0] + 1 if met else pos[0]  # an event satisfies one expectation
         if step.action == "expect":
             if met:
@@ -331,7 +332,7 @@ class _Run:
 
     def _context(self, kind: str) -> str:
         lines = ["last events (board ms since boot):", self.d.last_events(10)]
-        if kind in ("telemetry", "motor"):
+        if kind in (Stream.TELEMETRY, Stream.MOTOR):
             items = self.d.stream(kind)
             if len(items):
                 lines.append(f"last {kind}: {items[len(items) - 1]}")

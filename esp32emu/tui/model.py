@@ -17,6 +17,8 @@ from dataclasses import dataclass, field
 from types import MappingProxyType
 from typing import Any
 
+from esp32emu.streams import Stream
+
 __all__ = ["LOG_LEN", "TRACE_LEN", "LogLine", "Model", "Snapshot", "describe_control", "describe_event"]
 
 #: Telemetry samples kept for the pitch/roll trace (50 Hz: 40 s).
@@ -225,17 +227,17 @@ class Model:
             dropped = msg.get("dropped")
             if isinstance(dropped, int):
                 self._dropped = dropped
-            if kind == "telemetry":
+            if kind == Stream.TELEMETRY:
                 data = msg.get("data") or {}
                 self._telemetry = MappingProxyType(dict(data))
                 self._trace.append((data.get("p"), data.get("r")))
-            elif kind == "motor":
+            elif kind == Stream.MOTOR:
                 self._motor = (int(msg.get("l", 0)), int(msg.get("r", 0)))
                 self._motor_times.frames.append(self._clock())
             elif kind in _HISTORY_KINDS:
                 self._file_board_message(msg)
                 self._board_index += 1
-                if kind == "control":
+                if kind == Stream.CONTROL:
                     self._apply_control(msg.get("data") or {})
 
     def _file_board_message(self, msg: Mapping[str, Any], *, show: bool = True) -> None:
@@ -243,7 +245,7 @@ class Model:
         kind = msg.get("type")
         data = msg.get("data") or {}
         self._last_board_msg = _board_message(msg)
-        if kind == "event":
+        if kind == Stream.EVENT:
             if data.get("ev") == "boot" and self._boots is not None:
                 self._boots += 1
                 if show and self._boots > 1:  # board time restarts at 0 with every boot: say so
@@ -252,7 +254,7 @@ class Model:
                     )
             if show:
                 self._log.append(LogLine(msg.get("t"), *describe_event(data)))
-        elif kind == "control" and show:
+        elif kind == Stream.CONTROL and show:
             self._log.append(LogLine(msg.get("t"), *describe_control(data)))
 
     def _apply_control(self, data: Mapping[str, Any]) -> None:

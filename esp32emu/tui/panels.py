@@ -18,6 +18,7 @@ from rich.panel import Panel
 from rich.table import Table
 from rich.text import Text
 
+from esp32emu.fields import field
 from esp32emu.rc_link import RC_MAX_US, RC_MIN_US
 from esp32emu.tui.keys import BINDINGS, Binding
 from esp32emu.tui.model import Snapshot
@@ -67,6 +68,11 @@ def _fmt(x: Any, spec: str = "+.2f", unit: str = "") -> str:
     if isinstance(x, bool) or not isinstance(x, (int, float)):
         return "—"
     return f"{x:{spec}}{unit}"
+
+
+def _spec(key: str, sign: str = "+", width: str = "") -> str:
+    """A format spec that shows a telemetry reading with the decimals the board sends (:mod:`esp32emu.fields`)."""
+    return f"{sign}{width}.{field(key).digits}f"
 
 
 def _age(ms: float | None, limit: float) -> Text:
@@ -137,7 +143,10 @@ def _board(s: Snapshot) -> Panel:
         (" ", "grey50"),
         (f"{s.value('mode', '?'):6}", "bold cyan"),
         (" ", "grey50"),
-        (_fmt(s.value("bat"), ".2f", "V"), "bold" if s.faults.get("battery_sag") is None else "bold red"),
+        (
+            _fmt(s.value("bat"), _spec("bat", sign=""), "V"),
+            "bold" if s.faults.get("battery_sag") is None else "bold red",
+        ),
     )
     rc = str(s.value("rc", "?"))
     rc_style = {"LIVE": "green", "LOST": "bold red"}.get(rc, "grey50")
@@ -170,14 +179,15 @@ def _board(s: Snapshot) -> Panel:
         _age(s.age_ms("rc_age_ms"), 500),
     )
     robot = s.state.get("robot") or {}
-    line5 = _estimate_vs_truth("pitch", s.value("p"), robot.get("pitch"), "+6.2f", "+6.1f", "°", DISAGREE_DEG)
-    line6 = _estimate_vs_truth("v    ", s.value("v"), robot.get("v"), "+6.2f", "+6.2f", "", 0.5)
+    pitch_spec = _spec("p", width="6")
+    line5 = _estimate_vs_truth("pitch", s.value("p"), robot.get("pitch"), pitch_spec, "+6.1f", "°", DISAGREE_DEG)
+    line6 = _estimate_vs_truth("v    ", s.value("v"), robot.get("v"), _spec("v", width="6"), "+6.2f", "", 0.5)
     line6.append(" m/s", "grey50")
     line7 = Text.assemble(
         ("roll ", "grey50"),
         _fmt(s.value("r"), "+.1f", "°"),
         (" gz ", "grey50"),
-        _fmt(s.value("gz"), "+.1f"),
+        _fmt(s.value("gz"), _spec("gz")),
         ("  robot ", "grey50"),
         _robot_support(robot),
     )
@@ -262,9 +272,9 @@ def _trace(s: Snapshot, width: int, height: int) -> Group:
     title = _title(
         "pitch ",
         ("●", "bold cyan"),
-        f" {_fmt(p, '+.2f', '°')}  roll ",
+        f" {_fmt(p, _spec('p'), '°')}  roll ",
         ("·", "magenta"),
-        f" {_fmt(r, '+.2f', '°')}",
+        f" {_fmt(r, _spec('r'), '°')}",
         (f"  last {cols * TRACE_DECIMATE / 50:.0f}s", "grey50"),
         width=width,
     )

@@ -1,7 +1,8 @@
 """The reference in docs/ matches the code's catalogues, so it cannot drift.
 
-Adding a telemetry field, event, ``why`` value, fault, profile key or control request without
-documenting it (``esp32emu/reference.py``, the catalogue's own doc strings) fails here, and so
+Adding a telemetry or motor frame field without its meaning and unit (``esp32emu/fields.py``),
+or an event, ``why`` value, fault, profile key or control request without documenting it
+(``esp32emu/reference.py``, the catalogue's own doc strings) fails here, and so
 does a generated table in ``docs/`` that is out of date (fix: ``python -m esp32emu.docgen``).
 """
 
@@ -13,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from esp32emu import Emulator, config, docgen, faults, reference
+from esp32emu import Emulator, config, docgen, faults, fields
 from esp32emu.firmware import dialect
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -32,7 +33,30 @@ def test_generated_tables_are_up_to_date(path: Path) -> None:
 
 def test_the_board_sends_exactly_the_catalogued_telemetry_fields() -> None:
     emu = Emulator(seed=1)
-    assert tuple(emu.board.telemetry()) == dialect.TELEMETRY_FIELDS
+    emu.run_for(1.5)
+    tel = emu.board.telemetry()
+    assert tuple(tel) == fields.TELEMETRY_KEYS == dialect.TELEMETRY_FIELDS
+    for f in fields.TELEMETRY:
+        assert type(tel[f.key]) is f.type, f.key
+        if f.digits is not None:
+            assert tel[f.key] == round(tel[f.key], f.digits), f.key
+
+
+def test_the_board_sends_the_catalogued_motor_frame_fields_in_order() -> None:
+    emu = Emulator(seed=1)
+    emu.run_for(1.5)
+    emu.feed(b"A\n")
+    emu.run_for(1.0)
+    emu.feed(b"E\n")  # an e-stop cuts at once: the extra frame marked "cut"
+    emu.run_for(0.1)
+    frames = [e.data for e in emu.outputs if e.kind == "motor"]
+    assert any("cut" in d for d in frames)
+    for data in frames:
+        assert tuple(data) == tuple(k for k in fields.MOTOR_FRAME_KEYS if k in data)
+        assert {"t", "l", "r"} <= set(data)
+        for f in fields.MOTOR_FRAME:
+            if f.key in data:
+                assert type(data[f.key]) is f.type, f.key
 
 
 def test_every_generated_block_is_in_some_document() -> None:
@@ -46,9 +70,17 @@ def _stale_docs() -> list[str]:
 
 
 def test_a_new_telemetry_field_without_docs_fails(monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr(docgen, "TELEMETRY_FIELDS", (*dialect.TELEMETRY_FIELDS, "temp"))
-    assert "telemetry field 'temp' is not documented (esp32emu/reference.py)" in docgen.problems()
+    monkeypatch.setattr(docgen, "TELEMETRY", (*fields.TELEMETRY, fields.Field("temp", float, "", "")))
+    assert "telemetry field 'temp' has no meaning or unit (esp32emu/fields.py)" in docgen.problems()
     assert "protocol.md" in _stale_docs()
+
+
+def test_a_new_motor_frame_field_shows_in_the_docs_table(monkeypatch: pytest.MonkeyPatch) -> None:
+    extra = fields.Field("brake", bool, "true / false", "both wheels shorted")
+    monkeypatch.setattr(docgen, "MOTOR_FRAME", (*fields.MOTOR_FRAME, extra))
+    assert docgen.problems() == []
+    assert "| `brake` | both wheels shorted | true / false | boolean | - |" in docgen.render("motor_frame")
+    assert _stale_docs() == ["protocol.md"]
 
 
 def test_a_new_fault_without_docs_fails(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -127,9 +159,11 @@ def test_readme_links_to_every_reference_document() -> None:
         assert (ROOT / target).exists(), target
 
 
-def test_reference_has_meaning_and_unit_for_every_field() -> None:
-    for key, (meaning, unit) in reference.TELEMETRY_DOCS.items():
-        assert meaning and unit, key
+def test_the_field_tables_give_meaning_unit_and_a_wire_type_for_every_field() -> None:
+    for f in (*fields.TELEMETRY, *fields.MOTOR_FRAME):
+        assert f.meaning and f.unit, f.key
+        assert f.json_type in ("integer", "number", "string", "boolean"), f.key
+        assert (f.digits is not None) == (f.type is float), f.key  # every float reading is rounded
 
 
 def test_the_readme_test_command_is_the_one_ci_runs() -> None:

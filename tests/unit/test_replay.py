@@ -10,7 +10,7 @@ import pytest
 from esp32emu import Emulator, VirtualClock
 from esp32emu.profile import load_profile
 from esp32emu.record import open_recorder
-from esp32emu.replay import compare_events, compare_gating, load_session, main, replay
+from esp32emu.replay import DEFAULT_TOLERANCES, compare_events, compare_gating, load_session, main, replay
 
 
 def _record(path: Path, *, profile: str = "esp32s3-balance", seed: int = 4, late_start_s: float = 1.5) -> None:
@@ -103,6 +103,8 @@ def test_cli_exit_codes_and_clear_errors(recording: Path, tmp_path: Path, capsys
     assert 'failures="' in (tmp_path / "j.xml").read_text()
     assert main([str(recording), "--tol", "p"]) == 2
     assert "expected FIELD=VALUE" in capsys.readouterr().err
+    assert main([str(recording), "--tol", "pitch=1"]) == 2  # a typo is an error, not a tolerance ignored
+    assert "'pitch' is not a telemetry field (t, st, es," in capsys.readouterr().err
     assert main([str(tmp_path / "missing.jsonl")]) == 2
     assert "missing.jsonl" in capsys.readouterr().err
     empty = tmp_path / "empty.jsonl"
@@ -112,3 +114,11 @@ def test_cli_exit_codes_and_clear_errors(recording: Path, tmp_path: Path, capsys
     assert main([str(recording), "--profile", "no-such-profile"]) == 2
     assert main([str(recording), "--tol", "bat=skip", "--tol", "p=0.0001"]) == 1
     assert "telemetry    FAIL" in capsys.readouterr().out
+
+
+def test_default_tolerances_are_the_field_tables() -> None:
+    """Discrete fields must be equal, readings within their noise; ``t`` and ``ml``/``mr`` are not compared."""
+    assert DEFAULT_TOLERANCES == {
+        "st": 0, "es": 0, "kill": 0, "spd": 0, "str": 0, "mode": 0, "rc": 0, "jet": 0, "cal": 0,
+        "p": 3.0, "r": 3.0, "gz": 20.0, "v": 0.25, "bat": 1.0,
+    }  # fmt: skip
