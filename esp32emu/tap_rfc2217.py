@@ -8,8 +8,9 @@ auto-reset, esptool's reset sequence) cannot reach the board through the pty. py
 pty, and every SET-BAUDRATE, SET-CONTROL (DTR/RTS) and PURGE it sends is applied to the real
 board port (``serial.Serial`` ``baudrate``/``dtr``/``rts``) and recorded.
 
-Built on pyserial's server-side state machine, :class:`serial.rfc2217.PortManager`, as the
-emulator's own RFC 2217 transport is: every byte off the socket goes through
+The port object is the emulator's own RFC 2217 transport's
+(:class:`esp32emu.transports.rfc2217.VirtualPort`, with this server as its owner), on pyserial's
+server-side state machine, :class:`serial.rfc2217.PortManager`: every byte off the socket goes through
 ``PortManager.filter()``, and a Telnet or RFC 2217 sequence it chokes on (a truncated
 subnegotiation, an unknown parity code) ends only that client's connection, with one line on
 stderr; the tap and the pty client carry on. A baud outside
@@ -26,19 +27,16 @@ from __future__ import annotations
 import contextlib
 import select
 import socket
-import sys
 from typing import Any, Protocol
 
 from serial import rfc2217 as _rfc2217
 
 from esp32emu.line_gate import LineGate
 from esp32emu.transports.base import listen_tcp, parse_address
-from esp32emu.transports.rfc2217 import bad_sequence_reason
-from esp32emu.uart import MAX_CLIENT_BAUD, MIN_CLIENT_BAUD
+from esp32emu.transports.rfc2217 import filter_client_bytes, port_manager, telnet_escape
 
-__all__ = ["JetsonPort", "TapRfc2217Server"]
+__all__ = ["TapRfc2217Server"]
 
-_IAC = b"\xff"
 _CHUNK = 65536
 
 
@@ -54,70 +52,6 @@ class BoardSide(Protocol):
     def to_board(self, data: bytes) -> None: ...
 
     def net_client(self, state: str, **info: Any) -> None: ...
-
-
-class JetsonPort:
-    """The serial-port attributes ``PortManager`` reads and writes, mapped onto the real board port."""
-
-    def __init__(self, tap: BoardSide) -> None:
-        self._tap = tap
-        self.bytesize = 8
-        self.parity = "N"
-        self.stopbits = 1
-        self.xonxoff = False
-        self.rtscts = False
-        self.break_condition = False
-        self._dtr = True  # what a port's open raises
-        self._rts = True
-        self.cts = True
-        self.dsr = True
-        self.ri = False
-        self.cd = False
-
-    @property
-    def baudrate(self) -> int:
-        return self._tap.baud
-
-    @baudrate.setter
-    def baudrate(self, value: int) -> None:
-        if not MIN_CLIENT_BAUD <= value <= MAX_CLIENT_BAUD:  # PortManager keeps the old rate
-            raise ValueError(f"baud rate {value!r} outside {MIN_CLIENT_BAUD}..{MAX_CLIENT_BAUD}")
-        if not self._tap.jetson_baud(int(value), "rfc2217"):
-            raise ValueError(f"the board port refused {value} baud")
-
-    @property
-    def dtr(self) -> bool:
-        return self._dtr
-
-    @dtr.setter
-    def dtr(self, value: bool) -> None:
-        self._dtr = bool(value)
-        self._tap.jetson_modem(self._dtr, None, "rfc2217")
-
-    @property
-    def rts(self) -> bool:
-        return self._rts
-
-    @rts.setter
-    def rts(self, value: bool) -> None:
-        self._rts = bool(value)
-        self._tap.jetson_modem(None, self._rts, "rfc2217")
-
-    def reset_input_buffer(self) -> None:
-        """PURGE receive buffer: nothing is queued in the tap towards the client."""
-
-    def reset_output_buffer(self) -> None:
-        """PURGE transmit buffer: the tap forwards at once, nothing waits towards the board."""
-
-
-class _Connection:
-    """What ``PortManager`` writes its Telnet replies to (small; sent at once)."""
-
-    def __init__(self, server: TapRfc2217Server) -> None:
-        self._server = server
-
-    def write(self, data: bytes) -> None:
-        self._server.send_raw(bytes(data))
 
 
 class TapRfc2217Server:
@@ -174,8 +108,7 @@ class TapRfc2217Server:
         self.clients += 1
         self._tap.net_client("open", peer=f"{peer[0]}:{peer[1]}")
         self.gate.attach()
-        # PortManager sends its option requests from its constructor, over the new connection.
-        self.manager = _rfc2217.PortManager(JetsonPort(self._tap), _Connection(self))
+        self.manager = port_manager(self, dtr=True, rts=True)  # the levels a port's open raises
 
     def drop(self, why: str) -> None:
         conn, self.conn = self.conn, None
@@ -199,28 +132,30 @@ class TapRfc2217Server:
         if not data:
             self.drop("disconnected")
             return
-        chunks: list[bytes] = []
-        try:
-            for chunk in manager.filter(data):
-                chunks.append(chunk)
-        except Exception as exc:  # pyserial's state machine trusts its peer; the tap cannot
+        payload = filter_client_bytes(manager, data, "esp32emu tap")
+        if payload is None:
             self.bad_sequences += 1
-            print(
-                "esp32emu tap: rfc2217: closing the client connection after a bad Telnet/RFC 2217 sequence: "
-                f"{bad_sequence_reason(manager.suboption, exc)}",
-                file=sys.stderr,
-                flush=True,
-            )
             self.drop("bad telnet sequence")
-            return
-        payload = b"".join(chunks)
-        if payload:
+        elif payload:
             self._tap.to_board(payload)
+
+    # ------------------------------------------------------------------ the port owner
+    def current_baud(self) -> int:
+        return self._tap.baud
+
+    def apply_baud(self, baud: int) -> bool:
+        return self._tap.jetson_baud(baud, "rfc2217")
+
+    def modem_changed(self, dtr: bool, rts: bool, moved: str) -> None:
+        self._tap.jetson_modem(dtr if moved == "dtr" else None, rts if moved == "rts" else None, "rfc2217")
+
+    def purge(self, direction: str) -> None:
+        """Nothing to discard: the tap forwards both ways at once, nothing is queued in it."""
 
     # ------------------------------------------------------------------ output
     def feed(self, data: bytes) -> None:
         """Board output for the network client (whole lines, Telnet-escaped)."""
-        self.gate.feed(data.replace(_IAC, _IAC + _IAC))  # with no client it only follows the line boundaries
+        self.gate.feed(telnet_escape(data))  # with no client it only follows the line boundaries
 
     def _send(self, data: bytes) -> int:
         conn = self.conn

@@ -14,7 +14,10 @@ That port object is the CH343 as the network client sees it:
   application.) pyserial's own open sequence asserts DTR before RTS, so merely opening the
   port never resets the board — as with a real CH343 and pyserial.
 
-Connection handling (one client, a newcomer replaces the old one) is :mod:`.tcp`'s.
+Connection handling (one client, a newcomer replaces the old one) is :mod:`.tcp`'s. The port
+object, :class:`VirtualPort`, is also what ``esp32emu tap --rfc2217`` serves the Jetson
+(:mod:`esp32emu.tap_rfc2217`): it hands every request to a :class:`PortOwner`, here the
+emulated board, there the real board's port.
 
 Hostile or broken clients: a SET-BAUDRATE outside the CH343's range
 (:data:`~esp32emu.uart.MIN_CLIENT_BAUD`..:data:`~esp32emu.uart.MAX_CLIENT_BAUD`) is refused —
@@ -26,14 +29,22 @@ ends that client's connection with one line on stderr; the daemon and the board 
 from __future__ import annotations
 
 import sys
-from typing import Any
+from typing import Any, Protocol
 
 from serial import rfc2217 as _rfc2217
 
 from esp32emu.transports.tcp import TcpTransport
 from esp32emu.uart import MAX_CLIENT_BAUD, MIN_CLIENT_BAUD
 
-__all__ = ["Rfc2217Transport", "VirtualPort", "bad_sequence_reason"]
+__all__ = [
+    "PortOwner",
+    "Rfc2217Transport",
+    "VirtualPort",
+    "bad_sequence_reason",
+    "filter_client_bytes",
+    "port_manager",
+    "telnet_escape",
+]
 
 _IAC = b"\xff"
 #: RFC 2217 COM-PORT-OPTION commands a client sends, by code: the names a log line uses.
@@ -78,25 +89,48 @@ def bad_sequence_reason(suboption: bytes | bytearray | None, exc: Exception) -> 
     return f"{name} with value bytes {value.hex(' ') or 'none'} that it could not apply"
 
 
+class PortOwner(Protocol):
+    """What a :class:`VirtualPort` applies its client's requests to: the emulated board or a tap's real one."""
+
+    def current_baud(self) -> int:
+        """The rate the client is told the port runs at."""
+        ...
+
+    def apply_baud(self, baud: int) -> bool:
+        """The client set a rate (already within the CH343's range); False refuses it."""
+        ...
+
+    def modem_changed(self, dtr: bool, rts: bool, moved: str) -> None:
+        """The client set DTR or RTS (``moved`` says which); both lines' levels after it."""
+        ...
+
+    def purge(self, direction: str) -> None:
+        """The client purged a buffer: ``tx`` what is on its way to it, ``rx`` what it sent."""
+        ...
+
+    def send_raw(self, data: bytes) -> None:
+        """A Telnet reply to the client, as it is (already escaped)."""
+        ...
+
+
 class VirtualPort:
-    """The serial-port attributes ``PortManager`` reads and writes, mapped onto the board.
+    """The serial-port attributes ``PortManager`` reads and writes, handed to a :class:`PortOwner`.
 
     Args:
-        transport: the owning transport, told about baud and modem-line changes.
-        baud: the rate reported before the client sets one.
+        owner: what baud, modem-line and purge requests are applied to.
+        dtr, rts: the lines' levels before the client sets them.
     """
 
-    def __init__(self, transport: Rfc2217Transport, baud: int) -> None:
-        self._transport = transport
-        self._baudrate = baud
+    def __init__(self, owner: PortOwner, *, dtr: bool, rts: bool) -> None:
+        self._owner = owner
         self.bytesize = 8
         self.parity = "N"
         self.stopbits = 1
         self.xonxoff = False
         self.rtscts = False
         self.break_condition = False
-        self._dtr = False
-        self._rts = False
+        self._dtr = dtr
+        self._rts = rts
         # CH343 modem inputs as wired on the BALANCE board: CTS/DSR pulled active, no RI/CD.
         self.cts = True
         self.dsr = True
@@ -105,14 +139,14 @@ class VirtualPort:
 
     @property
     def baudrate(self) -> int:
-        return self._baudrate
+        return self._owner.current_baud()
 
     @baudrate.setter
     def baudrate(self, value: int) -> None:
         if not MIN_CLIENT_BAUD <= value <= MAX_CLIENT_BAUD:  # PortManager keeps the old rate
             raise ValueError(f"baud rate {value!r} outside {MIN_CLIENT_BAUD}..{MAX_CLIENT_BAUD}")
-        self._baudrate = int(value)
-        self._transport.baud_changed(self._baudrate)
+        if not self._owner.apply_baud(int(value)):
+            raise ValueError(f"the port refused {value} baud")
 
     @property
     def dtr(self) -> bool:
@@ -120,9 +154,8 @@ class VirtualPort:
 
     @dtr.setter
     def dtr(self, value: bool) -> None:
-        before = self.en_low
         self._dtr = bool(value)
-        self._transport.lines_changed(before, self.en_low)
+        self._owner.modem_changed(self._dtr, self._rts, "dtr")
 
     @property
     def rts(self) -> bool:
@@ -130,32 +163,57 @@ class VirtualPort:
 
     @rts.setter
     def rts(self, value: bool) -> None:
-        before = self.en_low
         self._rts = bool(value)
-        self._transport.lines_changed(before, self.en_low)
-
-    @property
-    def en_low(self) -> bool:
-        """The auto-reset circuit holds the chip's EN pin low (chip in reset)."""
-        return self._rts and not self._dtr
+        self._owner.modem_changed(self._dtr, self._rts, "rts")
 
     def reset_input_buffer(self) -> None:
-        """PURGE receive buffer: board output still in flight towards the client is discarded."""
-        self._transport.line.purge("tx")
+        """PURGE receive buffer: output still in flight towards the client is discarded."""
+        self._owner.purge("tx")
 
     def reset_output_buffer(self) -> None:
-        """PURGE transmit buffer: client bytes not yet delivered to the firmware are discarded."""
-        self._transport.line.purge("rx")
+        """PURGE transmit buffer: client bytes not yet delivered are discarded."""
+        self._owner.purge("rx")
 
 
-class _Connection:
-    """What ``PortManager`` writes its Telnet replies to."""
+class _Replies:
+    """What ``PortManager`` writes its Telnet replies to: the owner's client, as they are."""
 
-    def __init__(self, transport: Rfc2217Transport) -> None:
-        self._transport = transport
+    def __init__(self, owner: PortOwner) -> None:
+        self._owner = owner
 
     def write(self, data: bytes) -> None:
-        self._transport.send_raw(bytes(data))
+        self._owner.send_raw(bytes(data))
+
+
+def port_manager(owner: PortOwner, *, dtr: bool, rts: bool) -> _rfc2217.PortManager:
+    """pyserial's server-side RFC 2217 state machine for one client connection of ``owner``.
+
+    ``PortManager`` sends its option requests from its constructor, over the new connection.
+    """
+    return _rfc2217.PortManager(VirtualPort(owner, dtr=dtr, rts=rts), _Replies(owner))
+
+
+def filter_client_bytes(manager: _rfc2217.PortManager, data: bytes, who: str) -> bytes | None:
+    """The client's data bytes once ``manager`` has applied its Telnet/RFC 2217 requests, or
+    None after a sequence it chokes on (said on stderr: the caller then drops that client)."""
+    chunks: list[bytes] = []
+    try:
+        for chunk in manager.filter(data):
+            chunks.append(chunk)
+    except Exception as exc:  # pyserial's state machine trusts its peer; we cannot
+        print(
+            f"{who}: rfc2217: closing the client connection after a bad Telnet/RFC 2217 sequence: "
+            f"{bad_sequence_reason(manager.suboption, exc)}",
+            file=sys.stderr,
+            flush=True,
+        )
+        return None
+    return b"".join(chunks)
+
+
+def telnet_escape(data: bytes) -> bytes:
+    """Data bytes as Telnet carries them (``IAC`` doubled; ``PortManager.escape`` a byte at a time)."""
+    return data.replace(_IAC, _IAC + _IAC)
 
 
 class Rfc2217Transport(TcpTransport):
@@ -164,56 +222,54 @@ class Rfc2217Transport(TcpTransport):
     name = "rfc2217"
     scheme = "rfc2217"
 
-    def __init__(self, line: Any, loop: Any, **options: Any) -> None:
-        super().__init__(line, loop, **options)
-        self.port_state: VirtualPort | None = None
+    def __init__(self, serial: Any, loop: Any, **options: Any) -> None:
+        super().__init__(serial, loop, **options)
         self.manager: _rfc2217.PortManager | None = None
         self.resets = 0
+        self._baud = self.serial.config.baud
+        self._en_low = False
 
     def _client_started(self) -> None:
-        self.port_state = VirtualPort(self, self.line.config.baud)
-        # PortManager sends its option requests from its constructor, over the new connection.
-        self.manager = _rfc2217.PortManager(self.port_state, _Connection(self))
+        self._baud = self.serial.config.baud
+        self._en_low = False
+        self.manager = port_manager(self, dtr=False, rts=False)
 
     def _client_stopped(self) -> None:
         self.manager = None
-        self.port_state = None
 
     def _incoming(self, data: bytes) -> None:
         manager = self.manager
         if manager is None:
             return
-        chunks: list[bytes] = []
-        try:
-            for chunk in manager.filter(data):
-                chunks.append(chunk)
-        except Exception as exc:  # pyserial's state machine trusts its peer; we cannot
-            print(
-                "esp32emu: rfc2217: closing the client connection after a bad Telnet/RFC 2217 sequence: "
-                f"{bad_sequence_reason(manager.suboption, exc)}",
-                file=sys.stderr,
-                flush=True,
-            )
+        payload = filter_client_bytes(manager, data, "esp32emu")
+        if payload is None:
             self._drop_client()
-            return
-        payload = b"".join(chunks)
-        if payload:
+        elif payload:
             self.received(payload)
 
     def write(self, data: bytes) -> None:
-        # PortManager.escape() does exactly this, one byte at a time; bytes.replace is C speed.
-        self.send_raw(data.replace(_IAC, _IAC + _IAC))
+        self.send_raw(telnet_escape(data))
 
-    # ------------------------------------------------------------------ port events
-    def baud_changed(self, baud: int) -> None:
+    # ------------------------------------------------------------------ the port owner
+    def current_baud(self) -> int:
+        return self._baud
+
+    def apply_baud(self, baud: int) -> bool:
         """The client set its baud over the network: it counts like a termios baud."""
+        self._baud = baud
         self.board.sync()
         self.set_client_baud(baud)
+        return True
 
-    def lines_changed(self, en_was_low: bool, en_low: bool) -> None:
-        """DTR/RTS moved; EN released after being held low boots the board."""
-        if en_was_low and not en_low:
+    def modem_changed(self, dtr: bool, rts: bool, moved: str) -> None:
+        """EN is held low while RTS is asserted and DTR is not; released, it boots the board."""
+        en_low = rts and not dtr
+        if self._en_low and not en_low:
             self.resets += 1
             emu = self.board
             emu.sync()
             emu.reset("poweron")
+        self._en_low = en_low
+
+    def purge(self, direction: str) -> None:
+        self.serial.purge(direction)

@@ -26,7 +26,8 @@ from serial import rfc2217 as r2217
 
 from esp32emu.record import read_recording
 from esp32emu.tap import Tap, TapOptions
-from esp32emu.tap_rfc2217 import JetsonPort
+from esp32emu.tap_rfc2217 import TapRfc2217Server
+from esp32emu.transports.rfc2217 import port_manager
 from tests.e2e.tap_rig import TapProcess
 from tests.e2e.test_tap import Echo, _read_until, echo  # noqa: F401 - the fixture
 
@@ -141,13 +142,8 @@ def test_rfc2217_requests_reach_the_real_port_object() -> None:
     tap = Tap(TapOptions(port="unused"))
     board = FakeBoardPort()
     tap.board = board
-    sent: list[bytes] = []
-
-    class Conn:
-        def write(self, data: bytes) -> None:
-            sent.append(bytes(data))
-
-    manager = r2217.PortManager(JetsonPort(tap), Conn())
+    server = TapRfc2217Server(tap, "127.0.0.1:0")  # the owner of the client's port: the tap's board port
+    manager = port_manager(server, dtr=True, rts=True)
 
     def sub(option: bytes, value: bytes) -> bytes:
         return r2217.IAC + r2217.SB + r2217.COM_PORT_OPTION + option + value + r2217.IAC + r2217.SE
@@ -165,6 +161,7 @@ def test_rfc2217_requests_reach_the_real_port_object() -> None:
     assert payload == b"abc"
     assert board.sets == [("dtr", False), ("rts", True), ("baudrate", 57600), ("rts", False)]
     assert tap.baud == 57600
+    server.close()
     tap.close()
 
 
