@@ -52,7 +52,7 @@ def bench_virtual(seconds: float) -> tuple[float, bool]:
     emu.serial.board_taps.append(got.append)
     stream = flood(int(seconds * 2000))
     sent = 0
-    t_start = emu.us
+    t_start = emu.now_us
     for _ in range(int(seconds * 1000)):
         room = emu.serial.rx_room()
         if room:
@@ -60,7 +60,7 @@ def bench_virtual(seconds: float) -> tuple[float, bool]:
             sent += min(room, len(stream) - sent)
         emu.run_for(0.001)
     delivered = b"".join(got)
-    return len(delivered) / ((emu.us - t_start) / 1e6), stream.startswith(delivered)
+    return len(delivered) / ((emu.now_us - t_start) / 1e6), stream.startswith(delivered)
 
 
 def _cpu(pid: int) -> float:

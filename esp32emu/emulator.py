@@ -47,7 +47,8 @@ class Emulator:
         self.dt = 1.0 / self.control_hz
         self._dt_us = 1_000_000 // self.control_hz
         self._inv_motor_max = 1.0 / self.profile.motor.max
-        self.us = 0
+        #: Emulator time: microseconds since the emulator started, monotonic across board resets.
+        self.now_us = 0
         self._t0 = self.clock.now()
         self._halt_us = self.profile.firmware.stall_halt_ms * 1000
         #: Host stalls the board halted through (see :meth:`sync`), and their total length.
@@ -73,7 +74,7 @@ class Emulator:
         self._listeners: list[Listener] = []
         self.serial = SerialLink(
             self.profile.serial,
-            now_us=lambda: self.us,
+            now_us=lambda: self.now_us,
             rng=self.rng_serial,
             deliver=self.deliver_to_board,
             on_open=self.clear_partial_command,
@@ -98,24 +99,24 @@ class Emulator:
     @property
     def now_ms(self) -> int:
         """Emulator time in ms since start."""
-        return self.us // 1000
+        return self.now_us // 1000
 
     @property
     def board_ms(self) -> int:
         """Board time: ms since the board last booted (the ``t`` of telemetry)."""
-        return (self.us - self._board_boot_us) // 1000
+        return (self.now_us - self._board_boot_us) // 1000
 
     def step(self) -> None:
         """Advance one control period."""
         if self.board_on_us is not None:
-            if self.us >= self.board_on_us:
+            if self.now_us >= self.board_on_us:
                 self.board_on_us = None
                 self._boot_new_board("brownout")
             else:
                 self.robot.step(self.dt, 0.0, 0.0)
-                self.us += self._dt_us
+                self.now_us += self._dt_us
                 return
-        board, robot, us = self.board, self.robot, self.us
+        board, robot, us = self.board, self.robot, self.now_us
         t = (us - self._board_boot_us) // 1000
         if self.rc.up:
             frames = self.rc.frames_due(us)
@@ -129,7 +130,7 @@ class Emulator:
         left, right = board.motor_sent
         inv = self._inv_motor_max
         robot.step(dt, left * inv, right * inv)
-        self.us = us + self._dt_us
+        self.now_us = us + self._dt_us
         self.serial.poll()
 
     def run_for(self, seconds: float) -> None:
@@ -151,7 +152,7 @@ class Emulator:
     def due_steps(self) -> int:
         """Control periods between emulator time and the clock (what :meth:`sync` would run)."""
         target_us = int((self.clock.now() - self._t0) * 1_000_000)
-        return max(0, (target_us - self.us) // self._dt_us)
+        return max(0, (target_us - self.now_us) // self._dt_us)
 
     def sync(self, planned_s: float = 0.0) -> int:
         """Catch up with the clock; returns the steps run.
@@ -165,7 +166,7 @@ class Emulator:
         loop's sleep). That much is run as usual; only lateness beyond it counts as a stall,
         and the board halts over that part of the gap.
         """
-        lag_us = int((self.clock.now() - self._t0) * 1_000_000) - self.us
+        lag_us = int((self.clock.now() - self._t0) * 1_000_000) - self.now_us
         late_us = lag_us - int(planned_s * 1_000_000)
         if late_us > self._halt_us:
             self._halt(late_us)
@@ -181,7 +182,7 @@ class Emulator:
         Whatever passed since the emulator was made or last served (start-up work, a loop that
         was not running) is not board time and not a stall: the board was simply not running.
         """
-        self._t0 = self.clock.now() - self.us / 1_000_000
+        self._t0 = self.clock.now() - self.now_us / 1_000_000
 
     def _halt(self, lag_us: int) -> None:
         """The host stalled for ``lag_us``: pause board time over the gap and count it."""
@@ -195,7 +196,7 @@ class Emulator:
 
     def seconds_to_next_step(self) -> float:
         """Wall seconds until the next control period is due."""
-        next_us = self.us + self._dt_us
+        next_us = self.now_us + self._dt_us
         return max(0.0, self._t0 + next_us / 1_000_000 - self.clock.now())
 
     def seconds_to_next_output(self) -> float:
@@ -208,7 +209,7 @@ class Emulator:
         period_us = 1_000_000 // hz
         phase = self.board_ms * 1000 % period_us if self.board_on_us is None else 0
         # The tick at board time T runs once the clock passes T + one control period.
-        next_us = self.us + (period_us - phase if phase else 0) + self._dt_us
+        next_us = self.now_us + (period_us - phase if phase else 0) + self._dt_us
         delay = self._t0 + next_us / 1_000_000 - self.clock.now()
         return max(0.0, min(delay, self.serial.seconds_to_next_release()))
 
@@ -275,7 +276,7 @@ class Emulator:
 
     # ================================================================== resets
     def _new_board(self, reset: ResetKind) -> Board:
-        """A fresh firmware, handed every input line a fault holds active (before it boots).
+        """A fresh firmware, handed every input pin a fault holds active (before it boots).
 
         A new board's lines are all inactive, so only the active ones are set; with no fault
         set the fault catalogue is not even needed (it is imported on first use).
@@ -285,14 +286,14 @@ class Emulator:
             from esp32emu.faults import FAULTS
 
             for spec in FAULTS.values():
-                if spec.board_line is not None and spec.name in self.faults:
-                    spec.board_line(board, True, 0)
+                if spec.board_pin is not None and spec.name in self.faults:
+                    spec.board_pin(board, True, 0)
         return board
 
     def _boot_new_board(self, reset: ResetKind) -> None:
         self.imu.reboot()  # every power cycle of the IMU draws a new gyro bias
         self.board = self._new_board(reset)
-        self._board_boot_us = self.us
+        self._board_boot_us = self.now_us
         self.boots += 1
         self.serial.board_reset()  # a USB CDC port vanishes before the new firmware prints
         self.board.boot()
@@ -311,7 +312,7 @@ class Emulator:
         if off_ms <= 0:
             self._boot_new_board("brownout")
         else:
-            self.board_on_us = self.us + int(off_ms * 1000)
+            self.board_on_us = self.now_us + int(off_ms * 1000)
             # A USB CDC port vanishes with the power; the boot's own reset restarts the
             # enumeration delay, so it is back off_ms + enumeration_ms from now.
             self.serial.board_reset()
@@ -352,7 +353,7 @@ class Emulator:
         for number, us in channels.items():
             self.rc.set_channel(number, us)
         if up is not None:
-            self.rc.set_up(up, self.us)
+            self.rc.set_up(up, self.now_us)
         self.control_emission({"action": "rc", "up": self.rc.up, "channels": dict(channels or {})})
 
     def hold(self, angle_deg: float) -> None:

@@ -22,10 +22,10 @@ if TYPE_CHECKING:
 #: What a fault does: called with the emulator, the fault's full parameters and whether it is
 #: being set (True) or cleared (False; the parameters are those it was set with).
 Effect = Callable[["Emulator", dict[str, Any], bool], None]
-#: A fault that is the level of an input line of the chip: sets that line on a board (active or
-#: not, at board time ms). The line keeps its level across a reset, so every newly booted
+#: A fault that is the level of an input pin of the chip: sets that pin on a board (active or
+#: not, at board time ms). The pin keeps its level across a reset, so every newly booted
 #: firmware is handed it before it boots.
-BoardLine = Callable[["Board", bool, int], None]
+BoardPin = Callable[["Board", bool, int], None]
 
 __all__ = ["FAULTS", "Effect", "FaultSpec", "Param", "describe_faults", "fault_spec", "validate_fault"]
 
@@ -98,7 +98,7 @@ class FaultSpec:
     params: tuple[Param, ...] = field(default=())
     momentary: bool = False  # happens once (a reset); ``clear`` is a harmless no-op
     effect: Effect = _no_effect
-    board_line: BoardLine | None = None  # an input line of the chip: survives the board's resets
+    board_pin: BoardPin | None = None  # an input pin of the chip: survives the board's resets
 
     def param(self, name: str) -> Param | None:
         return next((p for p in self.params if p.name == name), None)
@@ -109,21 +109,21 @@ def _rc_loss(emu: Emulator, p: dict[str, Any], active: bool) -> None:
     emu.rc_frames_lost = active  # frames stay due but never reach the board
 
 
-def _remote_estop_line(board: Board, active: bool, t_ms: int) -> None:
+def _remote_estop_pin(board: Board, active: bool, t_ms: int) -> None:
     board.set_remote_estop(active, t_ms)
 
 
 def _remote_estop(emu: Emulator, p: dict[str, Any], active: bool) -> None:
-    _remote_estop_line(emu.board, active, emu.board_ms)
+    _remote_estop_pin(emu.board, active, emu.board_ms)
     emu.dispatch()  # the estop event goes out now, after the control message announcing its cause
 
 
-def _imu_uncal_line(board: Board, active: bool, t_ms: int) -> None:
+def _imu_uncal_pin(board: Board, active: bool, t_ms: int) -> None:
     board.set_imu_uncal(active, t_ms)
 
 
 def _imu_uncal(emu: Emulator, p: dict[str, Any], active: bool) -> None:
-    _imu_uncal_line(emu.board, active, emu.board_ms)
+    _imu_uncal_pin(emu.board, active, emu.board_ms)
 
 
 def _imu_stuck(emu: Emulator, p: dict[str, Any], active: bool) -> None:
@@ -161,11 +161,11 @@ def _hangup(emu: Emulator, p: dict[str, Any], active: bool) -> None:
         emu.serial.hangup(p["ms"] if p["ms"] >= 0 else emu.profile.serial.hangup_ms)
 
 
-def _line_fault(what: str, key: str) -> Effect:
+def _link_fault(what: str, key: str) -> Effect:
     """A ``serial_*`` fault: pushed to the serial link as the state of each direction."""
 
     def effect(emu: Emulator, p: dict[str, Any], active: bool) -> None:
-        emu.serial.set_line_fault(what, p["direction"] if active else None, p[key] if active else 0.0)
+        emu.serial.set_link_fault(what, p["direction"] if active else None, p[key] if active else 0.0)
 
     return effect
 
@@ -184,13 +184,13 @@ FAULTS: dict[str, FaultSpec] = {
             "remote_estop",
             "remote e-stop input active: e-stop, arming blocked, Z refused",
             effect=_remote_estop,
-            board_line=_remote_estop_line,
+            board_pin=_remote_estop_pin,
         ),
         FaultSpec(
             "imu_uncal",
             "gyro calibration lost; clearing it recalibrates",
             effect=_imu_uncal,
-            board_line=_imu_uncal_line,
+            board_pin=_imu_uncal_pin,
         ),
         FaultSpec("imu_stuck", "IMU repeats its last sample (detected: disarms with imu_fault)", effect=_imu_stuck),
         FaultSpec("imu_nan", "IMU returns NaN (detected: disarms with imu_fault)", effect=_imu_nan),
@@ -210,19 +210,19 @@ FAULTS: dict[str, FaultSpec] = {
             "serial_drop",
             "bytes lost on the serial line",
             (_direction(), Param("rate", float, 1.0, 0.0, 1.0, doc="probability a byte is lost")),
-            effect=_line_fault("drop", "rate"),
+            effect=_link_fault("drop", "rate"),
         ),
         FaultSpec(
             "serial_corrupt",
             "bit errors on the serial line",
             (_direction(), Param("rate", float, 0.01, 0.0, 1.0, doc="probability a byte gets a bit flipped")),
-            effect=_line_fault("corrupt", "rate"),
+            effect=_link_fault("corrupt", "rate"),
         ),
         FaultSpec(
             "serial_latency",
             "serial bytes delayed",
             (_direction(), Param("ms", float, 100.0, 0.0, 10_000.0, doc="added delay in ms")),
-            effect=_line_fault("latency_ms", "ms"),
+            effect=_link_fault("latency_ms", "ms"),
         ),
         FaultSpec(
             "hangup",

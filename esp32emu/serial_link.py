@@ -155,7 +155,7 @@ class SerialLink:
         self.taps: list[Callable[[str, bytes], None]] = []
         #: Called with the bytes exactly as the firmware receives them (after faults and pacing).
         self.board_taps: list[Callable[[bytes], None]] = []
-        #: The serial_* faults' effect on each direction (set by :meth:`set_line_fault`).
+        #: The serial_* faults' effect on each direction (set by :meth:`set_link_fault`).
         self.line_faults = {"rx": LineFaults(), "tx": LineFaults()}
         #: Delayed bytes, a heap of (due us, sequence, direction, bytes), released by :meth:`poll`.
         self.queue: list[tuple[float, int, str, bytes]] = []
@@ -235,17 +235,6 @@ class SerialLink:
         client = self._newest()
         if client is not None:
             self._set_baud(client, baud)
-
-    @property
-    def baud_probe(self) -> Callable[[], int | None] | None:
-        client = self._newest()
-        return None if client is None else client.probe
-
-    @baud_probe.setter
-    def baud_probe(self, probe: Callable[[], int | None] | None) -> None:
-        client = self._newest()
-        if client is not None:
-            client.probe = probe
 
     def set_client_baud(self, sink: Sink, baud: int | None) -> None:
         """The client behind ``sink`` now runs at ``baud`` (ignored if it is not connected)."""
@@ -384,11 +373,6 @@ class SerialLink:
                     tap("out", out)
             sink(out)
 
-    @property
-    def queued(self) -> bool:
-        """Whether delayed bytes wait for :meth:`poll`."""
-        return bool(self.queue)
-
     def poll(self) -> None:
         """Release delayed bytes whose time has come (called every emulator step)."""
         q = self.queue
@@ -445,7 +429,7 @@ class SerialLink:
         self._wire_free[direction] = self._last_due[direction] = float(self._now_us())
 
     # ------------------------------------------------------------------ faults
-    def set_line_fault(self, what: str, direction: str | None, value: float) -> None:
+    def set_link_fault(self, what: str, direction: str | None, value: float) -> None:
         """Set one ``serial_*`` effect (``drop``, ``corrupt`` or ``latency_ms``) on ``direction``
         (``rx``, ``tx`` or ``both``) and zero it on the other; ``None`` zeroes it both ways."""
         for way in ("rx", "tx"):

@@ -417,7 +417,7 @@ def _set_rc(emu: Emulator, f: Fields) -> Fields:
     return {"up": emu.rc.up, "channels": emu.rc.channels}
 
 
-def _none(do: Callable[[Emulator, Fields], object]) -> Apply:
+def _empty_reply(do: Callable[[Emulator, Fields], object]) -> Apply:
     """An action whose reply has no fields besides ``ok``."""
 
     def apply(emu: Emulator, f: Fields) -> Fields:
@@ -493,25 +493,25 @@ ACTIONS: dict[str, ActionSpec] = {
             "hold",
             "pick the robot up and hold it still at a pitch",
             (Arg("deg", "number", "pitch", "DEG", -HOLD_LIMIT_DEG, HOLD_LIMIT_DEG, "degrees", required=True),),
-            apply=_none(lambda emu, f: emu.hold(f["deg"])),
+            apply=_empty_reply(lambda emu, f: emu.hold(f["deg"])),
         ),
         ActionSpec(
             "stand",
             "set the robot upright on its stand (held at 0 deg, wheels stopped)",
-            apply=_none(lambda emu, f: emu.stand()),
+            apply=_empty_reply(lambda emu, f: emu.stand()),
         ),
-        ActionSpec("release", "let go of the robot", apply=_none(lambda emu, f: emu.release())),
+        ActionSpec("release", "let go of the robot", apply=_empty_reply(lambda emu, f: emu.release())),
         ActionSpec(
             "push",
             "horizontal impulse at the body's centre of mass, N*s, + forward",
             (Arg("ns", "number", "impulse", "NS", -PUSH_LIMIT_NS, PUSH_LIMIT_NS, "N·s", required=True),),
-            apply=_none(lambda emu, f: emu.push(f["ns"])),
+            apply=_empty_reply(lambda emu, f: emu.push(f["ns"])),
         ),
         ActionSpec(
             "reset",
             "reset the board",
             (Arg("kind", "choice", "which reset", "|".join(RESET_KINDS), choices=RESET_KINDS, default="software"),),
-            apply=_none(lambda emu, f: emu.reset(f["kind"])),
+            apply=_empty_reply(lambda emu, f: emu.reset(f["kind"])),
         ),
         ActionSpec(
             "send",

@@ -275,7 +275,7 @@ class Board:
             return
         cal = self.calibrator
         if not cal.calibrated and not self.imu_uncal and cal.update(self.now_ms, s):
-            self._calibrated()
+            self._calibration_finished()
         bx, by, bz = cal.bias if cal.calibrated else (0.0, 0.0, 0.0)
         gz = s.gz - bz
         attitude = self.attitude
@@ -284,7 +284,7 @@ class Board:
         self.roll_deg = attitude.roll_deg
         self.yaw_rate_dps = gz
 
-    def _calibrated(self) -> None:
+    def _calibration_finished(self) -> None:
         from esp32emu.firmware.attitude import accel_pitch_roll
 
         assert self._last_sample is not None
@@ -350,12 +350,17 @@ class Board:
         self._was_enabled = enabled
         self._soft_stop = False
 
-    def _calibrated_now(self) -> bool:
-        return self.calibrator.calibrated and not self.imu_uncal and not self.imu_fault
+    def _gyro_calibrated(self) -> bool:
+        """The gyro calibration finished and was not lost since (telemetry's ``cal``)."""
+        return self.calibrator.calibrated and not self.imu_uncal
+
+    def _imu_ready(self) -> bool:
+        """A calibrated gyro and an IMU giving usable samples: what arming needs, and what keeps ``st`` off CAL."""
+        return self._gyro_calibrated() and not self.imu_fault
 
     def _conditions(self) -> Conditions:
         return Conditions(
-            calibrated=self._calibrated_now(),
+            imu_ready=self._imu_ready(),
             pitch_deg=self.pitch_deg,
             roll_deg=self.roll_deg,
             remote_estop=self.remote_estop,
@@ -380,7 +385,7 @@ class Board:
     @property
     def wire_state(self) -> str:
         """``st`` as sent: ``CAL`` while disarmed and not calibrated."""
-        if self.safety.state is ArmState.DISARMED and not self._calibrated_now():
+        if self.safety.state is ArmState.DISARMED and not self._imu_ready():
             return "CAL"
         # Pays: ``.value`` runs two Python frames, 1.2 k instructions a telemetry line more compiled (callgrind).
         return self.safety.state._value_  # the member's own attribute
@@ -403,7 +408,7 @@ class Board:
             self.mode,
             self.rc_link,
             int(self.jetson_active),
-            int(self.calibrator.calibrated and not self.imu_uncal),
+            int(self._gyro_calibrated()),
             self.battery_v,
         )
         out: dict[str, Any] = {}

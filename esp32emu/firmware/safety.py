@@ -36,7 +36,8 @@ class ArmState(enum.Enum):
 class Conditions:
     """What the arming gates look at, sampled each control tick."""
 
-    calibrated: bool
+    #: The gyro is calibrated and the IMU gives usable samples (no ``imu_uncal``, no IMU fault).
+    imu_ready: bool
     pitch_deg: float
     roll_deg: float
     remote_estop: bool
@@ -89,7 +90,7 @@ class Safety:
             return "remote_estop"
         if self.estop_latched:
             return "estop"
-        if not c.calibrated:
+        if not c.imu_ready:
             return "uncalibrated"
         limit = self.cfg.arm_tilt_deg
         # Written so that NaN fails the check.

@@ -91,8 +91,8 @@ def listen_tcp(host: str, port: int, what: str) -> socket.socket:
 class Transport(abc.ABC):
     """One way of exposing the board's serial port.
 
-    Subclasses call ``self.line.attach(self.write)`` when a client connects and
-    ``self.line.detach(self.write)`` when it goes (every transport's client is served at
+    Subclasses call ``self.serial.attach(self.write)`` when a client connects and
+    ``self.serial.detach(self.write)`` when it goes (every transport's client is served at
     once), report the client's baud with :meth:`set_client_baud` where the medium has one, hand received bytes to
     :meth:`received`, and read no more than :meth:`read_budget` bytes at a time so a paced
     line can push back on the client.
@@ -100,12 +100,13 @@ class Transport(abc.ABC):
 
     name = "base"
 
-    def __init__(self, line: SerialLink, loop: Loop | None, **options: Any) -> None:
-        self.line = line
-        if line.board is None:
+    def __init__(self, serial: SerialLink, loop: Loop | None, **options: Any) -> None:
+        #: The serial link this transport serves clients of (the emulator's ``serial``).
+        self.serial = serial
+        if serial.board is None:
             raise TransportError("a transport needs a serial line with a board behind it")
         #: The board behind the line, as narrow as a transport needs it (catch up, reset).
-        self.board: BoardPort = line.board
+        self.board: BoardPort = serial.board
         self._loop = loop  # None only for the in-memory loop transport, which never waits on fds
         self.options = options
 
@@ -119,15 +120,15 @@ class Transport(abc.ABC):
     def received(self, data: bytes) -> None:
         """Bytes from the client: catch the board up with the clock, then feed them."""
         self.board.sync()
-        self.line.from_client(data, self.write)
+        self.serial.from_client(data, self.write)
 
     def read_budget(self) -> int:
         """How many bytes to read now; 0 means pause (the paced CH343 is NAKing the host)."""
-        return min(READ_CHUNK, self.line.rx_room())
+        return min(READ_CHUNK, self.serial.rx_room())
 
     def set_client_baud(self, baud: int | None) -> None:
         """Report the client's baud, if this transport's client is the one on the line."""
-        self.line.set_client_baud(self.write, baud)
+        self.serial.set_client_baud(self.write, baud)
 
     @abc.abstractmethod
     def start(self) -> str:
@@ -144,10 +145,10 @@ class Transport(abc.ABC):
     @property
     def connected(self) -> bool:
         """Whether this transport has a client connected to the line."""
-        return self.line.owns(self.write)
+        return self.serial.owns(self.write)
 
 
-def make_transport(name: str, line: SerialLink, loop: Loop | None, **options: Any) -> Transport:
+def make_transport(name: str, serial: SerialLink, loop: Loop | None, **options: Any) -> Transport:
     """Instantiate the transport registered as ``name``."""
     try:
         target = BACKENDS[name]
@@ -155,5 +156,5 @@ def make_transport(name: str, line: SerialLink, loop: Loop | None, **options: An
         raise ValueError(f"unknown transport {name!r} (known: {', '.join(BACKENDS)})") from None
     module, _, cls_name = target.partition(":")
     cls = getattr(importlib.import_module(module), cls_name)
-    transport: Transport = cls(line, loop, **options)
+    transport: Transport = cls(serial, loop, **options)
     return transport

@@ -32,8 +32,8 @@ class LoopTransport(Transport):
 
     name = "loop"
 
-    def __init__(self, line: SerialLink, loop: Loop | None = None, **options: Any) -> None:
-        super().__init__(line, loop, **options)
+    def __init__(self, serial: SerialLink, loop: Loop | None = None, **options: Any) -> None:
+        super().__init__(serial, loop, **options)
         self.client: LoopPort | None = None
         self.opens = 0
 
@@ -50,12 +50,12 @@ class LoopTransport(Transport):
         """
         if self.client is not None:
             self.client.close()
-        port = LoopPort(self, baudrate or self.line.config.baud, timeout)
+        port = LoopPort(self, baudrate or self.serial.config.baud, timeout)
         self.client = port
         self.opens += 1
-        self.line.attach(self.write)
+        self.serial.attach(self.write)
         self.set_client_baud(port.baudrate)
-        if self.line.config.reset_on_open:
+        if self.serial.config.reset_on_open:
             self.board.reset("poweron")
         return port
 
@@ -66,7 +66,7 @@ class LoopTransport(Transport):
     def _client_closed(self, port: LoopPort) -> None:
         if self.client is port:
             self.client = None
-            self.line.detach(self.write)
+            self.serial.detach(self.write)
 
     def close(self) -> None:
         if self.client is not None:

@@ -122,8 +122,8 @@ class PtyTransport(Transport):
 
     name = "pty"
 
-    def __init__(self, line: Any, loop: Any, **options: Any) -> None:
-        super().__init__(line, loop, **options)
+    def __init__(self, serial: Any, loop: Any, **options: Any) -> None:
+        super().__init__(serial, loop, **options)
         self.link_path: str | None = options.get("link")
         #: The --link symlink: only ever re-pointed or removed while it still points at our pty.
         self._link = OwnedSymlink(self.link_path) if self.link_path else None
@@ -150,14 +150,14 @@ class PtyTransport(Transport):
     # ------------------------------------------------------------------ lifecycle
     def start(self) -> str:
         self._open_pair()
-        self.line.hangup_handlers.append(self.hangup)
-        self.line.reset_handlers.append(self._board_reset)
+        self.serial.hangup_handlers.append(self.hangup)
+        self.serial.reset_handlers.append(self._board_reset)
         return self.path
 
     def _open_pair(self) -> None:
         master, slave = os.openpty()
         try:
-            set_raw(slave, self.line.config.baud)
+            set_raw(slave, self.serial.config.baud)
             self.path = os.ttyname(slave)
             os.set_blocking(master, False)
             self._watch = OpenWatch(master, slave, self.path)  # ours from now on
@@ -202,9 +202,9 @@ class PtyTransport(Transport):
         self._closed = True
         self._away = True
         with contextlib.suppress(ValueError):
-            self.line.hangup_handlers.remove(self.hangup)
+            self.serial.hangup_handlers.remove(self.hangup)
         with contextlib.suppress(ValueError):
-            self.line.reset_handlers.remove(self._board_reset)
+            self.serial.reset_handlers.remove(self._board_reset)
         self._close_pair()
         if self._link is not None:
             with contextlib.suppress(OSError):
@@ -283,7 +283,7 @@ class PtyTransport(Transport):
             return
         self.opens += 1
         self._flush_stale()
-        if self.line.config.reset_on_open:
+        if self.serial.config.reset_on_open:
             # DTR/RTS auto-reset: the CH343 pulls EN when the port opens, and the chip's ROM
             # prints its banner only after it boots. pyserial (and others) flush their input
             # right after open; a banner written at the open itself would be flushed with it.
@@ -296,7 +296,7 @@ class PtyTransport(Transport):
     def _attach_client(self) -> None:
         assert self.master is not None
         self._attached = True
-        self.line.attach(self.write, probe=self._termios_baud)
+        self.serial.attach(self.write, probe=self._termios_baud)
         self.set_client_baud(baud_from_termios(self.master))
 
     def _reset_done(self, generation: int) -> None:
@@ -327,7 +327,7 @@ class PtyTransport(Transport):
         self._unfinished = b""
         if self.master is not None:
             self.loop.remove_writer(self.master)
-        self.line.detach(self.write)
+        self.serial.detach(self.write)
 
     def _client_left(self) -> None:
         self._read_input()  # what it wrote before closing still reaches the board
@@ -347,7 +347,7 @@ class PtyTransport(Transport):
         self._paused = True
         self.loop.remove_reader(self.master)
         gen = self._generation
-        self.loop.call_later(self.line.seconds_until_rx_room(), lambda: self._resume(gen))
+        self.loop.call_later(self.serial.seconds_until_rx_room(), lambda: self._resume(gen))
 
     def _hung_up(self) -> None:
         """EIO: no file is open on the slave, not even ours (the watch could not reopen it: a
@@ -403,7 +403,7 @@ class PtyTransport(Transport):
             return
         if self._unfinished:
             self.write_drops += len(data)
-            self.line.count_stall_drop(len(data))
+            self.serial.count_stall_drop(len(data))
             return
         try:
             n = os.write(self.master, data)
@@ -413,7 +413,7 @@ class PtyTransport(Transport):
             n = 0
         if n == 0:
             self.write_drops += len(data)
-            self.line.count_stall_drop(len(data))
+            self.serial.count_stall_drop(len(data))
         elif n < len(data):
             self._unfinished = data[n:]
             self.loop.add_writer(self.master, self._finish_line)
@@ -458,5 +458,5 @@ class PtyTransport(Transport):
         A reset while the port is already away restarts the delay (the host sees one new
         device, ``enumeration_ms`` after the last reset).
         """
-        if self.line.config.kind == "usb_cdc" and not self._closed:
-            self.hangup(self.line.config.enumeration_ms)
+        if self.serial.config.kind == "usb_cdc" and not self._closed:
+            self.hangup(self.serial.config.enumeration_ms)

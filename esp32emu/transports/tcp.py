@@ -44,8 +44,8 @@ class TcpTransport(Transport):
     name = "tcp"
     scheme = "socket"
 
-    def __init__(self, line: Any, loop: Any, **options: Any) -> None:
-        super().__init__(line, loop, **options)
+    def __init__(self, serial: Any, loop: Any, **options: Any) -> None:
+        super().__init__(serial, loop, **options)
         self.host, self.port = parse_address(options.get("address") or "0")
         self.listener: socket.socket | None = None
         self.conn: socket.socket | None = None
@@ -61,8 +61,8 @@ class TcpTransport(Transport):
     # ------------------------------------------------------------------ lifecycle
     def start(self) -> str:
         self._listen()
-        self.line.hangup_handlers.append(self.hangup)
-        self.line.reset_handlers.append(self._board_reset)
+        self.serial.hangup_handlers.append(self.hangup)
+        self.serial.reset_handlers.append(self._board_reset)
         return self.url
 
     def _listen(self) -> None:
@@ -80,9 +80,9 @@ class TcpTransport(Transport):
     def close(self) -> None:
         self._closed = True
         with contextlib.suppress(ValueError):
-            self.line.hangup_handlers.remove(self.hangup)
+            self.serial.hangup_handlers.remove(self.hangup)
         with contextlib.suppress(ValueError):
-            self.line.reset_handlers.remove(self._board_reset)
+            self.serial.reset_handlers.remove(self._board_reset)
         self._drop_client()
         self._stop_listening()
 
@@ -107,8 +107,8 @@ class TcpTransport(Transport):
         self._listen()
 
     def _board_reset(self) -> None:
-        if self.line.config.kind == "usb_cdc" and not self._closed:
-            self.hangup(self.line.config.enumeration_ms)
+        if self.serial.config.kind == "usb_cdc" and not self._closed:
+            self.hangup(self.serial.config.enumeration_ms)
 
     # ------------------------------------------------------------------ clients
     def _accept(self) -> None:
@@ -130,8 +130,8 @@ class TcpTransport(Transport):
         self.conn = conn
         self._out.clear()
         self.loop.add_reader(conn.fileno(), self._readable)
-        self.line.attach(self.write)
-        self.line.client_baud = None
+        self.serial.attach(self.write)
+        self.serial.client_baud = None
         self._client_started()
 
     def _client_started(self) -> None:
@@ -149,7 +149,7 @@ class TcpTransport(Transport):
         self._paused = False
         self.loop.remove_reader(conn.fileno())
         self.loop.remove_writer(conn.fileno())
-        self.line.detach(self.write)
+        self.serial.detach(self.write)
         self._out.clear()
         conn.close()
         self._client_stopped()
@@ -179,7 +179,7 @@ class TcpTransport(Transport):
         self._paused = True
         self.loop.remove_reader(self.conn.fileno())
         gen = self._generation
-        self.loop.call_later(self.line.seconds_until_rx_room(), lambda: self._resume(gen))
+        self.loop.call_later(self.serial.seconds_until_rx_room(), lambda: self._resume(gen))
 
     def _resume(self, generation: int) -> None:
         if generation != self._generation or self.conn is None or not self._paused:

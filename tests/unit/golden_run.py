@@ -104,7 +104,7 @@ def digests(emu: Emulator) -> dict[str, str]:
         elif e.kind == "control":
             control.update(row)
     robot = emu.robot
-    final = json.dumps([emu.us, robot.pitch_deg, robot.x_m, robot.heading_deg, robot.battery_v]).encode()
+    final = json.dumps([emu.now_us, robot.pitch_deg, robot.x_m, robot.heading_deg, robot.battery_v]).encode()
     return {
         "wire": wire.hexdigest()[:16],
         "events": events.hexdigest()[:16],

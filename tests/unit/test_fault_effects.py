@@ -69,13 +69,13 @@ def test_momentary_faults_act_once_and_stay_out_of_the_table() -> None:
 
 
 #: What each input-line fault shows in the board snapshot, and the level it shows while set.
-_LINE_SHOWS = {"remote_estop": ("remote_estop", True), "imu_uncal": ("cal", 0)}
+_PIN_SHOWS = {"remote_estop": ("remote_estop", True), "imu_uncal": ("cal", 0)}
 
 
-@pytest.mark.parametrize("name", sorted(_LINE_SHOWS))
+@pytest.mark.parametrize("name", sorted(_PIN_SHOWS))
 @pytest.mark.parametrize("kind", ["software", "poweron", "usb"])
 def test_an_input_line_fault_survives_a_reset_of_the_board(name: str, kind: str) -> None:
-    key, level = _LINE_SHOWS[name]
+    key, level = _PIN_SHOWS[name]
     emu = _emu()
     emu.set_fault(name)
     emu.reset(kind)
@@ -88,7 +88,7 @@ def test_an_input_line_fault_survives_a_reset_of_the_board(name: str, kind: str)
 
 
 def test_the_input_line_faults_are_the_chip_inputs() -> None:
-    assert sorted(n for n, f in FAULTS.items() if f.board_line is not None) == sorted(_LINE_SHOWS)
+    assert sorted(n for n, f in FAULTS.items() if f.board_pin is not None) == sorted(_PIN_SHOWS)
 
 
 def _last_bat(emu: Emulator) -> float:

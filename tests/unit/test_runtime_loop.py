@@ -151,7 +151,7 @@ def test_a_quiet_board_wakes_less_and_input_finds_it_caught_up() -> None:
 
     def readable() -> None:
         os.read(r, 16)
-        board_ms_at_read.append(emu.us / 1000.0)
+        board_ms_at_read.append(emu.now_us / 1000.0)
 
     loop.add_reader(r, readable)
     runner = threading.Thread(target=loop.run)
@@ -171,7 +171,7 @@ def test_a_quiet_board_wakes_less_and_input_finds_it_caught_up() -> None:
     # moves the board on by at least that (a late wake runs late or halts; it never runs
     # less): so in board time, not the machine's, at most one wake per quiet sleep, plus the
     # fd's. 50 Hz pacing would be 50 a second.
-    board_s = emu.us / 1_000_000
+    board_s = emu.now_us / 1_000_000
     assert 1 <= wakes[0] <= board_s / QUIET_SLEEP_S + 2, (wakes[0], board_s)
     assert len(board_ms_at_read) == 1
     assert board_ms_at_read[0] >= written_ms - 1.0  # caught up first (to within a step)

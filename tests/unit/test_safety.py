@@ -89,14 +89,14 @@ def test_the_armed_tilt_rule_disarms_past_tilt_fault_deg_and_on_nan(pitch: float
     """One rule, whether the board hands over the pitch alone (armed) or the whole Conditions."""
     events: list[dict[str, str]] = []
     safety = Safety(SafetyConfig(arm_hold_ms=0), EstopConfig(), events.append)
-    level = Conditions(calibrated=True, pitch_deg=0.0, roll_deg=0.0, remote_estop=False)
+    level = Conditions(imu_ready=True, pitch_deg=0.0, roll_deg=0.0, remote_estop=False)
     assert safety.request_arm("jetson", 0, level)
     safety.tick(0, level)
     assert safety.state is ArmState.ARMED
     if through == "watch_tilt":
         safety.watch_tilt(pitch)
     else:
-        safety.tick(1, Conditions(calibrated=True, pitch_deg=pitch, roll_deg=0.0, remote_estop=False))
+        safety.tick(1, Conditions(imu_ready=True, pitch_deg=pitch, roll_deg=0.0, remote_estop=False))
     assert (safety.state is ArmState.DISARMED) == disarms
     assert (events[-1] == {"ev": "disarmed", "why": "tilt"}) == disarms
 

@@ -49,7 +49,7 @@ def test_a_paced_flood_is_delivered_at_baud_over_10_in_order_and_complete() -> N
     emu, _, port = rig(pace=True)
     emu.run_for(1.2)  # calibrated
     delivered: list[tuple[int, bytes]] = []
-    emu.serial.board_taps.append(lambda data: delivered.append((emu.us, data)))
+    emu.serial.board_taps.append(lambda data: delivered.append((emu.now_us, data)))
     stream = b"".join(flood_lines(20_000))
     sent = 0
     # a client that writes whenever the CH343 accepts more (a blocking write, as on a pty)
@@ -76,8 +76,8 @@ def test_a_paced_flood_is_delivered_at_baud_over_10_in_order_and_complete() -> N
 def test_each_line_of_a_chunk_arrives_when_its_own_last_byte_is_through() -> None:
     emu, _, port = rig(pace=True)
     times: list[tuple[int, bytes]] = []
-    emu.serial.board_taps.append(lambda data: times.append((emu.us, data)))
-    t0 = emu.us
+    emu.serial.board_taps.append(lambda data: times.append((emu.now_us, data)))
+    t0 = emu.now_us
     port.write(b"H\n" * 3)
     emu.run_for(0.01)
     assert [d for _, d in times] == [b"H\n"] * 3

@@ -45,14 +45,14 @@ def test_a_link_alone_delivers_delays_and_drops_by_its_own_state() -> None:
     link, delivered, now = _link()
     link.from_client(b"H\n")
     assert delivered == [b"H\n"]
-    link.set_line_fault("latency_ms", "rx", 5.0)
+    link.set_link_fault("latency_ms", "rx", 5.0)
     link.from_client(b"A\n")
-    assert delivered == [b"H\n"] and link.queued
+    assert delivered == [b"H\n"] and link.queue
     now[0] = 5_000
     link.poll()
     assert delivered == [b"H\n", b"A\n"]
-    link.set_line_fault("latency_ms", None, 0.0)
-    link.set_line_fault("drop", "rx", 1.0)
+    link.set_link_fault("latency_ms", None, 0.0)
+    link.set_link_fault("drop", "rx", 1.0)
     link.from_client(b"D\n")
     assert delivered == [b"H\n", b"A\n"] and link.stats()["fault_dropped"] == 2
     assert link.stats()["board_baud"] == 115200 and link.stats()["err_suppressed"] == 0
