@@ -208,8 +208,8 @@ class Daemon:
         A pipe's write end reports an error once its read end has closed. A private epoll that
         holds only that fd (asking for no events: errors are always reported) is itself readable
         exactly then, so the loop watches it like any other reader and never wakes for it
-        before. Polling the pipe on a timer instead woke an idle daemon 20 times a second
-        (measured: 1.0-1.1 % of a core, against 0.6-0.7 % with stdout in a file).
+        before: an idle daemon is not woken to look at its stdout (a timer poll of the pipe
+        would wake it 20 times a second).
         """
         try:
             fd = self.out.fileno()

@@ -33,12 +33,10 @@ KEEP_UP_S = 0.025
 
 #: The sleep between catch-ups while nobody is connected (no serial client on any port, no
 #: control client): the board's outputs reach nobody then, so they need not leave on time, and
-#: fewer, longer batches of steps run with warm caches. Measured on the compiled build, per step:
-#: 5.7 us in a tight loop, 20 us in batches of 20 after a 20 ms sleep, 10 us in batches of 100;
-#: the idle compiled daemon cost 0.9-1.0 % of a core at 0.1 s and 0.65 % at 0.25, 0.5 and 1 s
-#: alike (pure Python: 2.45 % -> 2.3 %). Any fd that becomes ready (a client opening the port, a
-#: control request) wakes the loop at once; it then runs the backlog (at most this long of board
-#: time, about 1.5 ms of work compiled) before acting on it.
+#: fewer, longer batches of steps run with warm caches (a step in a batch of 100 costs half one
+#: in a batch of 20; sleeping longer than this saves nothing more). Any fd that becomes ready (a
+#: client opening the port, a control request) wakes the loop at once; it then runs the backlog
+#: (at most this long of board time) before acting on it.
 QUIET_SLEEP_S = 0.25
 
 
