@@ -167,7 +167,7 @@ def parse_condition(value: Any) -> Condition:
         if name not in EVENT_FIELDS:
             hint = did_you_mean(name, EVENT_FIELDS)
             raise ValueError(f"event: unknown event {name!r}{hint} (events: {', '.join(EVENT_FIELDS)})")
-        rest = {k: v for k, v in value.items() if k != "event"}
+        rest = {k: v for k, v in value.items() if k != Stream.EVENT}
         _check_fields(rest, (f for f in EVENT_FIELDS[name] if f != "ev"), f"event {name}")
         return Condition("event", name, _tests(rest, "event"))
     if len(value) != 1:

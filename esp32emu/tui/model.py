@@ -127,7 +127,7 @@ def _board_message(msg: Mapping[str, Any]) -> dict[str, Any]:
 
 
 def _is_boot(msg: Mapping[str, Any]) -> bool:
-    return msg.get("type") == "event" and (msg.get("data") or {}).get("ev") == "boot"
+    return msg.get("type") == Stream.EVENT and (msg.get("data") or {}).get("ev") == "boot"
 
 
 @dataclass
