@@ -45,7 +45,7 @@ from esp32emu.emulator import Emission, Emulator
 from esp32emu.errors import EmuError
 from esp32emu.fields import TELEMETRY
 from esp32emu.streams import RECORDED, Stream
-from esp32emu.topics import LOG_TOPIC, channels, log_message, message, stream_of, topic_of
+from esp32emu.topics import LOG_TOPIC, channels, log_message, message, stream_of, topic_of, truth
 
 __all__ = [
     "FORMAT_VERSION",
@@ -339,9 +339,7 @@ class Recorder:
     def _on_emission(self, item: Emission) -> None:
         self._write(item, ts=self.emu.now_ms)
         if item.kind == "motor":  # the physical robot beside what the firmware believes, at 50 Hz
-            robot = self.emu.robot
-            truth = {"pitch": round(robot.pitch_deg, 3), "v": round(robot.v_mps, 4), "held": robot.held}
-            self._put(Record(self.emu.now_ms, Stream.TRUTH, item.t, truth))
+            self._put(Record(self.emu.now_ms, Stream.TRUTH, item.t, truth(self.emu.robot)))
 
     def _on_serial(self, direction: str, data: bytes) -> None:
         self._put(Record(self.emu.now_ms, Stream.SERIAL, self.emu.board_ms, data.decode("latin-1"), direction))

@@ -6,7 +6,8 @@ both take them from here. :func:`channels` lists every topic with its schema;
 :func:`topic_of` names the topic of a record; :func:`message` builds its body (emulator time
 ``ts``, board time ``t`` and the payload's fields, flat, so Foxglove plots e.g.
 ``/esp32emu/telemetry.p``); :func:`log_message` is the ``foxglove.Log`` copy of an event or a
-control action. The telemetry and motor frame schemas are built from :mod:`esp32emu.fields`.
+control action; :func:`truth` is the payload of the physical robot's record. The telemetry and
+motor frame schemas are built from :mod:`esp32emu.fields`.
 
 Pure data and functions: no I/O.
 """
@@ -15,7 +16,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Protocol
 
 from esp32emu.fields import MOTOR_FRAME, TELEMETRY, Field
 from esp32emu.streams import Stream
@@ -30,6 +31,7 @@ __all__ = [
     "message",
     "stream_of",
     "topic_of",
+    "truth",
 ]
 
 _DRAFT = "https://json-schema.org/draft/2020-12/schema"
@@ -39,6 +41,17 @@ _TIMES = {
     "ts": {"type": "number", "description": "emulator time since the emulator started (ms), monotonic across resets"},
     "t": {"type": "integer", "description": "board time since the last boot (ms)"},
 }
+
+
+class RobotTruth(Protocol):
+    """What a ``truth`` record reads of the plant (:class:`esp32emu.plant.robot.Robot`)."""
+
+    @property
+    def pitch_deg(self) -> float: ...
+    @property
+    def v_mps(self) -> float: ...
+    @property
+    def held(self) -> bool: ...
 
 
 @dataclass(frozen=True)
@@ -126,6 +139,12 @@ def topic_of(stream: str, direction: str = "") -> str:
 def stream_of(topic: str) -> Stream | None:
     """The stream a topic carries, or None (the ``foxglove.Log`` copy, or not ours)."""
     return Stream.SERIAL if topic.startswith(_SERIAL) else _STREAM_OF.get(topic)
+
+
+def truth(robot: RobotTruth) -> dict[str, Any]:
+    """The payload of a ``truth`` record: the physical robot beside what the firmware believes
+    (sent with every motor frame, 50 Hz)."""
+    return {"pitch": round(robot.pitch_deg, 3), "v": round(robot.v_mps, 4), "held": robot.held}
 
 
 def message(stream: str, ts: float, t: int, data: Any, direction: str = "") -> Any:
