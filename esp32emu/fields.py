@@ -14,7 +14,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-__all__ = ["MOTOR_FRAME", "MOTOR_FRAME_KEYS", "TELEMETRY", "TELEMETRY_KEYS", "Field", "field"]
+__all__ = ["MOTOR_FRAME", "MOTOR_FRAME_KEYS", "TELEMETRY", "TELEMETRY_KEYS", "Field", "digits", "field"]
 
 
 @dataclass(frozen=True)
@@ -107,3 +107,11 @@ _BY_KEY = {f.key: f for f in TELEMETRY}
 def field(key: str) -> Field:
     """The telemetry field ``key`` (a ``KeyError`` for a key that is not one)."""
     return _BY_KEY[key]
+
+
+def digits(key: str) -> int:
+    """The decimals the telemetry reading ``key`` is rounded to (a ``ValueError`` for one sent as is)."""
+    d = _BY_KEY[key].digits
+    if d is None:
+        raise ValueError(f"telemetry field {key!r} is not rounded")
+    return d

@@ -12,7 +12,7 @@ from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any, Final
 
 from esp32emu.boundary import Emission, ImuSample
-from esp32emu.fields import TELEMETRY
+from esp32emu.fields import digits as _digits
 from esp32emu.firmware.attitude import make_attitude_filter
 from esp32emu.firmware.balance import BalanceController
 from esp32emu.firmware.banner import ResetKind, boot_banner
@@ -32,9 +32,13 @@ __all__ = ["Board", "Emission", "RC_CHANNELS"]
 
 _RC_DEFAULT_US = RC_CENTRE_US
 _CH1_STEER, _CH2_SPEED, _CH5_ARM, _CH6_MODE = 0, 1, 4, 5
-#: The telemetry keys in wire order, and the decimals each reading is rounded to (-1: sent as is).
-_TELEMETRY_KEYS: Final = tuple(f.key for f in TELEMETRY)
-_TELEMETRY_DIGITS: Final = tuple(-1 if f.digits is None else f.digits for f in TELEMETRY)
+#: Decimals of the rounded telemetry readings. The keys and their order are the table's too:
+#: tests/unit/test_docs.py holds the line built here against it, key by key.
+_P_DIGITS: Final = _digits("p")
+_R_DIGITS: Final = _digits("r")
+_GZ_DIGITS: Final = _digits("gz")
+_V_DIGITS: Final = _digits("v")
+_BAT_DIGITS: Final = _digits("bat")
 
 
 class Board:
@@ -391,30 +395,30 @@ class Board:
         return self.safety.state._value_  # the member's own attribute
 
     def telemetry(self) -> dict[str, Any]:
-        """The telemetry fields of SPEC §4, keyed, ordered and rounded as :data:`esp32emu.fields.TELEMETRY`."""
-        readings: tuple[Any, ...] = (
-            self.now_ms,
-            self.wire_state,
-            int(self.safety.estop_latched),
-            int(self.safety.kill),
-            self.pitch_deg,
-            self.roll_deg,
-            self.yaw_rate_dps,
-            self.speed_mps,
-            self.motor_sent[0],
-            self.motor_sent[1],
-            self.drive[0],
-            self.drive[1],
-            self.mode,
-            self.rc_link,
-            int(self.jetson_active),
-            int(self._gyro_calibrated()),
-            self.battery_v,
-        )
-        out: dict[str, Any] = {}
-        for key, digits, value in zip(_TELEMETRY_KEYS, _TELEMETRY_DIGITS, readings, strict=True):
-            out[key] = value if digits < 0 else _round(value, digits)
-        return out
+        """The telemetry fields of SPEC §4 in wire order, readings rounded as :data:`esp32emu.fields.TELEMETRY` says.
+
+        A dict display rather than one built from the table's keys: 32.0 k instructions a call
+        against 40.5 k through ``dict(zip(keys, readings))`` (callgrind, pure Python).
+        """
+        return {
+            "t": self.now_ms,
+            "st": self.wire_state,
+            "es": int(self.safety.estop_latched),
+            "kill": int(self.safety.kill),
+            "p": _round(self.pitch_deg, _P_DIGITS),
+            "r": _round(self.roll_deg, _R_DIGITS),
+            "gz": _round(self.yaw_rate_dps, _GZ_DIGITS),
+            "v": _round(self.speed_mps, _V_DIGITS),
+            "ml": self.motor_sent[0],
+            "mr": self.motor_sent[1],
+            "spd": self.drive[0],
+            "str": self.drive[1],
+            "mode": self.mode,
+            "rc": self.rc_link,
+            "jet": int(self.jetson_active),
+            "cal": int(self._gyro_calibrated()),
+            "bat": _round(self.battery_v, _BAT_DIGITS),
+        }
 
     def _send_telemetry(self) -> None:
         fields = self.telemetry()
