@@ -63,6 +63,12 @@ def _motor_frame() -> str:
     return _field_table(MOTOR_FRAME)
 
 
+def _replay_tolerances() -> str:
+    rows = [(f"`{f.key}`", "equal" if f.tolerance == 0 else f"±{f.tolerance:g} {f.unit}") for f in TELEMETRY
+            if f.tolerance is not None]  # fmt: skip
+    return _table(["field", "default tolerance"], rows)
+
+
 def _events() -> str:
     rows = []
     for name, fields in EVENT_FIELDS.items():
@@ -186,6 +192,7 @@ BLOCKS: dict[str, Callable[[], str]] = {
     "commands": _commands,
     "telemetry": _telemetry,
     "motor_frame": _motor_frame,
+    "replay_tolerances": _replay_tolerances,
     "events": _events,
     "whys": _whys,
     "srcs": _srcs,
