@@ -13,8 +13,8 @@ FORBIDDEN = {"os", "socket", "threading", "select", "selectors", "time", "subpro
 def test_firmware_imports_nothing_that_does_io_or_reads_the_clock() -> None:
     root = Path(esp32emu.firmware.__file__).parent
     offenders = []
-    files = sorted(root.glob("*.py"))
-    assert len(files) >= 6
+    files = [*sorted(root.glob("*.py")), root.parent / "fields.py"]  # the field table the board reads
+    assert len(files) >= 7
     for path in files:
         tree = ast.parse(path.read_text())
         for node in ast.walk(tree):
@@ -28,7 +28,7 @@ def test_firmware_imports_nothing_that_does_io_or_reads_the_clock() -> None:
 
 
 def test_importing_the_firmware_loads_no_emulator_or_io_module() -> None:
-    """The real import closure, in a fresh interpreter: firmware, config and boundary types only."""
+    """The real import closure, in a fresh interpreter: firmware, config, boundary types and the field table only."""
     import json
     import subprocess
     import sys
@@ -39,7 +39,13 @@ def test_importing_the_firmware_loads_no_emulator_or_io_module() -> None:
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     loaded = set(json.loads(out))
-    allowed_outside_firmware = {"esp32emu", "esp32emu.boundary", "esp32emu.config", "esp32emu.errors"}
+    allowed_outside_firmware = {
+        "esp32emu",
+        "esp32emu.boundary",
+        "esp32emu.config",
+        "esp32emu.errors",
+        "esp32emu.fields",
+    }
     extra = {m for m in loaded if not m.startswith("esp32emu.firmware")} - allowed_outside_firmware
     assert extra == set(), f"importing esp32emu.firmware.board also loaded {sorted(extra)}"
     code_io = (
