@@ -17,8 +17,8 @@ CONTROL_PLANE = {"esp32emu.control.actions", "esp32emu.control.protocol", "esp32
 
 #: Not needed to print the port: the TOML parser (a shipped profile is parsed ahead of time,
 #: esp32emu.profile_memo), shutil (argparse's width), difflib (only for a did-you-mean),
-#: threading (imported when serving starts).
-NOT_BEFORE_THE_PORT = {"tomllib", "tomli", "esp32emu.tomlfile", "shutil", "difflib", "threading"}
+#: threading (imported when serving starts), string (only a template dialect uses it).
+NOT_BEFORE_THE_PORT = {"tomllib", "tomli", "esp32emu.tomlfile", "shutil", "difflib", "threading", "string"}
 
 #: Runs the daemon's start-up in a fresh interpreter and reports what was imported when the port
 #: line was printed and once the daemon is ready to serve (it exits instead of serving).
@@ -65,7 +65,7 @@ def test_port_is_printed_before_the_control_plane_is_imported(tmp_path: Path) ->
     assert CONTROL_PLANE & set(seen["port"]) == set()
 
 
-def test_the_port_is_printed_before_the_toml_parser_shutil_difflib_and_threading(tmp_path: Path) -> None:
+def test_the_port_is_printed_before_the_toml_parser_shutil_difflib_threading_and_string(tmp_path: Path) -> None:
     seen = _probe(tmp_path)
     assert "esp32emu.emulator" in seen["port"]  # the probe saw a real start-up
     assert NOT_BEFORE_THE_PORT & set(seen["port"] + seen["port_stdlib"]) == set()
