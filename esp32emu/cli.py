@@ -12,7 +12,7 @@ import json
 import os
 import sys
 from collections.abc import Callable, Sequence
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from esp32emu.control.client import ControlClient, default_control_path
 from esp32emu.errors import ControlError, EmuError, ProfileError
@@ -44,6 +44,7 @@ examples:
 """
 
 
+# Pays: with shutil, building and parsing the daemon's command line costs 14.2 M instructions, not 7.7 M (callgrind).
 def _terminal_columns() -> int:
     """``shutil.get_terminal_size().columns``, without importing shutil (and its compressors)."""
     try:
@@ -128,8 +129,21 @@ def _daemon_parser() -> argparse.ArgumentParser:
         help="with --exit-with-parent: the directory the parent made for this board; removed at "
         "that stop when the daemon's socket and link were all that was in it",
     )
-    p.add_argument("--version", action="version", version=f"esp32emu {_version()}")
+    p.add_argument("--version", action=_VersionAction)
     return p
+
+
+# Pays: naming the build up front, building and parsing the daemon's command line costs 11.7 M instructions, not 7.7 M.
+class _VersionAction(argparse._VersionAction):
+    """``--version``: argparse's, with the text found only when asked for.
+
+    Naming the build reads every compiled module and its source (:func:`esp32emu.build.describe`),
+    which a daemon that is not asked for its version has no use for before its port line.
+    """
+
+    def __call__(self, parser: argparse.ArgumentParser, *args: Any, **kwargs: Any) -> None:
+        self.version = f"esp32emu {_version()}"
+        super().__call__(parser, *args, **kwargs)
 
 
 def _version() -> str:

@@ -2,7 +2,8 @@
 
 The daemon prints its port after importing only what serving needs (what it leaves out is
 checked in ``test_startup_imports.py``). What stands in for the rest: shared dataclass methods,
-the shipped profiles parsed ahead of time, argparse's width without shutil.
+the shipped profiles parsed ahead of time, argparse's width without shutil, ``--version``'s text
+found only when asked for.
 """
 
 from __future__ import annotations
@@ -138,3 +139,36 @@ def test_the_daemon_help_is_as_wide_as_argparse_would_make_it(
     plain = cli._daemon_parser()
     plain.formatter_class = argparse.RawDescriptionHelpFormatter
     assert ours.format_help() == plain.format_help()
+
+
+# ---------------------------------------------------------------- the daemon's --version
+def _printed_version(parser: argparse.ArgumentParser, capsys: pytest.CaptureFixture[str]) -> str:
+    with pytest.raises(SystemExit) as stop:
+        parser.parse_args(["--version"])
+    assert stop.value.code == 0
+    return capsys.readouterr().out
+
+
+@pytest.mark.parametrize("columns", ["30", "200"])
+def test_the_daemon_version_is_what_argparse_prints(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str], columns: str
+) -> None:
+    monkeypatch.setenv("COLUMNS", columns)
+    plain = argparse.ArgumentParser(prog="esp32emu")
+    plain.add_argument("--version", action="version", version=f"esp32emu {cli._version()}")
+    ours = _printed_version(cli._daemon_parser(), capsys)
+    assert ours == _printed_version(plain, capsys)
+    assert ours.startswith("esp32emu 0.1.0 (")
+
+
+def test_the_daemon_names_its_build_only_when_asked_for_its_version(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    asked: list[bool] = []
+    monkeypatch.setattr(cli, "_version", lambda: asked.append(True) or "9.9 (a build)")
+    parser = cli._daemon_parser()
+    assert parser.parse_args(["--pty", "--seed", "3"]).seed == 3
+    assert "--version" in parser.format_help()
+    assert asked == []
+    assert _printed_version(parser, capsys) == "esp32emu 9.9 (a build)\n"
+    assert asked == [True]
