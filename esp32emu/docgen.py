@@ -242,8 +242,8 @@ def problems() -> list[str]:
     compare("event", list(EVENT_FIELDS), ref.EVENT_DOCS)
     for action in ACTIONS.values():
         if not action.help:
-            out.append(f"control request {action.name!r} has no help (esp32emu/control/actions.py)")
-        out += [f"control request {action.name} field {arg.name!r} has no help" for arg in action.args if not arg.help]
+            out.append(f"control request {action.name!r} has no help (esp32emu/commands.py)")
+        out += [f"control request {action.name} field {arg.name!r} has no help" for arg in action.args if not arg.doc]
     for event, values in code_why_values().items():
         compare(f"{event} why", values, ref.WHY_DOCS.get(event, {}))
     for f in FAULTS.values():

@@ -10,11 +10,14 @@ real-time daemon calls :meth:`sync` when its clock says time has passed, a test 
 from __future__ import annotations
 
 import random
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from typing import Any
 
 from esp32emu.boundary import Emission
 from esp32emu.clock import Clock, VirtualClock
+from esp32emu.commands import command as command_spec
+from esp32emu.errors import ControlRefused
+from esp32emu.faults import FAULTS
 from esp32emu.firmware.banner import ResetKind
 from esp32emu.firmware.board import Board
 from esp32emu.plant.imu import Imu
@@ -111,7 +114,7 @@ class Emulator:
         if self.board_on_us is not None:
             if self.now_us >= self.board_on_us:
                 self.board_on_us = None
-                self._boot_new_board("brownout")
+                self.boot_new_board("brownout")
             else:
                 self.robot.step(self.dt, 0.0, 0.0)
                 self.now_us += self._dt_us
@@ -278,19 +281,17 @@ class Emulator:
     def _new_board(self, reset: ResetKind) -> Board:
         """A fresh firmware, handed every input pin a fault holds active (before it boots).
 
-        A new board's lines are all inactive, so only the active ones are set; with no fault
-        set the fault catalogue is not even needed (it is imported on first use).
+        A new board's lines are all inactive, so only the active ones are set.
         """
         board = Board(self.profile, reset=reset)
         if self.faults:
-            from esp32emu.faults import FAULTS
-
             for spec in FAULTS.values():
                 if spec.board_pin is not None and spec.name in self.faults:
                     spec.board_pin(board, True, 0)
         return board
 
-    def _boot_new_board(self, reset: ResetKind) -> None:
+    def boot_new_board(self, reset: ResetKind) -> None:
+        """Power the board up afresh after ``reset`` (banner, boot, recalibration, state lost)."""
         self.imu.reboot()  # every power cycle of the IMU draws a new gyro bias
         self.board = self._new_board(reset)
         self._board_boot_us = self.now_us
@@ -299,91 +300,66 @@ class Emulator:
         self.board.boot()
         self._dispatch()
 
-    def reset(self, kind: ResetKind = "software") -> None:
-        """Reset the board. ``software``: the firmware says ``disarmed reset`` first."""
-        if kind == "software" and self.board_on_us is None:
-            self.board.shutdown_notice()
-            self._dispatch()
-        self.control_emission({"action": "reset", "kind": kind})
-        self._boot_new_board(kind)
-
     def brownout(self, off_ms: float) -> None:
         """Supply dip: the board dies now and boots after ``off_ms``."""
         if off_ms <= 0:
-            self._boot_new_board("brownout")
+            self.boot_new_board("brownout")
         else:
             self.board_on_us = self.now_us + int(off_ms * 1000)
             # A USB CDC port vanishes with the power; the boot's own reset restarts the
             # enumeration delay, so it is back off_ms + enumeration_ms from now.
             self.serial.board_reset()
 
-    # ================================================================== control API
-    def set_fault(self, name: str, **params: Any) -> dict[str, Any]:
-        """Activate a fault (validated first: a bad value raises and changes nothing)."""
-        from esp32emu.faults import FAULTS, validate_fault  # control plane: imported on first use
+    # ================================================================== commands
+    def apply(self, command: str, args: Mapping[str, Any] | None = None) -> dict[str, Any]:
+        """Validate and apply one command of :data:`esp32emu.commands.COMMANDS`; returns the reply's fields.
 
-        full = validate_fault(name, params)
-        spec = FAULTS[name]
-        if not spec.momentary:
-            self.faults[name] = full
-        # Announced before it acts, so a stream shows the cause before its effects (a brownout's
-        # boot, a remote e-stop's estop event) and with the board time it happened at.
-        self.control_emission({"action": "fault", "fault": name, "set": True, "params": full})
-        spec.effect(self, full, True)
+        The one way to act on the board from outside: the control socket, ``ctl``, scenarios,
+        the TUI, the pytest handle and the methods below all come through here. ``args`` are
+        the command's fields as JSON values (``{"deg": 5}``; a ``cmd`` key is ignored). Every
+        field is checked before anything changes: a bad one raises ControlRefused (FaultError
+        for a fault's) naming the verb, the field, the value and what is allowed.
+        """
+        spec = command_spec(command)
+        if spec.apply is None:  # pragma: no cover - every core command has one
+            raise ControlRefused(f"cmd {command!r} is not a board command")
+        return spec.apply(self, spec.validate(args or {}))
+
+    def set_fault(self, name: str, **params: Any) -> dict[str, Any]:
+        """Activate a fault (``fault``); returns its full parameters, defaults included."""
+        full: dict[str, Any] = self.apply("fault", {"name": name, "params": params})["params"]
         return full
 
     def clear_fault(self, name: str) -> bool:
-        """Deactivate a fault; returns whether it was active."""
-        from esp32emu.faults import fault_spec
-
-        spec = fault_spec(name)  # unknown: FaultError with a suggestion
-        params = self.faults.pop(name, None)
-        self.control_emission({"action": "fault", "fault": name, "set": False})
-        if params is not None:
-            spec.effect(self, params, False)
-        return params is not None
+        """Deactivate a fault (``clear``); returns whether it was active."""
+        return bool(self.apply("clear", {"name": name})["was_active"])
 
     def set_rc(self, *, up: bool | None = None, channels: dict[int, int] | None = None) -> None:
-        """Bring the RC link up/down and/or set channels (1-based number -> µs)."""
-        from esp32emu.control.actions import check_channel
+        """Bring the RC link up/down and/or set channels, 1-based number -> µs (``rc``)."""
+        self.apply("rc", {"up": up, "channels": channels})
 
-        channels = dict(channels or {})
-        for number, us in channels.items():  # check every channel before changing any
-            check_channel(number, us)
-        for number, us in channels.items():
-            self.rc.set_channel(number, us)
-        if up is not None:
-            self.rc.set_up(up, self.now_us)
-        self.control_emission({"action": "rc", "up": self.rc.up, "channels": dict(channels or {})})
-
-    def hold(self, angle_deg: float) -> None:
-        """Pick the robot up and hold it still at ``angle_deg`` pitch."""
-        from esp32emu.control.actions import ACTIONS
-
-        angle_deg = ACTIONS["hold"].arg("deg").check("hold", angle_deg)
-        self.robot.hold(angle_deg)
-        self.control_emission({"action": "hold", "deg": angle_deg})
+    def hold(self, angle_deg: float = 0.0) -> None:
+        """Pick the robot up and hold it still at ``angle_deg`` pitch (``hold``)."""
+        self.apply("hold", {"deg": angle_deg})
 
     def stand(self) -> None:
-        """Pick the robot up and set it upright on its stand (held still at 0 deg, wheels stopped).
+        """Pick the robot up and set it upright on its stand (``stand``: held still at 0 deg, wheels stopped).
 
         What a person does after an e-stop or a kill let it fall: it can then be armed again.
         """
-        self.robot.stand()
-        self.control_emission({"action": "stand"})
+        self.apply("stand")
 
     def release(self) -> None:
-        """Let go of the robot."""
-        self.robot.release()
-        self.control_emission({"action": "release"})
+        """Let go of the robot (``release``)."""
+        self.apply("release")
 
     def push(self, impulse_ns: float) -> None:
-        """Horizontal impulse at the body's centre of mass (N·s, + forward)."""
-        from esp32emu.control.actions import ACTIONS
+        """Horizontal impulse at the body's centre of mass, N·s, + forward (``push``)."""
+        self.apply("push", {"ns": impulse_ns})
 
-        impulse_ns = ACTIONS["push"].arg("ns").check("push", impulse_ns)
-        self.robot.push(impulse_ns)
-        self.control_emission({"action": "push", "ns": impulse_ns})
+    def reset(self, kind: ResetKind = "software") -> None:
+        """Reset the board (``reset``). ``software``: the firmware says ``disarmed reset`` first."""
+        self.apply("reset", {"kind": kind})
 
     # ================================================================== snapshot
     def state(self) -> dict[str, Any]:

@@ -3,7 +3,9 @@
 One request is one JSON object on a line with a ``cmd`` key; the reply is
 ``{"ok": true, ...}`` or ``{"ok": false, "error": "..."}``. Every request is validated
 completely before it changes anything. The verbs, their fields and what they do are the
-catalogue of :mod:`esp32emu.control.actions`; this module only decodes lines and dispatches.
+board's commands (:mod:`esp32emu.commands`, applied through :meth:`Emulator.apply
+<esp32emu.emulator.Emulator.apply>`) and the server's own (:mod:`esp32emu.control.actions`);
+this module only decodes lines and dispatches.
 """
 
 from __future__ import annotations
@@ -65,8 +67,10 @@ def parse_request(line: bytes) -> dict[str, Any]:
 
 def handle_request(emu: Emulator, req: dict[str, Any]) -> dict[str, Any]:
     """Validate and apply one request; returns the reply (``subscribe`` is handled by the server)."""
-    spec = spec_for(req["cmd"])
+    cmd = req["cmd"]
+    if spec_for(cmd).apply is None:
+        raise ControlRefused(f"cmd {cmd!r} is not handled here")
     try:
-        return spec.run(emu, spec.validate(req))
+        return {"ok": True, **emu.apply(cmd, req)}
     except EmuError as exc:
         return {"ok": False, "error": str(exc)}

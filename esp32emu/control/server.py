@@ -564,10 +564,10 @@ def _as_history(line: bytes) -> bytes:
 
 
 def preload_control_plane() -> None:
-    """Import the request vocabulary (actions, faults, the request handler) now.
+    """Import the control plane's request handling (its verbs, the request decoder) now.
 
     ``esp32emu --pty`` announces its port before these are imported (they are not needed to
     open the port) and calls this right after, before the board's clock starts: an import
     inside the first request would take time from the board.
     """
-    import esp32emu.control.protocol  # noqa: F401  (imports esp32emu.control.actions, esp32emu.faults)
+    import esp32emu.control.protocol  # noqa: F401  (imports esp32emu.control.actions)

@@ -199,9 +199,9 @@ _ROBOT: dict[str, Callable[[], Request]] = {
     "p": lambda: build_request("push", ns=PUSH_NS),
     "P": lambda: build_request("push", ns=-PUSH_NS),
     "S": lambda: build_request("stand"),
-    "H": lambda: build_request("hold", deg=0.0),
+    "H": lambda: build_request("hold"),  # level: the catalogue's default
     "R": lambda: build_request("release"),
-    "!": lambda: build_request("reset", kind="software"),
+    "!": lambda: build_request("reset"),  # the catalogue's default kind: software
 }
 
 

@@ -60,7 +60,7 @@ def test_actions_change_the_board(ready_board: BoardHandle) -> None:
         (("hold", "120"), "allowed -90 to 90"),
         (("clear", "nothing"), "unknown fault"),
         (("teleport",), "unknown action"),
-        (("reset", "hard"), "allowed software, poweron, usb"),
+        (("reset", "hard"), "allowed software | poweron | usb"),
     ],
 )
 def test_bad_input_is_refused_and_changes_nothing(

@@ -54,7 +54,7 @@ def test_a_10_mb_request_gets_exactly_one_reply(start_board: BoardFactory) -> No
 BAD = [
     ({"cmd": "fault", "name": "serial_drop", "params": {"name": 1}}, "no parameter 'name'"),
     ({"cmd": "fault", "name": 7}, "'name' must be"),
-    ({"cmd": "clear", "name": None}, "'name' must be"),
+    ({"cmd": "clear", "name": None}, "clear: 'name' is missing"),
     ({"cmd": "rc", "channels": {"²": 1500}}, "channel"),
     ({"cmd": "rc", "channels": {"5" * 5000: 1500}}, "channel"),
     ({"cmd": "rc", "channels": {"ch٣": 1500}}, "channel"),

@@ -11,10 +11,12 @@ from typing import Any
 
 import pytest
 
-from esp32emu import Emulator, VirtualClock
+from esp32emu import Emulator, VirtualClock, commands
+from esp32emu.argspec import ArgSpec
 from esp32emu.cli import _ctl_parser, _ctl_request
+from esp32emu.commands import HOLD_LIMIT_DEG, PUSH_LIMIT_NS, RESET_KINDS, Command
 from esp32emu.control import actions
-from esp32emu.control.actions import ACTIONS, HOLD_LIMIT_DEG, PUSH_LIMIT_NS, RESET_KINDS, ActionSpec, Arg
+from esp32emu.control.actions import ACTIONS
 from esp32emu.control.protocol import COMMANDS, handle_request, parse_request
 from esp32emu.errors import ControlError
 from esp32emu.scenario.model import ACTIONS as STEP_ACTIONS
@@ -55,15 +57,15 @@ def test_limits_are_defined_once_and_enforced_by_every_surface() -> None:
     for kind in RESET_KINDS:
         assert handle_request(emu, {"cmd": "reset", "kind": kind})["ok"]
     assert handle_request(emu, {"cmd": "reset", "kind": "hard"})["error"] == (
-        "reset: kind 'hard': allowed software, poweron, usb"
+        "reset kind='hard': allowed software | poweron | usb"
     )
 
 
 def test_socket_messages_name_the_field_and_the_value() -> None:
     emu = _emu()
     cases: list[tuple[dict[str, Any], str]] = [
-        ({"cmd": "push", "ns": "x"}, "push: 'ns' must be a number, got 'x'"),
-        ({"cmd": "push"}, "push: 'ns' must be a number, got None"),
+        ({"cmd": "push", "ns": "x"}, "push ns='x': expected a number, allowed -1000 to 1000 N·s"),
+        ({"cmd": "push"}, "push: 'ns' is missing, allowed -1000 to 1000 N·s"),
         ({"cmd": "rc", "up": "yes"}, "rc: 'up' must be true or false, got 'yes'"),
         ({"cmd": "rc", "channels": {"x": 1}}, "rc: channel 'x': expected a channel number like 5 or ch5"),
         ({"cmd": "rc", "channels": {"5": 3000}}, "ch5=3000: allowed 988 to 2012 µs"),
@@ -100,10 +102,14 @@ def test_ctl_words_become_the_same_requests_the_socket_takes() -> None:
     assert _ctl_request("fault", ["hangup", "secs=3"]) == ("fault", {"name": "hangup", "params": {"secs": "3"}})
     with pytest.raises(ControlError, match=r"^imu_noise factor='abc': expected a number, allowed 0 to 1000$"):
         _ctl_request("fault", ["imu_noise", "factor=abc"])
-    for verb, words, usage in (("hold", [], "hold DEG"), ("reset", ["a", "b"], "reset [software|poweron|usb]")):
+    for verb, words, usage in (
+        ("push", [], "push NS"),
+        ("hold", ["1", "2"], "hold [DEG]"),
+        ("reset", ["a", "b"], "reset [software|poweron|usb]"),
+    ):
         with pytest.raises(ControlError, match=rf"usage: esp32emu ctl {__import__('re').escape(usage)}$"):
             _ctl_request(verb, words)
-    with pytest.raises(ControlError, match="push: expected a number, got 'hard'"):
+    with pytest.raises(ControlError, match=r"^push ns='hard': expected a number, allowed -1000 to 1000 N·s$"):
         _ctl_request("push", ["hard"])
     emu = _emu()
     cmd, fields = _ctl_request("rc", ["up", "ch5=2000"])
@@ -149,13 +155,13 @@ def test_tui_keys_read_the_rc_thresholds_of_the_profile() -> None:
 
 def test_a_verb_added_to_the_catalogue_reaches_socket_ctl_and_scenarios(monkeypatch: pytest.MonkeyPatch) -> None:
     """The promise of the catalogue: one entry, and every surface knows the verb."""
-    tilt = ActionSpec(
+    tilt = Command(
         "tilt",
         "lean the robot on its stand",
-        (Arg("deg", "number", "pitch", "DEG", -5.0, 5.0, "degrees", required=True),),
+        (ArgSpec("deg", "number", "pitch", "DEG", -5.0, 5.0, "degrees", required=True),),
         apply=lambda emu, f: (emu.hold(f["deg"]), {"tilted": f["deg"]})[1],
     )
-    monkeypatch.setitem(ACTIONS, "tilt", tilt)
+    monkeypatch.setitem(commands.COMMANDS, "tilt", tilt)  # the core's catalogue, and nothing else
     emu = _emu()
     assert handle_request(emu, parse_request(b'{"cmd":"tilt","deg":3}')) == {"ok": True, "tilted": 3.0}
     assert emu.robot.held
@@ -220,7 +226,7 @@ def test_a_number_too_long_is_refused_plainly() -> None:
 def test_fault_params_refuse_strings_as_hold_does() -> None:
     emu = _emu()
     cases = [
-        ({"cmd": "hold", "deg": "5"}, "hold: 'deg' must be a number, got '5'"),
+        ({"cmd": "hold", "deg": "5"}, "hold deg='5': expected a number, allowed -90 to 90 degrees"),
         ({"cmd": "fault", "name": "imu_noise", "params": {"factor": "5"}}, "imu_noise factor='5': expected a number"),
         ({"cmd": "fault", "name": "battery_sag", "params": {"volts": "4"}}, "battery_sag volts='4': expected a number"),
         ({"cmd": "fault", "name": "gyro_bias", "params": {"dps": True}}, "gyro_bias dps=True: expected a number"),

@@ -15,6 +15,8 @@ from pathlib import Path
 import pytest
 
 from esp32emu import Emulator, config, docgen, faults, fields
+from esp32emu.argspec import ArgSpec
+from esp32emu.commands import COMMANDS, Command
 from esp32emu.firmware import dialect
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -84,7 +86,7 @@ def test_a_new_motor_frame_field_shows_in_the_docs_table(monkeypatch: pytest.Mon
 
 
 def test_a_new_fault_without_docs_fails(monkeypatch: pytest.MonkeyPatch) -> None:
-    extra = faults.FaultSpec("wheel_slip", "", (faults.Param("mu", float, 0.1, 0.0, 1.0),))
+    extra = faults.FaultSpec("wheel_slip", "", (ArgSpec("mu", "number", "", lo=0.0, hi=1.0, default=0.1),))
     monkeypatch.setattr(docgen, "FAULTS", {**faults.FAULTS, "wheel_slip": extra})
     assert "fault 'wheel_slip' has no doc" in docgen.problems()
     assert "fault wheel_slip parameter 'mu' has no doc" in docgen.problems()
@@ -92,7 +94,8 @@ def test_a_new_fault_without_docs_fails(monkeypatch: pytest.MonkeyPatch) -> None
 
 
 def test_a_documented_new_fault_still_needs_the_tables_regenerated(monkeypatch: pytest.MonkeyPatch) -> None:
-    extra = faults.FaultSpec("wheel_slip", "tyres slip", (faults.Param("mu", float, 0.1, 0.0, 1.0, doc="grip"),))
+    mu = ArgSpec("mu", "number", "grip", lo=0.0, hi=1.0, default=0.1)
+    extra = faults.FaultSpec("wheel_slip", "tyres slip", (mu,))
     monkeypatch.setattr(docgen, "FAULTS", {**faults.FAULTS, "wheel_slip": extra})
     assert docgen.problems() == []
     assert _stale_docs() == ["faults.md"]
@@ -124,12 +127,10 @@ def test_the_why_scan_sees_the_firmware() -> None:
 
 
 def test_a_new_control_request_fails(monkeypatch: pytest.MonkeyPatch) -> None:
-    from esp32emu.control.actions import ActionSpec, Arg
-
-    teleport = ActionSpec("teleport", "", (Arg("where", "text", ""),))
-    monkeypatch.setattr(docgen, "ACTIONS", {**docgen.ACTIONS, "teleport": teleport})
+    teleport = Command("teleport", "", (ArgSpec("where", "text", ""),))
+    monkeypatch.setitem(COMMANDS, "teleport", teleport)  # the core's catalogue: the docs read it
     found = docgen.problems()
-    assert "control request 'teleport' has no help (esp32emu/control/actions.py)" in found
+    assert "control request 'teleport' has no help (esp32emu/commands.py)" in found
     assert "control request teleport field 'where' has no help" in found
 
 

@@ -1,7 +1,7 @@
 """The worked example of docs/extending.md still works: applied to a copy of esp32emu, it passes.
 
-The document says adding a verb is one entry in ``control/actions.py`` and adding a fault one
-entry in ``faults.py`` (plus a key in ``tui/keys.py``). This test takes the code blocks out of
+The document says adding a verb is one entry in ``commands.py`` and adding a fault one entry in
+``faults.py`` (plus a key in ``tui/keys.py``). This test takes the code blocks out of
 the document, puts them exactly there in a copy of the package (nowhere else), and runs the
 document's own tests against that copy in a fresh interpreter. A catalogue that stops being the
 one place to edit, or a document that drifts from the code, fails here.
@@ -63,17 +63,17 @@ def test_the_documented_verb_and_fault_work_when_added_where_the_document_says(t
     copy = tmp_path / "esp32emu"
     shutil.copytree(PACKAGE, copy, ignore=shutil.ignore_patterns("__pycache__"))
 
-    helpers, entry = _split(verb, "ActionSpec")
-    actions = copy / "control" / "actions.py"
-    source = actions.read_text()
+    helpers, entry = _split(verb, "Command")
+    commands = copy / "commands.py"
+    source = commands.read_text()
     widened = source.replace(
         "from esp32emu.firmware.crsf import RC_CHANNELS, RC_MAX_US, RC_MIN_US",
         "from esp32emu.firmware.crsf import RC_CENTRE_US, RC_CHANNELS, RC_HALF_SPAN_US, RC_MAX_US, RC_MIN_US",
     )
-    assert widened != source, "the crsf import of control/actions.py changed: update docs/extending.md"
-    actions.write_text(widened)
-    _insert(actions, "_FAULT_NAME = ", helpers + "\n\n")
-    _insert(actions, "    )\n}\n", _entry(entry), after_marker="ACTIONS: dict")
+    assert widened != source, "the crsf import of commands.py changed: update docs/extending.md"
+    commands.write_text(widened)
+    _insert(commands, "_FAULT_NAME = ", helpers + "\n\n")
+    _insert(commands, "    )\n}\n", _entry(entry), after_marker="COMMANDS: dict")
 
     helpers, entry = _split(fault, "FaultSpec")
     faults = copy / "faults.py"

@@ -122,7 +122,7 @@ def test_errors_name_line_and_key(text: str, line: int | None, key: str, words: 
         ("[[step]]\nwait = 'x'\n", "wait", "[[step]] #1: wait: expected a number, got 'x'"),
         ("[[step]]\nheartbeat = -1\n", "heartbeat", "[[step]] #1: heartbeat: must be ≥ 0, got -1"),
         ("[[step]]\nhold = 120\n", "hold", "[[step]] #1: hold: deg=120: out of range, allowed -90 to 90 degrees"),
-        ("[[step]]\npush = 'x'\n", "push", "[[step]] #1: push: 'ns' must be a number, got 'x'"),
+        ("[[step]]\npush = 'x'\n", "push", "[[step]] #1: push: ns='x': expected a number, allowed -1000 to 1000 N·s"),
         ("[[step]]\nsend = 'A'\nevery = 0\nfor = 5\n", "every", "[[step]] #1: every: must be ≥ 1, got 0"),
         ("[[step]]\nsend = 'A'\nevery = 5\nfor = -1\n", "for", "[[step]] #1: for: must be ≥ 0, got -1"),
         ("[scenario]\nheartbeat_ms = -1\n[[step]]\nwait = 1\n", "heartbeat_ms", "[scenario] heartbeat_ms: must be ≥ 0"),

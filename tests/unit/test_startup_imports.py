@@ -1,8 +1,10 @@
 """``esp32emu --pty`` prints its port before importing what serving the port does not need.
 
-The control plane's request vocabulary (actions, faults, the request handler) is only needed
-once a control request arrives; the daemon imports it right after the port line, before the
-board's clock starts, so the port appears sooner and no request ever waits on an import.
+The control plane's request handling (its verbs and the request decoder) is only needed once a
+control request arrives; the daemon imports it right after the port line, before the board's
+clock starts, so the port appears sooner and no request ever waits on an import. The board's
+commands and faults are the core's own and come with the emulator; the core never imports the
+control plane at all (``test_core_layers`` checks every import statement of it).
 """
 
 from __future__ import annotations
@@ -13,7 +15,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-CONTROL_PLANE = {"esp32emu.control.actions", "esp32emu.control.protocol", "esp32emu.faults"}
+CONTROL_PLANE = {"esp32emu.control.actions", "esp32emu.control.protocol"}
 
 #: Not needed to print the port: the TOML parser (a shipped profile is parsed ahead of time,
 #: esp32emu.profile_memo), shutil (argparse's width), difflib (only for a did-you-mean),
@@ -83,15 +85,16 @@ def test_control_plane_is_imported_before_the_board_is_served(tmp_path: Path) ->
     assert CONTROL_PLANE.issubset(seen["serve"])
 
 
-def test_library_emulator_does_not_import_the_control_plane_until_used() -> None:
+def test_library_emulator_never_imports_the_control_plane() -> None:
+    """Faults, holds, pushes, RC and resets work with the core alone: no module of the control plane loads."""
     code = (
         "import sys, json; from esp32emu import Emulator, VirtualClock; "
         "emu = Emulator(clock=VirtualClock(), seed=1); emu.run_for(0.01); "
-        "before = sorted(m for m in sys.modules if m.startswith('esp32emu')); "
-        "emu.set_fault('imu_noise', factor=2.0); emu.hold(5.0); "
-        "print(json.dumps([before, sorted(m for m in sys.modules if m.startswith('esp32emu'))]))"
+        "emu.set_fault('imu_noise', factor=2.0); emu.hold(5.0); emu.push(0.5); emu.set_rc(up=True); "
+        "emu.clear_fault('imu_noise'); emu.apply('reset', {'kind': 'usb'}); emu.run_for(0.01); "
+        "print(json.dumps(sorted(m for m in sys.modules if m.startswith('esp32emu'))))"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=120)
-    before, after = json.loads(out.stdout)
-    assert CONTROL_PLANE & set(before) == set()
-    assert {"esp32emu.faults", "esp32emu.control.actions"}.issubset(after)
+    loaded = set(json.loads(out.stdout))
+    assert {"esp32emu.emulator", "esp32emu.commands", "esp32emu.faults"} <= loaded  # the probe ran the core
+    assert {m for m in loaded if m.startswith("esp32emu.control")} == set()
