@@ -28,6 +28,7 @@ checkable (the process is gone, or it leaked).
 from __future__ import annotations
 
 import contextlib
+import functools
 import os
 import selectors
 import shutil
@@ -40,6 +41,7 @@ import time
 from collections.abc import Callable, Sequence
 from typing import Any, NamedTuple
 
+from esp32emu.commands import COMMANDS
 from esp32emu.control.actions import build_request
 from esp32emu.control.client import ControlClient
 from esp32emu.errors import ControlError, ControlUnreachable, EmuError
@@ -513,6 +515,18 @@ class BoardHandle:
         ControlError with the daemon's own message, without a round trip), then sent."""
         cmd, checked = build_request(cmd, **fields)
         return self.request(cmd, **checked)
+
+    def __getattr__(self, name: str) -> Callable[..., dict[str, Any]]:
+        """A board action without a method of its own: ``handle.<verb>(**fields)`` returns the reply.
+
+        The methods below are the catalogue's commands with Python signatures (checked against
+        it by the test suite); a command added to :data:`esp32emu.commands.COMMANDS` is a
+        method here at once, taking its fields as keywords.
+        """
+        spec = COMMANDS.get(name)
+        if spec is None or not spec.scenario:  # the queries (ping, state, ...) are not actions
+            raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+        return functools.partial(self._act, name)
 
     def fault(self, name: str, **params: Any) -> dict[str, Any]:
         """Inject a fault by catalogue name; returns its full parameters."""

@@ -82,10 +82,24 @@ def test_the_emulator_s_and_the_handle_s_methods_take_the_catalogue_s_arguments_
     assert drifts(BoardHandle, HANDLE_METHODS) == []
 
 
-def test_every_scenario_verb_is_a_handle_method_of_the_same_name() -> None:
-    verbs = {name for name, spec in COMMANDS.items() if spec.scenario}
-    assert verbs == set(HANDLE_METHODS)
-    assert all(callable(getattr(BoardHandle, v, None)) for v in verbs)
+def test_the_handle_s_methods_are_named_after_their_commands_and_a_new_command_is_one_at_once(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    assert all(verb == method and COMMANDS[verb].scenario for method, (verb, _) in HANDLE_METHODS.items())
+    assert set(HANDLE_METHODS) <= {name for name, spec in COMMANDS.items() if spec.scenario}
+    handle = BoardHandle.__new__(BoardHandle)  # no daemon: the request is caught where it would be sent
+    sent: list[tuple[str, dict[str, Any]]] = []
+    monkeypatch.setattr(handle, "request", lambda cmd, **fields: sent.append((cmd, fields)) or {"ok": True})
+    tilt = Command("tilt", "lean", (ArgSpec("deg", "number", "pitch", "DEG", -5.0, 5.0, required=True),))
+    monkeypatch.setitem(COMMANDS, "tilt", tilt)
+    assert handle.tilt(deg=2) == {"ok": True}
+    with pytest.raises(ControlRefused, match="tilt deg=9: out of range, allowed -5 to 5"):
+        handle.tilt(deg=9)  # checked by the catalogue before it is sent
+    assert sent == [("tilt", {"deg": 2})]
+    with pytest.raises(AttributeError, match="no attribute 'tlit'"):
+        handle.tlit  # noqa: B018
+    with pytest.raises(AttributeError, match="no attribute 'profile'"):
+        handle.profile  # noqa: B018  (a query is no action: an unset attribute stays an AttributeError)
 
 
 def test_a_default_written_beside_the_catalogue_is_a_drift(monkeypatch: pytest.MonkeyPatch) -> None:
