@@ -15,9 +15,7 @@ from typing import Any
 
 from esp32emu.boundary import Emission
 from esp32emu.clock import Clock, VirtualClock
-from esp32emu.commands import command as command_spec
 from esp32emu.errors import ControlRefused
-from esp32emu.faults import FAULTS
 from esp32emu.firmware.banner import ResetKind
 from esp32emu.firmware.board import Board
 from esp32emu.plant.imu import Imu
@@ -285,6 +283,8 @@ class Emulator:
         """
         board = Board(self.profile, reset=reset)
         if self.faults:
+            from esp32emu.faults import FAULTS  # set by a command: loaded with esp32emu.commands
+
             for spec in FAULTS.values():
                 if spec.board_pin is not None and spec.name in self.faults:
                     spec.board_pin(board, True, 0)
@@ -320,6 +320,10 @@ class Emulator:
         field is checked before anything changes: a bad one raises ControlRefused (FaultError
         for a fault's) naming the verb, the field, the value and what is allowed.
         """
+        # On first use, not at start-up: building the catalogues' dataclasses costs 61 M of the
+        # 638 M instructions of importing the emulator and the daemon (callgrind, Python 3.11).
+        from esp32emu.commands import command as command_spec
+
         spec = command_spec(command)
         if spec.apply is None:  # pragma: no cover - every core command has one
             raise ControlRefused(f"cmd {command!r} is not a board command")

@@ -16,6 +16,8 @@ import sys
 from pathlib import Path
 
 CONTROL_PLANE = {"esp32emu.control.actions", "esp32emu.control.protocol"}
+#: The core's catalogues: loaded by the first command (their dataclasses cost ~10 % of start-up).
+CATALOGUES = {"esp32emu.commands", "esp32emu.faults", "esp32emu.argspec"}
 
 #: Not needed to print the port: the TOML parser (a shipped profile is parsed ahead of time,
 #: esp32emu.profile_memo), shutil (argparse's width), difflib (only for a did-you-mean),
@@ -64,7 +66,7 @@ def _probe(tmp_path: Path) -> dict[str, list[str]]:
 def test_port_is_printed_before_the_control_plane_is_imported(tmp_path: Path) -> None:
     seen = _probe(tmp_path)
     assert "esp32emu.emulator" in seen["port"]  # the probe saw a real start-up
-    assert CONTROL_PLANE & set(seen["port"]) == set()
+    assert (CONTROL_PLANE | CATALOGUES) & set(seen["port"]) == set()
 
 
 def test_the_port_is_printed_before_the_toml_parser_shutil_difflib_threading_and_string(tmp_path: Path) -> None:
@@ -82,7 +84,7 @@ def test_the_pty_client_watch_needs_no_subprocess_before_the_port(tmp_path: Path
 
 def test_control_plane_is_imported_before_the_board_is_served(tmp_path: Path) -> None:
     seen = _probe(tmp_path)
-    assert CONTROL_PLANE.issubset(seen["serve"])
+    assert (CONTROL_PLANE | CATALOGUES).issubset(seen["serve"])
 
 
 def test_library_emulator_never_imports_the_control_plane() -> None:
@@ -90,11 +92,14 @@ def test_library_emulator_never_imports_the_control_plane() -> None:
     code = (
         "import sys, json; from esp32emu import Emulator, VirtualClock; "
         "emu = Emulator(clock=VirtualClock(), seed=1); emu.run_for(0.01); "
+        "print(json.dumps(sorted(m for m in sys.modules if m.startswith('esp32emu')))); "
         "emu.set_fault('imu_noise', factor=2.0); emu.hold(5.0); emu.push(0.5); emu.set_rc(up=True); "
         "emu.clear_fault('imu_noise'); emu.apply('reset', {'kind': 'usb'}); emu.run_for(0.01); "
         "print(json.dumps(sorted(m for m in sys.modules if m.startswith('esp32emu'))))"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=120)
-    loaded = set(json.loads(out.stdout))
-    assert {"esp32emu.emulator", "esp32emu.commands", "esp32emu.faults"} <= loaded  # the probe ran the core
+    before, after = (set(json.loads(line)) for line in out.stdout.splitlines())
+    assert "esp32emu.emulator" in before and CATALOGUES & before == set()  # built on first use
+    assert after >= CATALOGUES  # the probe ran the commands
+    loaded = before | after
     assert {m for m in loaded if m.startswith("esp32emu.control")} == set()
