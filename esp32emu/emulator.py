@@ -5,6 +5,12 @@ due, one IMU sample into the firmware's control tick, then the plant integrates 
 frame the ESCs last received. Nothing here sleeps or reads the wall clock directly; the
 real-time daemon calls :meth:`sync` when its clock says time has passed, a test with a
 :class:`~esp32emu.clock.VirtualClock` calls :meth:`run_for`.
+
+Everything that acts on the board from outside (the control socket, ``ctl``, scenarios, the
+TUI, the pytest handle, a dashboard) goes through one entry point, :meth:`Emulator.apply`
+``(command, args)``: it validates the command's arguments against the catalogue
+(:data:`esp32emu.commands.COMMANDS`) and applies it. :meth:`hold`, :meth:`push`,
+:meth:`set_fault` and the other action methods are that call with Python arguments.
 """
 
 from __future__ import annotations
