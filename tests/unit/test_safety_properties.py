@@ -1,10 +1,8 @@
 """Safety invariants as properties over random command, RC, fault and time sequences.
 
-Checked at the moment each output is produced (listeners run synchronously inside the step):
-- a non-zero motor frame only while ARMED with no e-stop latch and no RC kill;
-- ``armed`` never sooner than ``arm_hold_ms`` after the ``arming`` that led to it;
-- never ARMING/ARMED-by-hold outside the tilt window or uncalibrated;
-- ``Z`` never arms.
+The invariants of :mod:`esp32emu.invariants` (the checker campaigns run too), checked at the
+moment each output is produced (listeners run synchronously inside the step), and one more:
+``Z`` never arms.
 """
 
 from __future__ import annotations
@@ -16,7 +14,7 @@ from hypothesis import HealthCheck, settings
 from hypothesis import strategies as st
 from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, rule
 
-from esp32emu.emulator import Emission
+from esp32emu.invariants import SafetyInvariants
 from tests.unit.rig import Rig, profile_with
 
 #: CPU-bound runs on the virtual clock: on a loaded CI machine (``-n 8`` beside busy processes)
@@ -37,42 +35,12 @@ class SafetyMachine(RuleBasedStateMachine):
         super().__init__()
         self.rig: Rig | None = None
         self.violations: list[str] = []
-        self.arming_t: int | None = None
+        self.checker: SafetyInvariants | None = None
 
     @initialize(which=st.integers(0, len(PROFILES) - 1), seed=st.integers(0, 3))
     def boot(self, which: int, seed: int) -> None:
         self.rig = Rig(PROFILES[which], seed=seed)
-        self.hold_ms = self.rig.emu.profile.safety.arm_hold_ms
-        self.tilt = self.rig.emu.profile.safety.arm_tilt_deg
-        self.rig.emu.add_listener(self._check)
-
-    # ------------------------------------------------------------------ checks
-    def _check(self, item: Emission) -> None:
-        rig = self.rig
-        assert rig is not None
-        b = rig.emu.board
-        if item.kind == "motor" and (item.data["l"] or item.data["r"]):
-            s = b.safety
-            if not (s.state.value == "ARMED" and not s.estop_latched and not s.kill):
-                self.violations.append(f"motor frame {item.data} while {s.state} es={s.estop_latched} kill={s.kill}")
-        elif item.kind == "event":
-            ev = item.data
-            if ev["ev"] == "arming":
-                self.arming_t = item.t
-                self._check_window(item, "arming")
-            elif ev["ev"] == "armed":
-                if self.arming_t is None or item.t - self.arming_t < self.hold_ms:
-                    self.violations.append(f"armed at {item.t} after arming at {self.arming_t}")
-                self._check_window(item, "armed")
-        elif item.kind == "telemetry" and item.data["st"] == "ARMING":
-            self._check_window(item, "arming telemetry")
-
-    def _check_window(self, item: Emission, what: str) -> None:
-        b = self.rig.emu.board  # type: ignore[union-attr]
-        if not (abs(b.pitch_deg) <= self.tilt and abs(b.roll_deg) <= self.tilt):
-            self.violations.append(f"{what} at {item.t} with pitch {b.pitch_deg:.2f} roll {b.roll_deg:.2f}")
-        if not b.calibrator.calibrated or b.imu_uncal:
-            self.violations.append(f"{what} at {item.t} while uncalibrated")
+        self.checker = SafetyInvariants.attach(self.rig.emu)
 
     # ------------------------------------------------------------------ rules
     @rule(line=LINES)
@@ -128,7 +96,8 @@ class SafetyMachine(RuleBasedStateMachine):
 
     @invariant()
     def no_violation(self) -> None:
-        assert not self.violations, self.violations
+        broken = [str(v) for v in self.checker.violations] if self.checker else []
+        assert not self.violations and not broken, self.violations + broken
 
 
 SafetyMachine.TestCase.settings = settings(
