@@ -41,7 +41,8 @@ def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="esp32emu scenario",
         usage="esp32emu scenario FILE.toml [FILE|GLOB ...] [--pty | --link PATH] [--junit FILE] [--record FILE]"
-        " [--seed N] [--matrix KEY=V1,V2 ...] [--fail-fast] [--virtual] [-- CLIENT CMD...]",
+        " [--seed N] [--matrix KEY=V1,V2 ...] [--fail-fast] [--virtual [--invariants] [--inject SPEC ...]]"
+        " [-- CLIENT CMD...]",
         description="Run timed scenario files against fresh emulated boards.",
         formatter_class=argparse.RawDescriptionHelpFormatter,
         epilog="""\
@@ -53,6 +54,10 @@ after the other; --matrix runs each file once per combination. Every file is val
 any board starts. A failed run does not stop the suite unless --fail-fast. One --junit file
 holds a testsuite per run (a file that did not load is an error case naming the problem).
 --record FILE records a single run to FILE, or each run of a suite to FILE-<run>.<ext>.
+--matrix takes seed ranges (seed=1..100) and numeric profile keys (safety.arm_tilt_deg=5..15/3:
+3 values from 5 to 15; those need --virtual). --inject lays a fault schedule over the steps,
+FAULT[:KEY=VALUE,...]@START_MS[..CLEAR_MS] in scenario ms (docs/scenarios.md); --invariants
+fails a run the moment the board breaks a safety invariant (docs/campaigns.md).
 SIGTERM, SIGHUP and SIGINT stop the run cleanly: board and client stopped, temp files removed.
 
 exit status: 0 pass, 1 failed expectation, 2 bad scenario file, 3 client failed, 4 timeout,
@@ -81,6 +86,16 @@ examples:
     )
     p.add_argument("--fail-fast", action="store_true", help="stop the suite at the first run that does not pass")
     p.add_argument("--virtual", action="store_true", help="run in-process on a virtual clock (no client)")
+    p.add_argument(
+        "--invariants", action="store_true", help="with --virtual: fail a run that breaks a safety invariant"
+    )
+    p.add_argument(
+        "--inject",
+        action="append",
+        default=[],
+        metavar="SPEC",
+        help="with --virtual: set a fault at a scenario time, FAULT[:K=V,...]@START_MS[..CLEAR_MS] (repeatable)",
+    )
     return p
 
 
@@ -91,14 +106,25 @@ def run(
     link: str | None = None,
     record: str | None = None,
     virtual: bool = False,
+    invariants: bool = False,
     out: object = None,
 ) -> RunResult:
-    """Start the board for ``scenario`` and run it (the library form of the command)."""
+    """Start the board for ``scenario`` and run it (the library form of the command).
+
+    ``invariants`` (virtual only) ends the run as failed the moment the board breaks one of the
+    safety invariants of :mod:`esp32emu.invariants`.
+    """
     from esp32emu.scenario.drivers import Driver, RealtimeDriver, VirtualDriver
 
     driver: Driver
     if virtual:
-        driver = VirtualDriver(profile=scenario.profile, seed=scenario.seed, record=record)
+        driver = VirtualDriver(
+            profile=scenario.profile,
+            seed=scenario.seed,
+            record=record,
+            overrides=scenario.overrides,
+            invariants=invariants,
+        )
     else:
         driver = RealtimeDriver(profile=scenario.profile, seed=scenario.seed, link=link, record=record)
     return run_scenario(scenario, driver, client_cmd=client_cmd, out=out)  # type: ignore[arg-type]
@@ -113,7 +139,11 @@ def main(argv: Sequence[str]) -> int:
 
 
 def _main(argv: Sequence[str]) -> int:
-    from esp32emu.scenario.suite import expand_files, load_suite, parse_matrix
+    from dataclasses import replace
+
+    from esp32emu.errors import FaultError
+    from esp32emu.scenario.schedule import parse_injection
+    from esp32emu.scenario.suite import MATRIX_KEYS, expand_files, load_suite, parse_matrix
 
     args_in = list(argv)
     client: list[str] | None = None
@@ -128,8 +158,20 @@ def _main(argv: Sequence[str]) -> int:
 
     try:
         matrix = parse_matrix(args.matrix)
-    except ValueError as exc:
+        schedule = tuple(parse_injection(spec) for spec in args.inject)
+    except (ValueError, FaultError) as exc:
         return bad(str(exc))
+    virtual_only = [
+        flag
+        for flag, given in (
+            ("--inject", schedule),
+            ("--invariants", args.invariants),
+            ("a numeric profile key in --matrix", any(k not in MATRIX_KEYS for v in matrix for k in v)),
+        )
+        if given
+    ]
+    if virtual_only and not args.virtual:
+        return bad(f"{virtual_only[0]} needs --virtual (the board on the virtual clock)")
     if args.seed is not None and any("seed" in v for v in matrix):
         return bad("give --seed or --matrix seed=..., not both")
     try:
@@ -137,6 +179,9 @@ def _main(argv: Sequence[str]) -> int:
     except ScenarioError as exc:
         return bad(f"bad scenario file: {exc}")
     entries = load_suite(files, matrix, seed=args.seed)
+    if schedule:
+        for e in entries:
+            e.scenario = replace(e.scenario, schedule=schedule) if e.scenario is not None else None
     broken = [e for e in entries if e.error]
     for e in broken:
         print(f"esp32emu scenario: bad scenario file: {e.error}", file=sys.stderr)
@@ -192,7 +237,14 @@ def _run_suite(entries: list[Any], args: argparse.Namespace, client: list[str] |
         if many:
             print(f"== {entry.label} ({i + 1}/{len(entries)})", flush=True)
         try:
-            entry.result = run(entry.scenario, client_cmd=client, link=args.link, record=record, virtual=args.virtual)
+            entry.result = run(
+                entry.scenario,
+                client_cmd=client,
+                link=args.link,
+                record=record,
+                virtual=args.virtual,
+                invariants=args.invariants,
+            )
         except StartError as exc:
             print(f"esp32emu scenario: the board did not start: {exc}", file=sys.stderr)
             entry.error, run_code = f"the board did not start: {exc}", EXIT_TIMEOUT

@@ -17,12 +17,15 @@ from __future__ import annotations
 import abc
 import time
 from collections.abc import Sequence
-from typing import Any, overload
+from typing import TYPE_CHECKING, Any, overload
 
 from esp32emu.control.actions import Request
 from esp32emu.errors import ControlRefused
 from esp32emu.streams import Stream
 from esp32emu.testing.handle import BoardHandle, MotorFrame, format_event
+
+if TYPE_CHECKING:
+    from esp32emu.invariants import SafetyInvariants, Violation
 
 __all__ = ["Driver", "RealtimeDriver", "VirtualDriver"]
 
@@ -65,6 +68,10 @@ class Driver(abc.ABC):
         """
         for cmd, fields in requests:
             self.request(cmd, fields)
+
+    def violation(self) -> Violation | None:
+        """The first safety invariant the board broke, when this driver checks them (else None)."""
+        return None
 
     @abc.abstractmethod
     def request(self, cmd: str, fields: dict[str, Any]) -> dict[str, Any]:
@@ -156,12 +163,26 @@ class VirtualDriver(Driver):
     mode = "virtual"
     poll_ms = 1.0
 
-    def __init__(self, *, profile: str, seed: int, record: str | None = None) -> None:
+    def __init__(
+        self,
+        *,
+        profile: str,
+        seed: int,
+        record: str | None = None,
+        overrides: Sequence[tuple[str, float]] = (),
+        invariants: bool = False,
+    ) -> None:
         from esp32emu.clock import VirtualClock
         from esp32emu.emulator import Emulator
         from esp32emu.profile import load_profile
+        from esp32emu.profile_overrides import apply_overrides
 
-        self.emu = Emulator(load_profile(profile), clock=VirtualClock(), seed=seed)
+        self.emu = Emulator(apply_overrides(load_profile(profile), overrides), clock=VirtualClock(), seed=seed)
+        self.checker: SafetyInvariants | None = None
+        if invariants:
+            from esp32emu.invariants import SafetyInvariants
+
+            self.checker = SafetyInvariants.attach(self.emu)
         self.emu.keep_outputs = False  # the driver keeps its own lists
         self._lists: dict[str, list[dict[str, Any]]] = {"event": [], "telemetry": [], "motor": []}
         self._event_t: list[int] = []
@@ -187,6 +208,9 @@ class VirtualDriver(Driver):
             # At least one control step: a wait shorter than a step (``wait = 0.1``, or 1 ms on
             # a 500 Hz profile) rounded to no step at all, and the runner spun at one instant.
             self.emu.run_for(max(ahead_s, self.emu.dt))
+
+    def violation(self) -> Violation | None:
+        return self.checker.first if self.checker is not None else None
 
     def request(self, cmd: str, fields: dict[str, Any]) -> dict[str, Any]:
         from esp32emu.control.protocol import handle_request

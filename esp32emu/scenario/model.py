@@ -13,7 +13,7 @@ import re
 import shlex
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from esp32emu._toml import tomllib
 from esp32emu.control import actions as catalogue
@@ -21,6 +21,9 @@ from esp32emu.control.actions import Request
 from esp32emu.errors import EmuError
 from esp32emu.scenario.conditions import Condition, parse_condition
 from esp32emu.tomlfile import TomlFileError, decode_text, parse_text
+
+if TYPE_CHECKING:
+    from esp32emu.scenario.schedule import ScheduledFault
 
 __all__ = ["ACTIONS", "Client", "Scenario", "ScenarioError", "Step", "load_scenario", "parse_scenario", "step_actions"]
 
@@ -118,7 +121,11 @@ class Client:
 
 @dataclass(frozen=True)
 class Scenario:
-    """A validated scenario."""
+    """A validated scenario.
+
+    ``overrides`` (numeric profile keys, ``--matrix safety.arm_tilt_deg=...``) and ``schedule``
+    (faults laid over the steps, ``--inject``) come from the command line, never from the file.
+    """
 
     path: str
     name: str
@@ -129,6 +136,8 @@ class Scenario:
     heartbeat_ms: float
     steps: tuple[Step, ...]
     client: Client | None
+    overrides: tuple[tuple[str, float], ...] = ()
+    schedule: tuple[ScheduledFault, ...] = ()
 
 
 # ---------------------------------------------------------------------- line lookup

@@ -110,6 +110,13 @@ class RunResult:
     client_output: str = ""
     duration_s: float = 0.0
     port: str | None = None
+    invariant: str = ""  # the safety invariant that ended the run, if one did
+    end_ms: float = 0.0  # scenario time when the run ended
+
+    @property
+    def failed_step(self) -> StepResult | None:
+        """The step that failed (an expectation, or the step running when an invariant broke)."""
+        return next((r for r in self.steps if r.status == "fail"), None)
 
     @property
     def passed(self) -> bool:
@@ -121,9 +128,9 @@ class RunResult:
 
 
 class _Abort(Exception):
-    def __init__(self, code: int, reason: str, detail: str = "") -> None:
+    def __init__(self, code: int, reason: str, detail: str = "", *, invariant: str = "") -> None:
         super().__init__(reason)
-        self.code, self.reason, self.detail = code, reason, detail
+        self.code, self.reason, self.detail, self.invariant = code, reason, detail, invariant
 
 
 @dataclass
@@ -150,6 +157,8 @@ class _Run:
         self.repeats: list[_Repeat] = []
         self.heartbeat: _Repeat | None = None
         self.event_mark = 0  # events before this index are spent
+        # the fault schedule laid over the steps (``--inject``): (scenario ms, request), in order
+        self.timed = sorted((r for f in sc.schedule for r in f.requests()), key=lambda tr: tr[0])
         self.t0 = driver.now_ms()
         self.deadline = self.t0 + sc.timeout_s * 1000
 
@@ -224,13 +233,26 @@ class _Run:
         self.repeats = [r for r in self.repeats if r.next_ms <= r.end_ms]
         return nxt
 
+    def _schedule_due(self, now: float) -> float:
+        """Apply the scheduled faults due by ``now``; when the next one is due (inf: none left)."""
+        timed = self.timed
+        while timed and timed[0][0] <= now:
+            self.d.act([timed.pop(0)[1]])
+        return timed[0][0] if timed else math.inf
+
+    def check_invariants(self) -> None:
+        broken = self.d.violation()
+        if broken is not None:
+            raise _Abort(EXIT_FAILED, str(broken), invariant=broken.invariant)
+
     def wait(self, until_ms: float, cond: Callable[[], bool] | None = None) -> bool:
         """Advance to ``until_ms``; True as soon as ``cond`` holds (False if time ran out)."""
         d = self.d
         while True:
             _check_stop()
             now = d.now_ms()
-            nxt = self._repeat_due(now)
+            nxt = min(self._repeat_due(now), self._schedule_due(now) if self.timed else math.inf)
+            self.check_invariants()
             self.check_client()
             if cond is not None and cond():
                 return True
@@ -388,11 +410,17 @@ def run_scenario(
             prev_end = driver.now_ms()
             if r.status == "fail":
                 raise _Abort(EXIT_FAILED, f"step #{step.index} failed: {step.describe()}: {r.message}")
+        run.check_invariants()  # a last step's action can break one with no wait after it
         if run.client is not None:
             run.wait(math.inf, lambda: run.client is not None and run.client.poll() is not None)
             run.check_client()
     except _Abort as stop:
-        res.exit_code, res.reason = stop.code, stop.reason
+        res.exit_code, res.reason, res.invariant = stop.code, stop.reason, stop.invariant
+        if stop.invariant and done < len(sc.steps):  # the step during which the board broke it
+            r = StepResult(sc.steps[done], "fail", run.rel(), 0.0, stop.reason)
+            res.steps.append(r)
+            done += 1
+            _print_step(out, r)
         if stop.code == EXIT_TIMEOUT and run.client is not None and run.client.poll() is None:
             res.reason += " (client still running: stopped)"
     finally:
@@ -400,6 +428,7 @@ def run_scenario(
             res.steps.append(StepResult(step, "skipped", 0.0))
         res.client_output = run.stop_client()
         res.client_rc = run.client_rc if run.client_rc is not None else (run.client.poll() if run.client else None)
+        res.end_ms = driver.now_ms()
         driver.close()
         res.duration_s = time.monotonic() - wall0
     _print_summary(out, res)
