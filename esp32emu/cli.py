@@ -22,7 +22,7 @@ if TYPE_CHECKING:
 
 __all__ = ["main"]
 
-SUBCOMMANDS = ("ctl", "tui", "profiles", "profile", "scenario", "plot", "tap", "replay", "conformance")
+SUBCOMMANDS = ("ctl", "tui", "profiles", "profile", "scenario", "campaign", "plot", "tap", "replay", "conformance")
 
 _EPILOG = """\
 subcommands (run 'esp32emu SUBCOMMAND --help'):
@@ -31,6 +31,7 @@ subcommands (run 'esp32emu SUBCOMMAND --help'):
   profiles   list the shipped profiles
   profile    'profile show NAME|FILE': print a resolved profile
   scenario   run a timed scenario file against a fresh board
+  campaign   run scenario files thousands of times (seeds, profiles, random faults) on cores or Dask
   plot       draw a recording to a PNG
   tap        transparent proxy in front of a real board's port, recording both ways
   replay     replay a tap recording against the emulator and diff the answers
@@ -374,7 +375,7 @@ _DISPATCH: dict[str, Callable[[Sequence[str]], int]] = {
     "plot": _run_plot,
     **{
         name: (lambda m: lambda argv: _module_main(m, argv))(f"esp32emu.{name}")
-        for name in ("tap", "replay", "conformance")
+        for name in ("campaign", "tap", "replay", "conformance")
     },
 }
 
