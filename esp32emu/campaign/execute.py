@@ -43,7 +43,7 @@ def run_one(spec: RunSpec, text: str) -> dict[str, Any]:
     from esp32emu.scenario.drivers import VirtualDriver
     from esp32emu.scenario.runner import run_scenario
 
-    wall0 = time.perf_counter()
+    wall0, cpu0 = time.perf_counter(), time.process_time()
     record: dict[str, Any] = {
         "run": spec.index,
         "name": spec.name,
@@ -72,7 +72,9 @@ def run_one(spec: RunSpec, text: str) -> dict[str, Any]:
             invariant=res.invariant or None,
             reason=res.reason,
         )
+    # the two fields that depend on the machine: wall time, and the CPU time the run took
     record["wall_s"] = round(time.perf_counter() - wall0, 4)
+    record["cpu_s"] = round(time.process_time() - cpu0, 4)
     return record
 
 

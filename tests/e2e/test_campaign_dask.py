@@ -105,12 +105,13 @@ def cluster(tmp_path: Path) -> Iterator[Cluster]:
 
 
 def _records(path: Path) -> dict[int, dict[str, Any]]:
-    """Run -> record without its wall time (the one field that depends on the machine)."""
+    """Run -> record without its wall and CPU time (the fields that depend on the machine)."""
     out: dict[int, dict[str, Any]] = {}
     for line in path.read_text().splitlines()[1:]:
         r = json.loads(line)
         if "outcome" in r:
             r.pop("wall_s")
+            r.pop("cpu_s")
             out[r["run"]] = r
     return out
 
