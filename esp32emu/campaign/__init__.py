@@ -8,7 +8,7 @@ failure gets a one-line ``esp32emu scenario`` command that reproduces it bit-ide
 ``--faults random:N`` its schedule is first shrunk to a smaller one that still fails.
 
 Exit status: 0 every run passed, 1 a run failed (an expectation, an invariant, a timeout),
-2 bad input. The user's guide is ``docs/campaigns.md``.
+2 bad input, 130 stopped by Ctrl-C. The user's guide is ``docs/campaigns.md``.
 """
 
 from __future__ import annotations
@@ -44,7 +44,7 @@ reproducible from --seed. Every run checks the firmware's safety invariants on e
 A failure prints an 'esp32emu scenario ...' command that reproduces it; a failing fault
 schedule is shrunk first (the first --shrink failures, default 10).
 
-exit status: 0 all runs passed, 1 a run failed, 2 bad input
+exit status: 0 all runs passed, 1 a run failed, 2 bad input, 130 stopped by Ctrl-C
 
 examples:
   esp32emu campaign examples/checklist_arm_hold.toml --matrix seed=1..200 --faults random:5
@@ -131,6 +131,9 @@ def main(argv: Sequence[str]) -> int:
         return bad(str(exc))
     try:
         return _run(args, executor, texts, specs)
+    except KeyboardInterrupt:  # Ctrl-C: the workers are let go below; what completed is in --results
+        print("esp32emu campaign: stopped by SIGINT", file=sys.stderr)
+        return 128 + 2
     finally:
         executor.close()
 

@@ -49,8 +49,9 @@ def progress_bar(total: int) -> Iterator[_Bar]:
 def print_summary(out: Console, records: Sequence[dict[str, Any]], wall_s: float, rate: float, *, shown: int) -> None:
     """The table by cell, the totals, and the reproduce commands of the failures."""
     table = Table(title="campaign results by cell")
-    for col in ("cell", "runs", "passed", "failed", "invariant broken", "board s"):
-        table.add_column(col, justify="left" if col == "cell" else "right")
+    table.add_column("cell", overflow="fold")  # a long cell wraps: cut short, two cells could read the same
+    for col in ("runs", "passed", "failed", "invariant broken", "board s"):
+        table.add_column(col, justify="right")
     for row in summary_rows(records):
         table.add_row(
             escape(row["cell"]),  # "name[profile=a]" is no markup
