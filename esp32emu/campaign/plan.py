@@ -13,7 +13,8 @@ import random
 from dataclasses import dataclass, field, replace
 from typing import Any
 
-from esp32emu.faults import FAULTS, FaultSpec, Param
+from esp32emu.argspec import ArgSpec
+from esp32emu.faults import FAULTS, FaultSpec
 from esp32emu.scenario.model import Scenario
 from esp32emu.scenario.schedule import ScheduledFault
 from esp32emu.scenario.suite import SuiteEntry
@@ -71,13 +72,12 @@ def planned_ms(sc: Scenario) -> float:
     return end
 
 
-def _draw_param(rng: random.Random, p: Param) -> Any:
+def _draw_param(rng: random.Random, p: ArgSpec) -> Any:
     if p.choices:
         return rng.choice(p.choices)
     lo, hi = float(p.lo if p.lo is not None else 0.0), float(p.hi if p.hi is not None else 1.0)
     value = float(f"{rng.uniform(lo, hi):.3g}")  # a short number the reproduce command can carry
-    value = min(max(value, lo), hi)
-    return round(value) if p.kind is int else value
+    return min(max(value, lo), hi)
 
 
 def _draw_fault(rng: random.Random, spec: FaultSpec, length_ms: int) -> ScheduledFault:

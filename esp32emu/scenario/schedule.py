@@ -19,7 +19,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from esp32emu.control.actions import Request
-from esp32emu.errors import FaultError
+from esp32emu.errors import ControlRefused, FaultError
 from esp32emu.faults import fault_spec, validate_fault
 
 __all__ = ["ScheduledFault", "format_schedule", "parse_injection"]
@@ -78,7 +78,10 @@ def parse_injection(text: str) -> ScheduledFault:
         param = spec.param(key)
         if not sep or param is None:
             raise FaultError(f"--inject {text!r}: {name} has no parameter {key!r}")
-        raw[key] = param.from_word(name, value)
+        try:
+            raw[key] = param.from_word(name, value)
+        except ControlRefused as exc:  # "expected a number": said as the fault's error
+            raise FaultError(f"--inject {text!r}: {exc}") from None
     validate_fault(name, raw)  # ranges and choices, as the control socket checks them
     try:
         start = float(m["start"])
