@@ -195,12 +195,10 @@ def _profile_or_none(name: str) -> Profile | None:
 
 def _with_telemetry_hz(parser: argparse.ArgumentParser, profile: Profile, hz: int) -> Profile:
     """The profile with another telemetry rate (a bad rate is a usage error: exit 2)."""
-    import dataclasses
-
-    control_hz = profile.firmware.control_hz
-    if not 0 <= hz <= control_hz or (hz and control_hz % hz):
-        parser.error(f"--telemetry-hz {hz}: allowed 0 (events only) or a divisor of firmware.control_hz = {control_hz}")
-    return profile.replace(telemetry=dataclasses.replace(profile.telemetry, hz=hz))
+    try:
+        return profile.with_telemetry_hz(hz)
+    except ValueError as exc:
+        parser.error(f"--telemetry-hz {exc}")
 
 
 def _run_daemon(argv: Sequence[str]) -> int:

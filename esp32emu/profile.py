@@ -73,6 +73,18 @@ class Profile(cfg.FieldwiseMethods):
         """A copy with some sections replaced (used by tests and factories)."""
         return dataclasses.replace(self, **sections)
 
+    def with_telemetry_hz(self, hz: int) -> Profile:
+        """A copy sending ``hz`` telemetry lines a second (``--telemetry-hz``, ``?telemetry_hz=``).
+
+        Raises:
+            ValueError: naming what is allowed, unless ``hz`` is 0 (events only) or a divisor
+                of ``firmware.control_hz`` (the board sends telemetry on a control tick).
+        """
+        control_hz = self.firmware.control_hz
+        if not 0 <= hz <= control_hz or (hz and control_hz % hz):
+            raise ValueError(f"{hz}: allowed 0 (events only) or a divisor of firmware.control_hz = {control_hz}")
+        return self.replace(telemetry=dataclasses.replace(self.telemetry, hz=hz))
+
 
 def available_profiles() -> dict[str, Path]:
     """Shipped profile names -> their files."""
