@@ -28,7 +28,6 @@ checkable (the process is gone, or it leaked).
 from __future__ import annotations
 
 import contextlib
-import functools
 import os
 import selectors
 import shutil
@@ -41,9 +40,8 @@ import time
 from collections.abc import Callable, Sequence
 from typing import Any, NamedTuple
 
-from esp32emu.commands import COMMANDS
-from esp32emu.control.actions import build_request
 from esp32emu.control.client import ControlClient
+from esp32emu.control.verbs import ControlVerbs
 from esp32emu.errors import ControlError, ControlUnreachable, EmuError
 from esp32emu.streams import Stream
 
@@ -164,7 +162,7 @@ class _Deadline:
         return f"waited {wall:.2f} s of wall time, {board:.2f} s of board time"
 
 
-class BoardHandle:
+class BoardHandle(ControlVerbs):
     """One emulated board daemon, started as a subprocess on its own pty and control socket.
 
     Args:
@@ -504,71 +502,6 @@ class BoardHandle:
             raise ControlUnreachable("esp32emu board is not running")
         with self._req_lock:
             return self._req.request(cmd, **fields)
-
-    def state(self) -> dict[str, Any]:
-        """The board snapshot (``esp32emu ctl state``)."""
-        snap: dict[str, Any] = self.request("state")["state"]
-        return snap
-
-    def _act(self, cmd: str, **fields: Any) -> dict[str, Any]:
-        """One control action, checked here by the action catalogue first (a bad value raises
-        ControlError with the daemon's own message, without a round trip), then sent."""
-        cmd, checked = build_request(cmd, **fields)
-        return self.request(cmd, **checked)
-
-    def __getattr__(self, name: str) -> Callable[..., dict[str, Any]]:
-        """A board action without a method of its own: ``handle.<verb>(**fields)`` returns the reply.
-
-        The methods below are the catalogue's commands with Python signatures (checked against
-        it by the test suite); a command added to :data:`esp32emu.commands.COMMANDS` is a
-        method here at once, taking its fields as keywords.
-        """
-        spec = COMMANDS.get(name)
-        if spec is None or not spec.scenario:  # the queries (ping, state, ...) are not actions
-            raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
-        return functools.partial(self._act, name)
-
-    def fault(self, name: str, **params: Any) -> dict[str, Any]:
-        """Inject a fault by catalogue name; returns its full parameters."""
-        full: dict[str, Any] = self._act("fault", name=name, params=params)["params"]
-        return full
-
-    def clear(self, name: str) -> bool:
-        """Clear a fault; returns whether it was active."""
-        return bool(self._act("clear", name=name)["was_active"])
-
-    def rc(self, up: bool | None = None, **channels: int) -> dict[str, Any]:
-        """RC link up/down and channels in µs: ``rc(up=True, ch5=2000, ch6=1000)``."""
-        fields: dict[str, Any] = {}
-        if up is not None:
-            fields["up"] = up
-        if channels:
-            fields["channels"] = dict(channels)
-        return self._act("rc", **fields)
-
-    def push(self, ns: float) -> None:
-        """Shove the robot: horizontal impulse in N·s (+ forward)."""
-        self._act("push", ns=ns)
-
-    def hold(self, deg: float = 0.0) -> None:
-        """Pick the robot up and hold it at ``deg`` pitch."""
-        self._act("hold", deg=deg)
-
-    def stand(self) -> None:
-        """Set the robot upright on its stand (held at 0 deg, wheels stopped), e.g. after it fell."""
-        self._act("stand")
-
-    def release(self) -> None:
-        """Let go of the robot."""
-        self._act("release")
-
-    def reset(self, kind: str = "software") -> None:
-        """Reset the board (``software``, ``poweron`` or ``usb``)."""
-        self._act("reset", kind=kind)
-
-    def send(self, line: str) -> None:
-        """Inject a line on the serial input as if the Jetson sent it (no pty needed)."""
-        self._act("send", line=line)
 
     # ================================================================== time
     def uptime_ms(self) -> int:
