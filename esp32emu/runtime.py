@@ -9,6 +9,7 @@ decoded at the board time it arrived and its reply leaves at once.
 
 from __future__ import annotations
 
+import collections
 import contextlib
 import heapq
 import itertools
@@ -65,6 +66,8 @@ class Loop:
         self._epoll_fd: int | None = fileno() if callable(fileno) else None
         self._epoll_list = [] if self._epoll_fd is None else [self._epoll_fd]
         self.on_tick: list[Callback] = []
+        #: Callbacks handed over by other threads (:meth:`call_soon_threadsafe`), run in order.
+        self._handed_over: collections.deque[Callback] = collections.deque()
         # Wake at least this often, to keep the catch-up in front of a command short.
         self.max_sleep_s = KEEP_UP_S
         #: Whether nobody is connected (set by the daemon); the loop then sleeps QUIET_SLEEP_S.
@@ -128,6 +131,17 @@ class Loop:
         """Run ``callback`` after ``delay`` seconds of the emulator's clock."""
         heapq.heappush(self._timers, (self.emu.clock.now() + delay, next(self._seq), callback))
 
+    def call_soon_threadsafe(self, callback: Callback) -> None:
+        """Run ``callback`` on the loop's thread at its next wake-up, which this causes at once.
+
+        The only way in for another thread (an in-process client of the board, see
+        :mod:`esp32emu.urlhandler`): everything else here belongs to the loop's thread, so the
+        board needs no locks. Callbacks run after the board has caught up with the clock.
+        """
+        self._handed_over.append(callback)  # deque.append is atomic
+        with contextlib.suppress(OSError):  # a full pipe already holds a wake-up
+            os.write(self._wake_w, b"x")
+
     # ------------------------------------------------------------------ control
     def stop(self, *_: Any) -> None:
         """Ask the loop to end (safe from a signal handler, also before :meth:`run`)."""
@@ -179,6 +193,9 @@ class Loop:
             for fd in deferred:
                 if (cb := self._handlers.get(fd, {}).get(selectors.EVENT_READ)) is not None:
                     cb()
+            handed_over = self._handed_over
+            while handed_over:
+                handed_over.popleft()()
             now = emu.clock.now()
             while self._timers and self._timers[0][0] <= now:
                 _, _, cb = heapq.heappop(self._timers)

@@ -175,3 +175,25 @@ def test_a_quiet_board_wakes_less_and_input_finds_it_caught_up() -> None:
     assert 1 <= wakes[0] <= board_s / QUIET_SLEEP_S + 2, (wakes[0], board_s)
     assert len(board_ms_at_read) == 1
     assert board_ms_at_read[0] >= written_ms - 1.0  # caught up first (to within a step)
+
+
+def test_a_callback_handed_over_by_another_thread_wakes_the_loop_and_runs_after_the_catch_up() -> None:
+    order: list[str] = []
+    board = _Board(order)
+    board.seconds_to_next_output = lambda: 3600.0  # type: ignore[method-assign]  # nothing due: it would sleep
+    loop = Loop(board)  # type: ignore[arg-type]
+    loop.max_sleep_s = 3600.0
+
+    def hand_over() -> None:
+        loop.call_soon_threadsafe(lambda: order.append("first"))
+        loop.call_soon_threadsafe(lambda: (order.append("second"), loop.stop()))
+
+    other = threading.Thread(target=hand_over)
+    try:
+        other.start()
+        loop.run()  # returns only if the hand-over woke it
+    finally:
+        other.join()
+        loop.close()
+    assert [what for what in order if what != "steps"] == ["first", "second"]
+    assert order[order.index("first") - 1] == "steps"  # the board caught up before it ran
