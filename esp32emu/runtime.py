@@ -13,10 +13,10 @@ import collections
 import contextlib
 import heapq
 import itertools
-import os
 import select
 import selectors
 import signal
+import socket
 from collections.abc import Callable
 from typing import Any
 
@@ -58,12 +58,14 @@ class Loop:
         self._after_input: set[int] = set()
         self.running = False
         self.stop_requested = False
-        self._wake_r, self._wake_w = os.pipe()
-        os.set_blocking(self._wake_r, False)
-        os.set_blocking(self._wake_w, False)
+        # The wake-up is a socket pair, not a pipe: Windows selects sockets only (an in-process
+        # board of esp32emu.urlhandler runs this loop wherever pyserial runs).
+        self._wake_r, self._wake_w = socket.socketpair()
+        self._wake_r.setblocking(False)
+        self._wake_w.setblocking(False)
         self.selector.register(self._wake_r, selectors.EVENT_READ, None)
-        fileno = getattr(self.selector, "fileno", None)
-        self._epoll_fd: int | None = fileno() if callable(fileno) else None
+        epoll = getattr(selectors, "EpollSelector", None)
+        self._epoll_fd: int | None = self.selector.fileno() if epoll and isinstance(self.selector, epoll) else None
         self._epoll_list = [] if self._epoll_fd is None else [self._epoll_fd]
         self.on_tick: list[Callback] = []
         #: Callbacks handed over by other threads (:meth:`call_soon_threadsafe`), run in order.
@@ -139,8 +141,8 @@ class Loop:
         board needs no locks. Callbacks run after the board has caught up with the clock.
         """
         self._handed_over.append(callback)  # deque.append is atomic
-        with contextlib.suppress(OSError):  # a full pipe already holds a wake-up
-            os.write(self._wake_w, b"x")
+        with contextlib.suppress(OSError):  # a full socket buffer already holds a wake-up
+            self._wake_w.send(b"x")
 
     # ------------------------------------------------------------------ control
     def stop(self, *_: Any) -> None:
@@ -148,7 +150,7 @@ class Loop:
         self.stop_requested = True
         self.running = False
         with contextlib.suppress(OSError):
-            os.write(self._wake_w, b"x")
+            self._wake_w.send(b"x")
 
     def install_signal_handlers(self) -> None:
         for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
@@ -180,7 +182,7 @@ class Loop:
                 fd = key.fd
                 if key.data is None:
                     with contextlib.suppress(OSError):
-                        os.read(self._wake_r, 64)
+                        self._wake_r.recv(64)
                     continue
                 handlers = self._handlers.get(fd, {})
                 if mask & selectors.EVENT_READ and fd not in early:
@@ -210,7 +212,8 @@ class Loop:
         telemetry line up to 1 ms late; sleeping the sub-millisecond rest instead leaves input
         that arrives meanwhile waiting. An epoll fd is itself pollable, so the wait is a
         ``select`` on it (microsecond timeout) and the ready events are then collected with a
-        zero-timeout epoll.
+        zero-timeout epoll. The other selectors (kqueue on macOS, select on Windows) take the
+        timeout as it is.
         """
         if self._epoll_fd is None:
             return self.selector.select(timeout)
@@ -220,6 +223,5 @@ class Loop:
 
     def close(self) -> None:
         self.selector.close()
-        for fd in (self._wake_r, self._wake_w):
-            with contextlib.suppress(OSError):
-                os.close(fd)
+        for sock in (self._wake_r, self._wake_w):
+            sock.close()
