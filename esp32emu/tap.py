@@ -57,7 +57,7 @@ from esp32emu.owned_paths import OwnedSymlink
 from esp32emu.record import FORMAT_VERSION, Record, RecordWriteError, open_sink
 from esp32emu.streams import Stream
 from esp32emu.transports.pty import baud_from_termios, flush_unread, set_raw
-from esp32emu.transports.tty_watch import OpenWatch
+from esp32emu.transports.tty_watch import POLL_S, OpenWatch
 
 __all__ = ["Tap", "TapOptions", "main"]
 
@@ -460,8 +460,12 @@ class Tap:
             now = self.clock.ms()
             poller = select.poll()
             poller.register(self._stop_r, select.POLLIN)
-            poller.register(self._watch.fd, select.POLLIN)
             timeout = 1000.0
+            if self._watch.fd is not None:
+                poller.register(self._watch.fd, select.POLLIN)
+            else:  # no inotify: the watch is asked every POLL_S instead
+                timeout = POLL_S * 1000
+                self._opens_changed()
             if self.client:
                 poller.register(self.master, select.POLLIN | (select.POLLOUT if self.gate.pending else 0))
             if self.net is not None:

@@ -36,6 +36,12 @@ Linux pty facts this module is built around (each measured):
 - a pty has no modem lines: ``TIOCMSET``, ``TIOCMBIS``, ``TIOCMGET`` (pyserial's ``dtr``,
   ``rts``) fail with ENOTTY. DTR and RTS reach the board over ``--rfc2217``.
 
+Without inotify (macOS; a Linux host out of inotify instances; ``ESP32EMU_NO_INOTIFY=1``) the
+watch polls (:mod:`.tty_watch`): the transport looks every :data:`~.tty_watch.POLL_S` on a
+timer, and before a write or on input once that long has passed since the last look, and
+says so on stderr once. Opens and closes are noticed that much later; what the board wrote
+meanwhile to a client that had left is flushed when the look finds it gone.
+
 USB CDC re-enumeration (``serial.kind = "usb_cdc"``): a board reset closes the pair, removes
 the link (udev removes ``/dev/serial/by-id/...`` too) and opens a fresh pair after
 ``serial.enumeration_ms``, pointing the link at it with an atomic rename.
@@ -55,7 +61,7 @@ from typing import Any
 
 from esp32emu.owned_paths import OwnedSymlink, PathInUseError
 from esp32emu.transports.base import Transport
-from esp32emu.transports.tty_watch import OpenWatch
+from esp32emu.transports.tty_watch import POLL_S, OpenWatch
 
 __all__ = ["AUTO_RESET_S", "PtyTransport", "baud_from_termios", "flush_unread", "set_raw"]
 
@@ -142,6 +148,7 @@ class PtyTransport(Transport):
         self._resetting = False  # reset_on_open: the board is in its auto-reset pulse
         self._closing = False  # the last client closed; the link is told right after this output
         self._reading_hung_up = False  # the master is not read: no file on the slave (see _hung_up)
+        self._said_polling = False  # the stderr line about a watch without inotify, once
         self.opens = 0
         self.enumerations = 1
         self.write_drops = 0  # bytes of whole lines dropped because the client was not reading
@@ -166,10 +173,19 @@ class PtyTransport(Transport):
             os.close(master)
             raise
         self.master = master
-        self.loop.add_reader(self._watch.fd, self._opens_noticed, before_steps=True)
+        if self._watch.fd is not None:
+            self.loop.add_reader(self._watch.fd, self._opens_noticed, before_steps=True)
+        elif not self._said_polling:
+            self._said_polling = True
+            print(
+                f"esp32emu: pty: {self._watch.polling_because}; clients are noticed by looking every "
+                f"{POLL_S * 1000:.0f} ms instead",
+                file=sys.stderr,
+                flush=True,
+            )
         self.loop.add_reader(master, self._readable)
         gen = self._generation
-        self.loop.call_later(RECHECK_S, lambda: self._look_every(gen))
+        self.loop.call_later(self._look_period(), lambda: self._look_every(gen))
         if self._link is not None:
             try:
                 self._link.point_at(self.path)
@@ -189,7 +205,8 @@ class PtyTransport(Transport):
         self._paused = False
         self._reading_hung_up = False
         if self._watch is not None:
-            self.loop.remove_reader(self._watch.fd)
+            if self._watch.fd is not None:
+                self.loop.remove_reader(self._watch.fd)
             self._watch.close()
             self._watch = None
         if self.master is not None:
@@ -259,12 +276,16 @@ class PtyTransport(Transport):
         if generation == self._generation and self._watch is not None and not self._closing:
             self._ask()
 
+    def _look_period(self) -> float:
+        """:data:`RECHECK_S` beside inotify; :data:`~.tty_watch.POLL_S` when the watch polls."""
+        return POLL_S if self._watch is not None and self._watch.polling else RECHECK_S
+
     def _look_every(self, generation: int) -> None:
-        """Ask once every :data:`RECHECK_S`, events or not, for as long as this pair is open."""
+        """Ask once every :meth:`_look_period`, events or not, for as long as this pair is open."""
         if generation != self._generation:
             return
         self._ask_again(generation)
-        self.loop.call_later(RECHECK_S, lambda: self._look_every(generation))
+        self.loop.call_later(self._look_period(), lambda: self._look_every(generation))
 
     def _apply_changes(self) -> None:
         """The answer of the last look, acted on: the first client arrives, the last one leaves."""

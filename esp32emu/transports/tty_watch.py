@@ -22,8 +22,13 @@ Linux pty facts this module is built around (each measured):
   client is still there, and leaves it off when nobody is: the next user gets in, as on a real
   port.
 
-Linux only (like the pty transport); inotify is reached through ``ctypes`` because the standard
-library has no binding for it.
+inotify is reached through ``ctypes`` because the standard library has no binding for it.
+Where it is missing (macOS has none; a Linux host out of ``fs.inotify.max_user_instances``), or
+switched off with ``ESP32EMU_NO_INOTIFY=1``, the watch **polls**: :meth:`OpenWatch.changed`
+says "look" once :data:`POLL_S` has passed since the last look, and the owner also looks on a
+timer that often. The answer is the same kernel count; only *when* it is asked changes, so an
+open or a close is noticed up to :data:`POLL_S` late, and a client that closes and reopens
+within that time is the same session to the watch.
 """
 
 from __future__ import annotations
@@ -38,8 +43,15 @@ import select
 import stat
 import struct
 import termios
+import time
 
-__all__ = ["OpenWatch", "WatchError"]
+__all__ = ["NO_INOTIFY_ENV", "POLL_S", "OpenWatch"]
+
+#: Seconds between looks while the watch polls (no inotify): how late an open or close is noticed.
+POLL_S = 0.05
+#: Set to anything but ``""`` or ``0``: poll even where inotify works (Linux testing what a
+#: system without it does).
+NO_INOTIFY_ENV = "ESP32EMU_NO_INOTIFY"
 
 _IN_ATTRIB = 0x00000004
 _IN_CLOSE_WRITE = 0x00000008
@@ -55,10 +67,6 @@ _MAX_LOOKS = 8
 _REOPEN_FLAGS = os.O_RDWR | os.O_NOCTTY | os.O_CLOEXEC
 
 _libc: ctypes.CDLL | None = None
-
-
-class WatchError(OSError):
-    """inotify is not available or the node cannot be watched."""
 
 
 def _lib() -> ctypes.CDLL:
@@ -102,6 +110,28 @@ def _mark(path: str, mode: int) -> bool:
     return True
 
 
+def _watch_opens(path: str) -> tuple[int | None, str]:
+    """An inotify file watching ``path``'s opens and closes, or None and why the watch must poll."""
+    if os.environ.get(NO_INOTIFY_ENV, "") not in ("", "0"):
+        return None, f"{NO_INOTIFY_ENV} is set"
+    lib = _lib()
+    if not hasattr(lib, "inotify_init1"):
+        return None, "this system has no inotify"
+    fd = lib.inotify_init1(os.O_NONBLOCK | os.O_CLOEXEC)
+    if fd < 0:
+        err = ctypes.get_errno()
+        hint = " (too many inotify instances: raise fs.inotify.max_user_instances)" if err == errno.EMFILE else ""
+        return None, f"inotify_init1: {os.strerror(err)}{hint}"
+    mask = _IN_OPEN | _IN_CLOSE_WRITE | _IN_CLOSE_NOWRITE | _IN_ATTRIB
+    wd = lib.inotify_add_watch(fd, os.fsencode(path), mask)
+    if wd < 0:
+        err = ctypes.get_errno()
+        os.close(fd)
+        hint = " (too many inotify watches: raise fs.inotify.max_user_watches)" if err == errno.ENOSPC else ""
+        return None, f"inotify_add_watch {path}: {os.strerror(err)}{hint}"
+    return fd, ""
+
+
 class OpenWatch:
     """Whether any process but this one has a pty's slave open.
 
@@ -112,20 +142,13 @@ class OpenWatch:
     """
 
     def __init__(self, master: int, slave: int, path: str) -> None:
-        lib = _lib()
-        fd = lib.inotify_init1(os.O_NONBLOCK | os.O_CLOEXEC)
-        if fd < 0:
-            err = ctypes.get_errno()
-            hint = " (too many inotify instances: raise fs.inotify.max_user_instances)" if err == 24 else ""
-            raise WatchError(err, f"pty: cannot watch the port for clients: inotify_init1: {os.strerror(err)}{hint}")
-        mask = _IN_OPEN | _IN_CLOSE_WRITE | _IN_CLOSE_NOWRITE | _IN_ATTRIB
-        wd = lib.inotify_add_watch(fd, os.fsencode(path), mask)
-        if wd < 0:
-            err = ctypes.get_errno()
-            os.close(fd)
-            raise WatchError(err, f"inotify_add_watch {path}: {os.strerror(err)}")
-        #: The inotify file: readable when someone opened or closed the node (time to :meth:`check`).
+        fd, why_polling = _watch_opens(path)
+        #: The inotify file: readable when someone opened or closed the node (time to :meth:`check`);
+        #: None while the watch polls.
         self.fd = fd
+        #: Why the watch polls instead of waiting for inotify ("" when it does not).
+        self.polling_because = why_polling
+        self._next_look = 0.0  # polling: monotonic time from which changed() says look
         self.master = master
         self.path = path
         #: Our own file on the slave (None only if reopening it failed): flush the port's input
@@ -136,8 +159,18 @@ class OpenWatch:
         #: How many times the watch has looked (each :meth:`check` looks at least once).
         self.looks = 0
 
+    @property
+    def polling(self) -> bool:
+        """Whether the watch polls (no inotify): its owner must look every :data:`POLL_S` itself."""
+        return self.fd is None
+
     def changed(self) -> bool:
-        """Consume queued events: whether anyone opened or closed the node since the last look."""
+        """Consume queued events: whether anyone opened or closed the node since the last look.
+
+        Polling: whether :data:`POLL_S` has passed since the last look (it may have).
+        """
+        if self.fd is None:
+            return time.monotonic() >= self._next_look
         return bool(self._events())
 
     def check(self) -> bool:
@@ -148,6 +181,7 @@ class OpenWatch:
         event asks again.
         """
         self._events()  # what happened before this look, the look sees
+        self._next_look = time.monotonic() + POLL_S
         for _ in range(_MAX_LOOKS):
             self.in_use, settled = self._look()
             if settled:
@@ -173,11 +207,13 @@ class OpenWatch:
             mode = stat.S_IMODE(os.fstat(held).st_mode)
             self.held = None
             os.close(held)
-            marked = _mark(self.path, mode)
+            marked = self.fd is not None and _mark(self.path, mode)  # polling: no events to tell apart
         in_use = not _hung_up(self.master)
         self.held = self._reopen()
         if claimed and in_use and self.held is not None:
             fcntl.ioctl(self.held, termios.TIOCEXCL)  # the claimant is still there
+        if self.fd is None:
+            return in_use, True  # the kernel's count now; the next poll asks again
         ours = [_IN_OPEN] if self.held is not None else []
         masks = self._events()
         if marked:
@@ -200,7 +236,7 @@ class OpenWatch:
     def _events(self) -> list[int]:
         """Masks of the queued events, oldest first (empty if none)."""
         masks: list[int] = []
-        while True:
+        while self.fd is not None:
             try:
                 data = os.read(self.fd, 4096)
             except OSError:  # BlockingIOError: nothing queued
@@ -212,6 +248,7 @@ class OpenWatch:
                 _, mask, _, name_len = _EVENT.unpack_from(data, offset)
                 offset += _EVENT.size + name_len
                 masks.append(mask)
+        return masks
 
     def close(self) -> None:
         for name in ("fd", "held"):
@@ -219,5 +256,5 @@ class OpenWatch:
             if fd is not None and fd >= 0:
                 with contextlib.suppress(OSError):
                     os.close(fd)
-        self.fd = -1
+        self.fd = None
         self.held = None

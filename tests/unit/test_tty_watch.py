@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import array
+import contextlib
 import fcntl
 import os
 import select
@@ -17,8 +18,9 @@ from esp32emu.transports.tty_watch import OpenWatch
 _TIOCGEXCL = 0x80045440
 
 
-@pytest.fixture
-def pair() -> Iterator[tuple[OpenWatch, str]]:
+@contextlib.contextmanager
+def watched_pty() -> Iterator[tuple[OpenWatch, str]]:
+    """A fresh pty pair and a watch on it (the environment decides whether it polls)."""
     master, slave = os.openpty()
     path = os.ttyname(slave)
     watch = OpenWatch(master, slave, path)
@@ -27,6 +29,12 @@ def pair() -> Iterator[tuple[OpenWatch, str]]:
     finally:
         watch.close()
         os.close(master)
+
+
+@pytest.fixture
+def pair() -> Iterator[tuple[OpenWatch, str]]:
+    with watched_pty() as watched:
+        yield watched
 
 
 def opened(path: str, flags: int = os.O_RDWR) -> int:
@@ -121,3 +129,94 @@ def test_an_exclusive_claim_is_dropped_when_its_client_is_gone(pair: tuple[OpenW
         os.close(a)
     assert watch.check() is False
     assert watch.held is not None and not claimed(watch.held)
+
+
+@pytest.fixture
+def polling_pair(monkeypatch: pytest.MonkeyPatch) -> Iterator[tuple[OpenWatch, str]]:
+    """A watch forced to poll, as where inotify is missing."""
+    monkeypatch.setenv(tty_watch.NO_INOTIFY_ENV, "1")
+    with watched_pty() as watched:
+        yield watched
+
+
+def test_without_inotify_the_watch_polls_and_still_gets_the_kernels_answer(
+    polling_pair: tuple[OpenWatch, str],
+) -> None:
+    watch, path = polling_pair
+    assert watch.polling and watch.fd is None
+    assert watch.polling_because == "ESP32EMU_NO_INOTIFY is set"
+    assert watch.check() is False
+    a = opened(path)
+    os.close(opened(path, os.O_RDONLY))  # stty -F beside it
+    try:
+        assert watch.check() is True
+        assert watch.looks == 2, "one look each: no events to wait for"
+    finally:
+        os.close(a)
+    assert watch.check() is False
+    poller = select.poll()
+    poller.register(watch.master, select.POLLIN)
+    assert poller.poll(0) == [], "the held file is back after every look"
+
+
+def test_a_polling_watch_says_look_once_its_period_has_passed(
+    polling_pair: tuple[OpenWatch, str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    watch, _ = polling_pair
+    now = [100.0]
+    monkeypatch.setattr(tty_watch.time, "monotonic", lambda: now[0])
+    assert watch.changed(), "never looked yet"
+    watch.check()
+    assert not watch.changed()
+    now[0] += tty_watch.POLL_S * 0.9
+    assert not watch.changed()
+    now[0] += tty_watch.POLL_S * 0.2
+    assert watch.changed()
+
+
+def test_a_polling_watch_drops_an_exclusive_claim_its_client_left(polling_pair: tuple[OpenWatch, str]) -> None:
+    watch, path = polling_pair
+    a = opened(path)
+    fcntl.ioctl(a, termios.TIOCEXCL)
+    try:
+        assert watch.check() is True
+        assert watch.held is not None and claimed(watch.held)
+    finally:
+        os.close(a)
+    assert watch.check() is False
+    assert watch.held is not None and not claimed(watch.held)
+
+
+def test_a_libc_without_inotify_makes_the_watch_poll(monkeypatch: pytest.MonkeyPatch) -> None:
+    """What macOS's libc is: no inotify_init1 at all."""
+    monkeypatch.delenv(tty_watch.NO_INOTIFY_ENV, raising=False)
+    monkeypatch.setattr(tty_watch, "_lib", lambda: object())
+    with watched_pty() as (watch, _):
+        assert watch.polling and watch.polling_because == "this system has no inotify"
+        assert watch.check() is False
+
+
+@pytest.mark.parametrize("value", ["", "0"])
+def test_inotify_is_used_unless_switched_off(value: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv(tty_watch.NO_INOTIFY_ENV, value)
+    with watched_pty() as (watch, _):
+        assert not watch.polling and watch.fd is not None and watch.polling_because == ""
+
+
+def test_a_host_out_of_inotify_instances_polls_instead_of_refusing(monkeypatch: pytest.MonkeyPatch) -> None:
+    import errno
+    from types import SimpleNamespace
+
+    monkeypatch.delenv(tty_watch.NO_INOTIFY_ENV, raising=False)
+    monkeypatch.setattr(tty_watch, "_lib", lambda: SimpleNamespace(inotify_init1=lambda flags: -1))
+    monkeypatch.setattr(tty_watch.ctypes, "get_errno", lambda: errno.EMFILE)
+    with watched_pty() as (watch, path):
+        assert watch.polling
+        assert watch.polling_because == (
+            "inotify_init1: Too many open files (too many inotify instances: raise fs.inotify.max_user_instances)"
+        )
+        a = opened(path)
+        try:
+            assert watch.check() is True
+        finally:
+            os.close(a)
