@@ -185,6 +185,8 @@ class Tap:
         os.set_blocking(master, False)
         self.master = master
         self._watch = OpenWatch(master, slave, self.path)
+        if self._watch.polling:
+            print(f"esp32emu tap: {self._watch.polling_notice()}", file=sys.stderr, flush=True)
         if self.opts.link:
             self._link = OwnedSymlink(self.opts.link)
             self._link.point_at(self.path)
@@ -494,6 +496,8 @@ class Tap:
                 if fd == self._stop_r:
                     with contextlib.suppress(OSError):
                         os.read(self._stop_r, 64)
+                    if self._watch.polling:  # a close in the last 50 ms is recorded before the tap ends
+                        self._opens_changed(ask=True)
                     return
                 if fd == watch_fd:
                     self._opens_changed()

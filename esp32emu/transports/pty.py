@@ -177,12 +177,7 @@ class PtyTransport(Transport):
             self.loop.add_reader(self._watch.fd, self._opens_noticed, before_steps=True)
         elif not self._said_polling:
             self._said_polling = True
-            print(
-                f"esp32emu: pty: {self._watch.polling_because}; clients are noticed by looking every "
-                f"{POLL_S * 1000:.0f} ms instead",
-                file=sys.stderr,
-                flush=True,
-            )
+            print(f"esp32emu: {self._watch.polling_notice()}", file=sys.stderr, flush=True)
         self.loop.add_reader(master, self._readable)
         gen = self._generation
         self.loop.call_later(self._look_period(), lambda: self._look_every(gen))

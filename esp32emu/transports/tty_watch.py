@@ -164,6 +164,10 @@ class OpenWatch:
         """Whether the watch polls (no inotify): its owner must look every :data:`POLL_S` itself."""
         return self.fd is None
 
+    def polling_notice(self) -> str:
+        """The line its owner prints once when the watch polls (what a user sees changes)."""
+        return f"pty: {self.polling_because}; clients are noticed by looking every {POLL_S * 1000:.0f} ms instead"
+
     def changed(self) -> bool:
         """Consume queued events: whether anyone opened or closed the node since the last look.
 

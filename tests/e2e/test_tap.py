@@ -19,6 +19,7 @@ import serial
 
 from esp32emu.record import read_recording
 from esp32emu.transports.pty import baud_from_termios
+from esp32emu.transports.tty_watch import NO_INOTIFY_ENV
 from tests.e2e.conftest import BoardFactory
 from tests.e2e.fsize import EFBIG, limited_python
 from tests.e2e.tap_rig import TapProcess, jetson_session, patient_request, wait_calibrated, wait_path
@@ -333,8 +334,14 @@ def _tap_summary(tap: TapProcess) -> dict[str, int]:
     return stopped[0]
 
 
-def test_a_raw_client_reopening_gets_no_stale_line(tmp_path: Path, echo: Echo) -> None:
-    """A client that does not flush on open reads nothing the board said to the one before it."""
+@pytest.mark.parametrize("watch", ["inotify", "polling"])
+def test_a_raw_client_reopening_gets_no_stale_line(
+    tmp_path: Path, echo: Echo, watch: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A client that does not flush on open reads nothing the board said to the one before it,
+    also where the tap's watch polls for opens and closes (no inotify: macOS)."""
+    if watch == "polling":
+        monkeypatch.setenv(NO_INOTIFY_ENV, "1")  # the tap inherits it
     tap = TapProcess(tmp_path, echo.path)
     try:
         fd = os.open(tap.link, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)  # like a C program: no tcflush
@@ -355,6 +362,8 @@ def test_a_raw_client_reopening_gets_no_stale_line(tmp_path: Path, echo: Echo) -
         assert tap.stop() == 0
     assert stale == b"", "a line from the previous session reached the next opener"
     assert fresh == b"fresh\n", "the reopened client still hears the board"
+    said_polling = "esp32emu tap: pty: ESP32EMU_NO_INOTIFY is set; clients are noticed by looking every 50 ms"
+    assert (said_polling in (tap.stderr_text or "")) is (watch == "polling")
     summary = _tap_summary(tap)
     assert summary["stale_flushed_bytes"] == len(b'{"ev":"estop","why":"jetson"}\n')
     controls = [r.data for r in read_recording(tap.record) if r.stream == "control"]  # type: ignore[arg-type]
