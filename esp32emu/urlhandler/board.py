@@ -137,8 +137,8 @@ class InProcessBoard(ControlVerbs):
         The one safe way to touch the emulator from another thread (its exception is raised here).
 
         Raises:
-            ControlUnreachable: the board is not running.
-            ControlTimeout-like ``TimeoutError``: no answer within ``timeout`` seconds.
+            ControlUnreachable: the board is not running (or stopped while ``fn`` waited).
+            TimeoutError: no answer within ``timeout`` seconds.
         """
         if threading.current_thread() is self._thread:
             return fn(self.emu)

@@ -294,3 +294,31 @@ def test_a_refused_request_says_what_the_control_socket_says(
             port.control(cmd, **fields)
         assert port.board.running  # a refused shutdown stops nothing
     assert str(port_says.value) == str(socket_says.value)
+
+
+def test_a_hangup_takes_the_port_away_for_its_length_and_the_open_port_is_served_again() -> None:
+    with open_port("esp32emu://?seed=1") as port:
+        read_until(port, lambda line: "t" in line)
+        port.board.fault("hangup", ms=400)
+        away = port.board.state()
+        assert away["serial"]["connected"] is False
+        port.reset_input_buffer()
+        port.write(b"H\n")  # goes nowhere while the port is away
+        deadline = time.monotonic() + WAIT_S
+        while not port.board.state()["serial"]["connected"] and time.monotonic() < deadline:
+            time.sleep(0.02)
+        back = port.board.state()
+        assert back["serial"]["connected"] is True
+        # away for the fault's 400 ms of board time (the first snapshot came a moment after the fault)
+        assert back["uptime_ms"] - away["uptime_ms"] >= 400 - 20
+        assert back["jet"] == 0, "the H written while away never arrived (it would count for 500 ms)"
+        assert isinstance(next(lines(port)), dict)
+
+
+def test_a_cdc_board_reset_drops_the_port_off_the_bus_until_it_enumerates() -> None:
+    with open_port("esp32emu://esp32s3-balance-cdc?telemetry_hz=0") as port:
+        read_until(port, event("ready"))
+        port.board.reset("software")
+        assert port.board.state()["serial"]["connected"] is False
+        read_until(port, event("ready"))  # the port is back and the board booted again
+        assert port.board.state()["boots"] == 2

@@ -250,3 +250,10 @@ def test_the_files_states_and_the_stop_message_are_documented() -> None:
     row = next(line for line in text.splitlines() if line.startswith("| `files` |"))
     assert [s for s in FILE_STATES if f"`{s}`" not in row] == []
     assert f'"action":"{STOPPED_ACTION}"' in text.split("## Write errors", 1)[1]
+
+
+def test_every_esp32emu_url_key_is_in_the_python_api_table() -> None:
+    from esp32emu.urlhandler.url import URL_KEYS
+
+    rows = re.findall(r"^\| `(\w+)` \|", (ROOT / "docs" / "python-api.md").read_text(), re.M)
+    assert set(URL_KEYS) <= set(rows), sorted(set(URL_KEYS) - set(rows))

@@ -9,7 +9,7 @@ import serial
 
 import esp32emu.urlhandler
 from esp32emu.profile import PROFILE_DIR, available_profiles
-from esp32emu.urlhandler.url import URL_KEYS, BoardUrl, UrlError, parse_url
+from esp32emu.urlhandler.url import BoardUrl, UrlError, parse_url
 
 
 def test_importing_the_package_registers_it_once_in_pyserials_list() -> None:
@@ -97,11 +97,3 @@ def test_a_profile_file_path_loads_that_file(tmp_path: object) -> None:
     profile = parse_url(f"esp32emu://{path}").load_profile()
     assert profile.name == "esp32s3-balance-csv"
     assert profile.source == str(path)
-
-
-def test_every_url_key_is_documented() -> None:
-    from pathlib import Path
-
-    doc = (Path(__file__).resolve().parents[2] / "docs" / "python-api.md").read_text()
-    for key in URL_KEYS:
-        assert f"`{key}`" in doc, key
