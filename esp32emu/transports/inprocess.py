@@ -158,13 +158,16 @@ class InProcessTransport(Transport):
 
     def read(self, size: int, wait: Any) -> bytes:
         """Up to ``size`` bytes, waiting for them while ``wait()`` gives seconds left (None: no
-        limit; 0: stop). A :meth:`cancel_read` returns what is there at once."""
+        limit; 0: stop). A :meth:`cancel_read` returns what is there at once; one that came
+        while no read waited ends the next one (a posix port's cancel pipe keeps its byte too)."""
         with self.cond:
-            self._read_cancelled = False
             while len(self._input) < size:
                 self._check()
+                if self._read_cancelled:  # one cancel ends one read, even one not begun yet (as on posix)
+                    self._read_cancelled = False
+                    break
                 left = wait()
-                if self._read_cancelled or left == 0:
+                if left == 0:
                     break
                 self.cond.wait(left)
             self._check()
@@ -177,7 +180,6 @@ class InProcessTransport(Transport):
         (0 seconds left) or a :meth:`cancel_write`."""
         done = 0
         with self.cond:
-            self._write_cancelled = False
             while done < len(data):
                 self._check()
                 room = OUTPUT_BUFFER - len(self._output)
@@ -188,8 +190,11 @@ class InProcessTransport(Transport):
                         self._take_scheduled = True
                         self.loop.call_soon_threadsafe(self._take_output)
                     continue
+                if self._write_cancelled:
+                    self._write_cancelled = False
+                    break
                 left = wait()
-                if self._write_cancelled or left == 0:
+                if left == 0:
                     break
                 self.cond.wait(left)
         return done

@@ -322,3 +322,14 @@ def test_a_cdc_board_reset_drops_the_port_off_the_bus_until_it_enumerates() -> N
         assert port.board.state()["serial"]["connected"] is False
         read_until(port, event("ready"))  # the port is back and the board booted again
         assert port.board.state()["boots"] == 2
+
+
+def test_cancel_read_ends_a_blocked_read_from_another_thread() -> None:
+    with open_port("esp32emu://?telemetry_hz=0", timeout=None) as port:
+        read_until(port, event("ready"))
+        got: list[bytes] = []
+        reader = threading.Thread(target=lambda: got.append(port.read(1)))
+        reader.start()
+        port.cancel_read()  # before or during the read: either way it returns
+        reader.join(WAIT_S)
+        assert not reader.is_alive() and got == [b""]
