@@ -118,8 +118,16 @@ def test_a_close_right_after_the_look_asked_is_seen(
     assert watch.looks == 2
 
 
-def test_an_exclusive_claim_is_dropped_when_its_client_is_gone(pair: tuple[OpenWatch, str]) -> None:
-    watch, path = pair
+@pytest.mark.parametrize("watching", ["inotify", "polling"])
+def test_an_exclusive_claim_is_dropped_when_its_client_is_gone(watching: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    if watching == "polling":
+        monkeypatch.setenv(tty_watch.NO_INOTIFY_ENV, "1")
+    with watched_pty() as (watch, path):
+        assert watch.polling is (watching == "polling")
+        _claim_then_leave(watch, path)
+
+
+def _claim_then_leave(watch: OpenWatch, path: str) -> None:
     a = opened(path)
     fcntl.ioctl(a, termios.TIOCEXCL)
     try:
@@ -172,19 +180,6 @@ def test_a_polling_watch_says_look_once_its_period_has_passed(
     assert not watch.changed()
     now[0] += tty_watch.POLL_S * 0.2
     assert watch.changed()
-
-
-def test_a_polling_watch_drops_an_exclusive_claim_its_client_left(polling_pair: tuple[OpenWatch, str]) -> None:
-    watch, path = polling_pair
-    a = opened(path)
-    fcntl.ioctl(a, termios.TIOCEXCL)
-    try:
-        assert watch.check() is True
-        assert watch.held is not None and claimed(watch.held)
-    finally:
-        os.close(a)
-    assert watch.check() is False
-    assert watch.held is not None and not claimed(watch.held)
 
 
 def test_a_libc_without_inotify_makes_the_watch_poll(monkeypatch: pytest.MonkeyPatch) -> None:
