@@ -296,10 +296,74 @@ _LEGACY_RC_ONLY_BYTES = (
     b"[jetson]\narm_allowed = false\n"
 )
 
+
+def _realistic() -> dict[str, Any]:
+    return {
+        "name": "realistic",
+        "version": 1,
+        "extends": "esp32s3-balance",
+        "description": "ESP32-S3 BALANCE on a real floor: ESC latency, filter and deadband, slip, halls, slope, "
+        "bumps, IMU errors, a pack that empties",
+        "esc": {
+            "delay_ms": 10.0,
+            "loop_ms": 5.0,
+            "rate_per_loop": 30.0,
+            "filter": 0.1,
+            "deadband": 20.0,
+            "cutoff_v": 20.2,
+        },
+        "floor": {"slope_deg": 0.5, "cross_slope_deg": 1.0, "bump_ns": 0.1, "bump_hz": 20.0, "tyre_friction": 0.8},
+        "battery": {"capacity_ah": 4.4, "start_soc": 1.0, "curve": "liion"},
+        "imu": {
+            "gyro_noise_density": 0.005,
+            "gyro_bias_instability_dps": 0.03,
+            "gyro_bias_tau_s": 100.0,
+            "accel_bias_mps2": 0.2,
+            "mount_pitch_deg": 1.5,
+            "mount_roll_deg": -1.0,
+        },
+        "robot": {"hall_counts_per_turn": 90},
+        "balance": {"kp": 22.0, "speed_kp": 24.0, "speed_i_band_mps": 0.3},
+    }
+
+
+_REALISTIC_BYTES = (
+    b"# The default board on a real floor instead of a textbook one: a hoverbo"
+    b"ard ESC between the\n# motor frames and the wheels (EFeru hoverboard FOC "
+    b"firmware's loop, rate limit and filter, a\n# transport delay and a deadba"
+    b"nd), tyres that slip, Hall-count odometry, a sloped and bumpy\n# floor, a"
+    b"n IMU mounted a little askew with offsets and a wandering bias, and a pa"
+    b"ck that\n# empties down to the ESC's low-voltage cut-off. docs/physical.m"
+    b"d gives every key's source.\n# The board's gains are retuned for the slow"
+    b'er command path (see [balance]).\nname = "realistic"\nversion = 1\nextends '
+    b'= "esp32s3-balance"\ndescription = "ESP32-S3 BALANCE on a real floor: ESC'
+    b" latency, filter and deadband, slip, halls, slope, bumps, IMU errors, a "
+    b'pack that empties"\n\n[esc]\ndelay_ms = 10.0                  # UART frame '
+    b"to ESC action (issue #355 of the EFeru firmware: 10-150 ms)\nloop_ms = 5."
+    b"0                    # EFeru DELAY_IN_MAIN_LOOP\nrate_per_loop = 30.0    "
+    b"         # EFeru DEFAULT_RATE 480 (30.0 in 12.4 fixed point)\nfilter = 0."
+    b"1                     # EFeru DEFAULT_FILTER 6553 (0.1 in 0.16 fixed poi"
+    b"nt)\ndeadband = 20.0                  # a hub motor does not turn below ~"
+    b"2 % of full command\ncutoff_v = 20.2                  # EFeru BAT_DEAD 3."
+    b"37 V a cell, 6 cells\n\n[floor]\nslope_deg = 0.5\ncross_slope_deg = 1.0\nbump"
+    b"_ns = 0.1\nbump_hz = 20.0\ntyre_friction = 0.8\n\n[battery]\ncapacity_ah = 4."
+    b'4\nstart_soc = 1.0\ncurve = "liion"\n\n[imu]\ngyro_noise_density = 0.005     '
+    b"  # MPU-6050: 0.005 deg/s/sqrt(Hz)\ngyro_bias_instability_dps = 0.03\ngyro"
+    b"_bias_tau_s = 100.0\naccel_bias_mps2 = 0.2            # 1 sigma ~20 mg a "
+    b"axis, inside the MPU-6050's +/-50 mg\nmount_pitch_deg = 1.5\nmount_roll_de"
+    b"g = -1.0\n\n[robot]\nhall_counts_per_turn = 90        # 15 pole pairs x 6 H"
+    b"all states\n\n[balance]\n# Retuned for the ESC's lag (docs/physical.md, \"Wh"
+    b'at changed in the gains"): the default\n# kp 28 / speed_kp 32 limit-cycle'
+    b" at 3.3 deg RMS behind it; these wobble about 1 deg at ~1.4 Hz.\nkp = 22."
+    b"0\nspeed_kp = 24.0\nspeed_i_band_mps = 0.3           # integrate a standin"
+    b"g IMU offset away instead of creeping\n"
+)
+
 #: File bytes -> the function building their document.
 _BY_CONTENT: dict[bytes, Callable[[], dict[str, Any]]] = {
     _ESP32S3_BALANCE_CDC_BYTES: _esp32s3_balance_cdc,
     _ESP32S3_BALANCE_CSV_BYTES: _esp32s3_balance_csv,
     _ESP32S3_BALANCE_BYTES: _esp32s3_balance,
     _LEGACY_RC_ONLY_BYTES: _legacy_rc_only,
+    _REALISTIC_BYTES: _realistic,
 }

@@ -19,6 +19,9 @@ from esp32emu.firmware.crsf import RC_MAX_US, RC_MIN_US
 __all__ = [
     "BootConfig",
     "BalanceConfig",
+    "BatteryConfig",
+    "EscConfig",
+    "FloorConfig",
     "EstopConfig",
     "FirmwareConfig",
     "ImuConfig",
@@ -89,6 +92,15 @@ def _num(default: float | int, lo: float, hi: float, doc: str) -> Any:
     return field(default=default, metadata={"range": (lo, hi), "doc": doc})
 
 
+def _world(default: float | int, lo: float, hi: float, unit: str, doc: str, source: str) -> Any:
+    """A number of the realistic world: also its unit and where its realistic value comes from.
+
+    Its default turns the effect off, so a profile that does not name it behaves bit for bit
+    as before; ``docs/physical.md`` tabulates these with their unit and source.
+    """
+    return field(default=default, metadata={"range": (lo, hi), "doc": doc, "unit": unit, "source": source})
+
+
 def _choice(default: str, choices: Any, doc: str) -> Any:
     """A string field whose allowed values are those of the ``Literal`` type ``choices``."""
     allowed = get_args(choices)
@@ -104,6 +116,7 @@ Ch5OffAction = Literal["kill", "disarm"]
 FailsafeAction = Literal["disarm", "ignore_if_jetson_armed"]
 AttitudeFilter = Literal["complementary", "kalman"]
 Integrator = Literal["rk2", "rk4"]
+BatteryCurve = Literal["liion", "flat"]
 FlashMode = Literal["QIO", "QOUT", "DIO", "DOUT", "OPI"]
 
 
@@ -257,6 +270,54 @@ class ImuConfig(FieldwiseMethods):
     accel_noise_mps2: float = _num(0.05, 0.0, 100.0, "accelerometer white noise, 1 sigma, m/s^2")
     gyro_bias_dps: float = _num(0.5, 0.0, 100.0, "per-boot gyro bias, 1 sigma, deg/s")
     gyro_drift_dps_per_s: float = _num(0.0, 0.0, 10.0, "gyro bias random walk, deg/s per sqrt(s)")
+    gyro_noise_density: float = _world(
+        0.0,
+        0.0,
+        10.0,
+        "deg/s/sqrt(Hz)",
+        "gyro white noise as a density (0: gyro_noise_dps is used); 1 sigma a sample = density * sqrt(control_hz / 2)",
+        "MPU-6050 datasheet (PS-MPU-6000A 6.1): rate noise spectral density 0.005 deg/s/sqrt(Hz)",
+    )
+    gyro_bias_instability_dps: float = _world(
+        0.0,
+        0.0,
+        100.0,
+        "deg/s",
+        "1 sigma of a slowly wandering gyro bias (first-order Gauss-Markov, gyro_bias_tau_s) after calibration",
+        "MEMS gyros of the MPU-6050 class: in-run bias instability of a few hundredths of a deg/s (Allan deviation)",
+    )
+    gyro_bias_tau_s: float = _world(
+        100.0,
+        0.1,
+        100_000.0,
+        "s",
+        "correlation time of that wandering bias",
+        "the Allan deviation minimum of consumer MEMS gyros lies at 10-1000 s",
+    )
+    accel_bias_mps2: float = _world(
+        0.0,
+        0.0,
+        10.0,
+        "m/s^2",
+        "per-power-on accelerometer offset on each axis, 1 sigma (the board does not calibrate it away)",
+        "MPU-6050 datasheet 6.2: zero-g output +/-50 mg on X and Y, +/-80 mg on Z",
+    )
+    mount_pitch_deg: float = _world(
+        0.0,
+        -10.0,
+        10.0,
+        "deg",
+        "IMU mounted tilted forward by this against the body (the board reads it as a standing pitch offset)",
+        "a hand-mounted board on a frame: within 1-3 deg",
+    )
+    mount_roll_deg: float = _world(
+        0.0,
+        -10.0,
+        10.0,
+        "deg",
+        "IMU mounted rolled left side up by this against the body",
+        "a hand-mounted board on a frame: within 1-3 deg",
+    )
     kalman_q_angle: float = _num(0.000125, 0.0, 1000.0, "Kalman: pitch angle process noise, deg^2/s")
     kalman_q_bias: float = _num(0.0001, 0.0, 1000.0, "Kalman: gyro bias process noise, (deg/s)^2/s")
     kalman_r_angle: float = _num(0.5, 1e-9, 1000.0, "Kalman: accelerometer pitch measurement noise, deg^2")
@@ -294,6 +355,15 @@ class RobotConfig(FieldwiseMethods):
     battery_v: float = _num(25.2, 1.0, 100.0, "battery open-circuit voltage")
     battery_r_ohm: float = _num(0.08, 0.0, 10.0, "battery internal resistance")
     imu_height_m: float = _num(0.15, -1.0, 5.0, "IMU height above the axle (it feels pitch accelerations)")
+    hall_counts_per_turn: int = _world(
+        0,
+        0,
+        100_000,
+        "counts/turn",
+        "wheel odometry from Hall edges: the ESC reports the speed of the last count period "
+        "(0: a continuous, exact speed)",
+        "ODrive hoverboard guide: 15 pole pairs, 6 Hall states each = 90 counts a turn (5.8 mm at 6.5 inch)",
+    )
     integrator: Integrator = _choice("rk2", Integrator, "fixed-step integrator: midpoint or classic RK4")
     substep_hz: int = _num(1000, 100, 100_000, "physics integration rate (at least control_hz)")
 
@@ -319,6 +389,160 @@ class BalanceConfig(FieldwiseMethods):
     steer_ff: float = _num(1.05, 0.0, 100_000.0, "motor units per deg/s of target yaw rate")
     steer_max: float = _num(300.0, 0.0, 100_000.0, "limit of the differential steering term, motor units")
     schedule_mps: float = _num(0.0, 0.0, 100.0, "gain schedule: pitch gains +100 % per this speed (0: off)")
+
+
+@dataclass(frozen=True, slots=True, repr=False, eq=False)
+class EscConfig(FieldwiseMethods):
+    """The hoverboard ESC between the board's motor frames and the wheels (all off by default).
+
+    Modelled on the EFeru hoverboard FOC firmware's input path: every ``loop_ms`` the ESC takes
+    the last command that has arrived, rate-limits it, low-passes it, and below the deadband
+    releases the bridge; past the low-voltage cut-off it stops the motors for good.
+    """
+
+    delay_ms: float = _world(
+        0.0,
+        0.0,
+        1000.0,
+        "ms",
+        "transport delay of a motor frame from the board to the ESC acting on it",
+        "EFeru hoverboard-firmware-hack-FOC issue #355: 10-150 ms end to end over USART",
+    )
+    loop_ms: float = _world(
+        5.0,
+        1.0,
+        100.0,
+        "ms",
+        "the ESC's input loop period: rate limit and filter act once a loop",
+        "EFeru Inc/config.h: DELAY_IN_MAIN_LOOP 5",
+    )
+    rate_per_loop: float = _world(
+        0.0,
+        0.0,
+        100_000.0,
+        "units/loop",
+        "largest change of the command in one loop, motor units (0: no limit)",
+        "EFeru Inc/config.h: DEFAULT_RATE 480 = 30.0 units/loop (0 to 1000 in 167 ms)",
+    )
+    filter: float = _world(
+        1.0,
+        0.001,
+        1.0,
+        "1/loop",
+        "first-order low-pass weight of the new value each loop (1: no filter)",
+        "EFeru Inc/config.h: DEFAULT_FILTER 6553 = 0.1 (time constant 47 ms at 5 ms a loop)",
+    )
+    deadband: float = _world(
+        0.0,
+        0.0,
+        1000.0,
+        "units",
+        "commands smaller than this turn no wheel: the bridge is released (motor units)",
+        "hub-motor cogging and the ESC's input deadband: a wheel does not turn below 10-30/1000",
+    )
+    cutoff_v: float = _world(
+        0.0,
+        0.0,
+        100.0,
+        "V",
+        "the ESC stops its motors for good when the filtered bus voltage falls below this (0: never)",
+        "EFeru Inc/config.h: BAT_DEAD 3.37 V a cell (6S here: 20.2 V), bus voltage filtered over 0.5 s",
+    )
+
+
+@dataclass(frozen=True, slots=True, repr=False, eq=False)
+class FloorConfig(FieldwiseMethods):
+    """The floor under the wheels: slope, roughness, one step, traction (flat and gripping by default)."""
+
+    slope_deg: float = _world(
+        0.0,
+        -20.0,
+        20.0,
+        "deg",
+        "the floor rises by this toward the start heading (+: driving forward is uphill)",
+        "ramps and sloped floors: a few degrees (wheelchair ramps at most 4.8 deg, ADA 1:12)",
+    )
+    cross_slope_deg: float = _world(
+        0.0,
+        -20.0,
+        20.0,
+        "deg",
+        "the floor rises by this to the left of the start heading; the body rolls with it (+: left side up)",
+        "pavements and yards: 1-2 deg of camber for drainage",
+    )
+    bump_ns: float = _world(
+        0.0,
+        0.0,
+        100.0,
+        "N*s",
+        "roughness: 1 sigma of the horizontal impulse each bump gives the axle (0: smooth)",
+        "tiles, joints and grit: 0.05-0.2 N*s every 50 ms shake a 14 kg robot as a real floor does",
+    )
+    bump_hz: float = _world(
+        20.0,
+        0.0,
+        1000.0,
+        "1/s",
+        "mean rate of those bumps (Poisson, from the floor's own seeded random source)",
+        "a joint or grain every few cm at walking speed",
+    )
+    step_x_m: float = _world(
+        0.0,
+        -1000.0,
+        1000.0,
+        "m",
+        "a threshold across the floor this far ahead of the start, square to the start heading",
+        "a door threshold or a cable cover",
+    )
+    step_height_m: float = _world(
+        0.0,
+        0.0,
+        0.2,
+        "m",
+        "its height (0: no step); a wheel hitting it keeps (r - h) / r of its speed and climbs only with "
+        "the energy to rise h, else it stops there",
+        "door thresholds: 10-20 mm",
+    )
+    tyre_friction: float = _world(
+        0.0,
+        0.0,
+        5.0,
+        "-",
+        "tyre-floor friction coefficient: past it the wheels spin or skid against the floor (0: they never slip)",
+        "rubber tyres on indoor floors: mu 0.6-0.9 (dry concrete about 0.8, polished tiles about 0.5)",
+    )
+
+
+@dataclass(frozen=True, slots=True, repr=False, eq=False)
+class BatteryConfig(FieldwiseMethods):
+    """The pack's charge: capacity, state of charge and its voltage curve (never empties by default)."""
+
+    capacity_ah: float = _world(
+        0.0,
+        0.0,
+        1000.0,
+        "Ah",
+        "charge of the full pack; the state of charge falls with the current the ESCs draw (0: never empties)",
+        "hoverboard packs: 10S2P 18650, 4.4 Ah (a small 6S pack here: 2.2 Ah)",
+    )
+    start_soc: float = _world(
+        1.0,
+        0.0,
+        1.0,
+        "-",
+        "state of charge at power-on",
+        "a charged pack",
+    )
+    curve: BatteryCurve = field(
+        default="liion",
+        metadata={
+            "choices": get_args(BatteryCurve),
+            "doc": "open-circuit voltage against charge: robot.battery_v scaled by a Li-ion cell's curve "
+            "(4.2 V full, 3.0 V empty) or flat at robot.battery_v",
+            "unit": "-",
+            "source": "typical NMC 18650 discharge curve at 0.2 C",
+        },
+    )
 
 
 @dataclass(frozen=True, slots=True, repr=False, eq=False)
@@ -356,6 +580,9 @@ SECTIONS: dict[str, type] = {
     "motor": MotorConfig,
     "imu": ImuConfig,
     "robot": RobotConfig,
+    "esc": EscConfig,
+    "floor": FloorConfig,
+    "battery": BatteryConfig,
     "balance": BalanceConfig,
     "support": SupportConfig,
     "boot": BootConfig,

@@ -129,6 +129,30 @@ def _profile() -> str:
     return "".join(out).rstrip("\n") + "\n"
 
 
+def _world() -> str:
+    """Every realistic-world key: its default (the effect off), unit, range, the ``realistic``
+    profile's value and where that value comes from."""
+    from esp32emu.profile import load_profile
+
+    realistic = load_profile("realistic")
+    rows = []
+    for section, cls in SECTIONS.items():
+        for f in dataclasses.fields(cls):
+            meta = f.metadata
+            if "source" not in meta:
+                continue
+            if "range" in meta:
+                lo, hi = meta["range"]
+                allowed = f"{_num(lo)} to {_num(hi)}"
+            else:
+                allowed = ", ".join(f"`{c}`" for c in meta["choices"])
+            value = getattr(getattr(realistic, section), f.name)
+            rows.append(
+                (f"`{section}.{f.name}`", _toml(f.default), meta["unit"], allowed, _toml(value), meta["source"])
+            )
+    return _table(["key", "default", "unit", "range", "`realistic`", "source"], rows)
+
+
 def _num(x: float) -> str:
     return str(int(x)) if float(x).is_integer() and abs(x) < 1e15 else repr(x)
 
@@ -199,6 +223,7 @@ BLOCKS: dict[str, Callable[[], str]] = {
     "states": _states,
     "faults": _faults,
     "profile": _profile,
+    "world": _world,
     "control": _control,
     "streams": _streams,
     "tui_keys": _tui_keys,
@@ -253,6 +278,11 @@ def problems() -> list[str]:
     for section, cls in SECTIONS.items():
         out += [
             f"profile key {section}.{f.name} has no doc" for f in dataclasses.fields(cls) if not f.metadata.get("doc")
+        ]
+        out += [
+            f"realistic-world key {section}.{f.name} needs both a unit and a source (esp32emu/config.py)"
+            for f in dataclasses.fields(cls)
+            if ("unit" in f.metadata) != ("source" in f.metadata)
         ]
     return out
 

@@ -26,6 +26,7 @@ from esp32emu.firmware.banner import ResetKind
 from esp32emu.firmware.board import Board
 from esp32emu.plant.imu import Imu
 from esp32emu.plant.robot import Robot
+from esp32emu.plant.world import World, world_needed
 from esp32emu.profile import Profile, load_profile
 from esp32emu.rc_link import RcLink
 from esp32emu.serial_link import SerialLink
@@ -65,7 +66,18 @@ class Emulator:
         #: Called with the length in ms of every host stall (the daemon reports it on stderr).
         self.stall_listeners: list[Callable[[float], None]] = []
         self.robot = Robot(self.profile.robot, self.profile.support)
-        self.imu = Imu(self.profile.imu, self._rng_imu)
+        floor = self.profile.floor
+        if floor.slope_deg or floor.cross_slope_deg:
+            self.robot.set_floor(floor.slope_deg, floor.cross_slope_deg)
+        self.robot.set_traction(floor.tyre_friction)
+        #: The realistic world's ESC, odometry, floor events and pack (None: the ideal world).
+        self.world: World | None = World(self.profile, self.robot, seed) if world_needed(self.profile) else None
+        self.imu = Imu(
+            self.profile.imu,
+            self._rng_imu,
+            sample_hz=self.control_hz,
+            world_rng=random.Random(f"imu_world:{seed}"),
+        )
         self.rc = RcLink(self.profile.rc.frame_hz)
         self.faults: dict[str, dict[str, Any]] = {}
         #: The ``rc_loss`` fault: RC frames fall due but never reach the board.
@@ -131,12 +143,17 @@ class Emulator:
                 for _ in range(frames):
                     board.rc_frame(t, self.rc.channels)
         dt = self.dt
-        board.tick(t, self.imu.sample(robot, dt), robot.wheel_speeds(), robot.battery_v)
+        world = self.world
+        wheels = robot.wheel_speeds() if world is None else world.wheel_speeds(robot, dt)
+        board.tick(t, self.imu.sample(robot, dt), wheels, robot.battery_v)
         if board.pending:
             self._dispatch()
         left, right = board.motor_sent
         inv = self._inv_motor_max
-        robot.step(dt, left * inv, right * inv)
+        if world is None:
+            robot.step(dt, left * inv, right * inv)
+        else:
+            world.step(robot, us, dt, left, right, inv)
         self.now_us = us + self._dt_us
         self.serial.poll()
 
@@ -376,6 +393,7 @@ class Emulator:
         """An immutable-by-copy snapshot for ``ctl state``, the TUI and tests."""
         snap = self.board.snapshot()
         r = self.robot
+        world = self.world
         snap.update(
             profile=self.profile.name,
             ports=list(self.ports),
@@ -395,6 +413,10 @@ class Emulator:
                 "yaw_rate": round(r.yaw_rate_dps, 3),
                 "battery_v": round(r.battery_v, 3),
                 "held": r.held,
+                "roll": round(r.roll_deg, 3),
+                "slipping": r.slipping,
+                "soc": None if world is None or world.battery is None else round(world.battery.soc, 5),
+                "esc_cut_out": world is not None and world.esc is not None and world.esc.cut_out,
             },
             serial=self.serial.stats(),
             stalls={

@@ -55,6 +55,9 @@ class Profile(cfg.FieldwiseMethods):
     support: cfg.SupportConfig
     boot: cfg.BootConfig
     extra: dict[str, Any] = dataclasses.field(default_factory=dict)
+    esc: cfg.EscConfig = dataclasses.field(default_factory=cfg.EscConfig)
+    floor: cfg.FloorConfig = dataclasses.field(default_factory=cfg.FloorConfig)
+    battery: cfg.BatteryConfig = dataclasses.field(default_factory=cfg.BatteryConfig)
 
     def to_dict(self) -> dict[str, Any]:
         """The resolved profile as plain data (what ``esp32emu profile show`` prints)."""

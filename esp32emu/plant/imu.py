@@ -6,6 +6,12 @@ noise, a per-boot gyro bias (a real MEMS gyro comes up with a different zero-rat
 every power-up, which is why the board calibrates at boot), and an optional bias random walk.
 Every random number comes from the ``random.Random`` handed in, so a seed reproduces a run.
 
+The realistic world adds (``[imu]`` keys, all off by default): a mounting misalignment that
+rotates both sensors against the body, a per-power-on accelerometer offset, a gyro noise given as
+the datasheet's density, and a wandering gyro bias (first-order Gauss-Markov) that calibration at
+boot cannot remove. These draw from a random source of their own, so the IMU's noise stream, and
+with it a default run, is unchanged.
+
 Noise is drawn with numpy (imported on first use, to keep start-up fast) and served as plain
 floats, which is much cheaper per sample than six ``random.gauss`` calls. Every block of
 :data:`_BLOCK` samples has its own generator, seeded from the board's random source; the block
@@ -65,7 +71,14 @@ class Imu:
         rng: the random source for bias and noise.
     """
 
-    def __init__(self, params: ImuConfig, rng: random.Random) -> None:
+    def __init__(
+        self,
+        params: ImuConfig,
+        rng: random.Random,
+        *,
+        sample_hz: float = 1000.0,
+        world_rng: random.Random | None = None,
+    ) -> None:
         self.params = params
         # Read every sample: plain attributes are direct loads in the compiled build
         # (esp32emu.build), where the profile's dataclass is a generic look-up.
@@ -73,6 +86,13 @@ class Imu:
         self._gyro_noise_dps = float(params.gyro_noise_dps)
         self._accel_noise_mps2 = float(params.accel_noise_mps2)
         self._gyro_drift_dps_per_s = float(params.gyro_drift_dps_per_s)
+        if params.gyro_noise_density > 0.0:
+            self._gyro_noise_dps = params.gyro_noise_density * math.sqrt(0.5 * sample_hz)
+        self._mounted = params.mount_pitch_deg != 0.0 or params.mount_roll_deg != 0.0
+        self._imperfect = self._mounted or params.accel_bias_mps2 > 0.0 or params.gyro_bias_instability_dps > 0.0
+        self._world_rng = world_rng if world_rng is not None else random.Random(0)
+        self.accel_bias_mps2: tuple[float, float, float] = (0.0, 0.0, 0.0)
+        self._wander = [0.0, 0.0, 0.0]
         self._rng = rng
         self.noise_factor = 1.0
         self.extra_gyro_bias_dps = 0.0
@@ -98,6 +118,10 @@ class Imu:
         self.bias_dps = (g(0.0, sd), g(0.0, sd), g(0.0, sd))
         self._walk_x = self._walk_y = self._walk_z = 0.0
         self._last = None
+        sa = self.params.accel_bias_mps2
+        if sa > 0.0:
+            ga = self._world_rng.gauss
+            self.accel_bias_mps2 = (ga(0.0, sa), ga(0.0, sa), ga(0.0, sa))
 
     def _refill(self) -> None:
         if self._block_left <= 0:
@@ -140,6 +164,8 @@ class Imu:
             ax, ay, az, wx, wy, wz = body
             self._rest_token = token
             self._rest_body = body
+        if self._imperfect:
+            ax, ay, az, wx, wy, wz = self._imperfections(ax, ay, az, wx, wy, wz, dt)
         bx, by, bz = self.bias_dps
         e = self.extra_gyro_bias_dps
         s = ImuSample(
@@ -152,3 +178,27 @@ class Imu:
         )
         self._last = s
         return s
+
+    def _imperfections(
+        self, ax: float, ay: float, az: float, wx: float, wy: float, wz: float, dt: float
+    ) -> tuple[float, float, float, float, float, float]:
+        """The body's reading as an imperfect IMU gives it: mounted askew, offset, wandering."""
+        p = self.params
+        if self._mounted:
+            cp, sp = math.cos(math.radians(p.mount_pitch_deg)), math.sin(math.radians(p.mount_pitch_deg))
+            cr, sr = math.cos(math.radians(p.mount_roll_deg)), math.sin(math.radians(p.mount_roll_deg))
+            ax, az = ax * cp - az * sp, ax * sp + az * cp
+            wx, wz = wx * cp - wz * sp, wx * sp + wz * cp
+            ay, az = ay * cr + az * sr, -ay * sr + az * cr
+            wy, wz = wy * cr + wz * sr, -wy * sr + wz * cr
+        bx, by, bz = self.accel_bias_mps2
+        sigma = p.gyro_bias_instability_dps
+        if sigma > 0.0 and dt > 0.0:
+            keep = math.exp(-dt / p.gyro_bias_tau_s)
+            kick = sigma * math.sqrt(1.0 - keep * keep)
+            g = self._world_rng.gauss
+            w = self._wander
+            for axis in range(3):
+                w[axis] = keep * w[axis] + kick * g(0.0, 1.0)
+            wx, wy, wz = wx + w[0], wy + w[1], wz + w[2]
+        return (ax + bx, ay + by, az + bz, wx, wy, wz)

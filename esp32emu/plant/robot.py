@@ -32,7 +32,19 @@ one more evaluation and holds it to 0.004 % (RK4: 1e-7 %), about 4 us per 1 ms s
 
 Ground contact is a unilateral constraint: at ``fall_limit_deg`` the frame lies on the ground,
 its pitch stops there (inelastic impact) and it drags on the floor; motors that tip it back up
-lift it off again. Supports (``hold``/``release``) model an operator's hand or a stand: a held
+lift it off again.
+
+The floor may slope (:meth:`set_floor`): gravity's component along it acts on the travel, a
+slope across the heading rolls the body (the IMU sees it; the pitch stays measured from the
+true vertical). The tyres may have finite grip (:meth:`set_traction`): each substep the
+no-slip solution's contact force is compared with ``mu * m g``; past it the wheels slip, and
+the wheels' surface speed becomes a state of its own, driven by the motors and held back by
+the kinetic friction ``mu m g``, until it meets the body's speed again and they grip. The
+odometry (:meth:`wheel_speeds`) then reads the wheels, not the ground speed. While slipping
+the yaw keeps its gripping equations and the integrator is the midpoint rule. With both off
+(the default) none of this runs and a step is bit for bit what it was.
+
+Supports (``hold``/``release``) model an operator's hand or a stand: a held
 robot does not move (a new hold angle is reached at a hand's pace, ``hold_rate_dps``, so the
 gyro sees the motion), its wheels spin free in the air.
 """
@@ -116,6 +128,19 @@ class Robot:
         self._voc = p.battery_v
         self._imax = p.motor_i_max_a
         self._coast = p.esc_zero_coasts
+        self._m_total = p.body_mass_kg + 2.0 * p.wheel_mass_kg
+        # The floor's slope (rad) toward the start heading and to its left, and what it does at
+        # the present heading: gravity along the travel (N) and the body's roll (rad).
+        self._slope_x = self._slope_y = 0.0
+        self._sloped = False
+        self._f_slope = 0.0
+        self._roll = 0.0
+        # Traction limit of both tyres (N, 0: they never slip); while slipping, the friction
+        # force the floor gives (N, + forward) and the wheels' surface speed (m/s).
+        self._mu_n = 0.0
+        self._slipping = False
+        self._f_slip = 0.0
+        self._u = 0.0
         self._rk4 = p.integrator == "rk4"
         self._skip_rest = skip_rest
         # The current rest (see step()): its token, the state it holds and the inputs it
@@ -173,8 +198,19 @@ class Robot:
 
     @property
     def roll_deg(self) -> float:
-        """Body roll, degrees: both wheels stay on the ground, so always 0."""
-        return 0.0
+        """Body roll, degrees, + left side up: both wheels stay on the floor, so the floor's
+        slope across the heading (0 on a level floor)."""
+        return self._roll * _DEG
+
+    @property
+    def floor_slope_deg(self) -> tuple[float, float]:
+        """The floor's rise toward the start heading and to its left, degrees (:meth:`set_floor`)."""
+        return (self._slope_x * _DEG, self._slope_y * _DEG)
+
+    @property
+    def slipping(self) -> bool:
+        """Whether the wheels are slipping on the floor (their speed is not the body's)."""
+        return self._slipping
 
     @property
     def yaw_rate_dps(self) -> float:
@@ -230,6 +266,8 @@ class Robot:
         c, sn = math.cos(th), math.sin(th)
         ax = self._sdd + h * (c * thdd - sn * thd * thd)
         az = GRAVITY - h * (sn * thdd + c * thd * thd)
+        if self._sloped:
+            return self._rolled(ax * c - az * sn, self._v * psid, ax * sn + az * c, thd, psid, c, sn)
         return (
             ax * c - az * sn,
             self._v * psid,
@@ -238,6 +276,14 @@ class Robot:
             thd * _DEG,
             c * psid * _DEG,
         )
+
+    def _rolled(
+        self, ax: float, ay: float, az: float, thd: float, psid: float, c: float, sn: float
+    ) -> tuple[float, float, float, float, float, float]:
+        """The IMU reading of a body rolled by the floor's cross slope (about its forward axis)."""
+        cr, sr = math.cos(self._roll), math.sin(self._roll)
+        wy, wz = thd * _DEG, c * psid * _DEG
+        return (ax, ay * cr + az * sr, -ay * sr + az * cr, -sn * psid * _DEG, wy * cr + wz * sr, -wy * sr + wz * cr)
 
     def wheel_speeds(self) -> tuple[float, float]:
         """Left and right wheel speeds as the ESC odometry reports them, m/s.
@@ -249,7 +295,7 @@ class Robot:
         if self.held:
             return (self._wl * self._r, self._wr * self._r)
         r = self._r
-        v, yb = self._v, self._b * self._psid
+        v, yb = (self._u if self._slipping else self._v), self._b * self._psid
         rt = r * self._thd
         return (v - yb - rt, v + yb - rt)
 
@@ -283,6 +329,7 @@ class Robot:
         self._thd = self._v = self._psid = 0.0
         self._sdd = self._thdd = 0.0
         self._contact = False
+        self._slipping = False
 
     def stand(self) -> None:
         """Picked up and set upright on the stand, as a person would: held at 0 deg, wheels stopped.
@@ -307,15 +354,82 @@ class Robot:
         The generalised impulse is ``(J, J l cos(theta))`` on (travel, pitch); solving the
         mass matrix gives the jump in both velocities. A held robot is not moved.
         """
+        self._impulse(impulse_ns, self._l)
+
+    def strike(self, impulse_ns: float) -> None:
+        """Horizontal impulse at the axle, N*s, + forward: a bump of the floor under the wheels.
+
+        The body above is not struck, so it pitches back against the jump of its axle.
+        """
+        self._impulse(impulse_ns, 0.0)
+
+    def strike_to_speed(self, v_mps: float) -> None:
+        """The impulse at the axle that sets its speed to ``v_mps`` (a wheel meeting an edge)."""
+        if self.held:
+            return
+        c = math.cos(self._th)
+        mlc = self._ml * c
+        det = self._a11 * self._a22 - mlc * mlc
+        self._impulse((v_mps - self._v) * det / self._a22, 0.0)
+        if self._slipping:
+            self._u = self._v
+
+    def climb_energy_j(self, v_mps: float) -> float:
+        """Kinetic energy of the robot moving at ``v_mps`` (wheels rolling, body along), J."""
+        return 0.5 * self._a11 * v_mps * v_mps
+
+    def lift_energy_j(self, height_m: float) -> float:
+        """Energy to lift the whole robot by ``height_m``, J."""
+        return self._m_total * GRAVITY * height_m
+
+    def _impulse(self, impulse_ns: float, height_m: float) -> None:
+        """A horizontal impulse ``height_m`` above the axle along the body: the generalised
+        impulse ``(J, J h cos(theta))`` on (travel, pitch) through the mass matrix."""
         if self.held:
             return
         self._rest_token = None
         c = math.cos(self._th)
         mlc = self._ml * c
         det = self._a11 * self._a22 - mlc * mlc
-        j_s, j_th = impulse_ns, impulse_ns * self._l * c
+        j_s, j_th = impulse_ns, impulse_ns * height_m * c
         self._v += (self._a22 * j_s - mlc * j_th) / det
         self._thd += (self._a11 * j_th - mlc * j_s) / det
+
+    @staticmethod
+    def clamp_duty(duty: float) -> float:
+        """A duty as :meth:`step` applies it: within [-1, 1]."""
+        return -1.0 if duty < -1.0 else (1.0 if duty > 1.0 else duty)
+
+    def set_floor(self, slope_deg: float, cross_slope_deg: float) -> None:
+        """Slope the floor: rising ``slope_deg`` toward the start heading, ``cross_slope_deg``
+        to its left (0, 0: level, the default)."""
+        self._rest_token = None
+        self._slope_x = slope_deg * _RAD
+        self._slope_y = cross_slope_deg * _RAD
+        self._sloped = slope_deg != 0.0 or cross_slope_deg != 0.0
+        self._f_slope = 0.0
+        self._roll = 0.0
+        if self._sloped:
+            self._update_slope()
+
+    def set_traction(self, mu: float) -> None:
+        """The tyres' friction coefficient on the floor (0: they never slip, the default)."""
+        self._mu_n = mu * self._m_total * GRAVITY
+        if mu <= 0.0:
+            self._slipping = False
+
+    def set_open_circuit_v(self, volts: float) -> None:
+        """The pack's open-circuit voltage now (a pack that empties, esp32emu.plant.battery)."""
+        if volts != self._voc:
+            self._rest_token = None
+            self._voc = volts
+
+    def _update_slope(self) -> None:
+        """Gravity along the travel and the roll at the present heading."""
+        c, sn = math.cos(self._psi), math.sin(self._psi)
+        along = self._slope_x * c + self._slope_y * sn
+        self._roll = -self._slope_x * sn + self._slope_y * c
+        self._f_slope = -self._m_total * GRAVITY * math.sin(along)
 
     def sag_battery(self, volts: float) -> None:
         """Drop the pack's open-circuit voltage by ``volts`` (0: no sag), down to 0 V at most.
@@ -348,7 +462,7 @@ class Robot:
             return
         dl = -1.0 if duty_left < -1.0 else (1.0 if duty_left > 1.0 else duty_left)
         dr = -1.0 if duty_right < -1.0 else (1.0 if duty_right > 1.0 else duty_right)
-        if dl == 0.0 and dr == 0.0:
+        if dl == 0.0 and dr == 0.0 and not self._slipping:
             # Pays: a held robot integrated every step instead costs 5.6 k instructions a step, compiled (callgrind).
             if not self._skip_rest:
                 self._step_unpowered_reference(dt)
@@ -517,6 +631,8 @@ class Robot:
         frr = -crr * (-1.0 if x < -1.0 else (1.0 if x > 1.0 else x))
         tsum = tl + tr
         q_s = tsum / r + frl + frr
+        if self._sloped:
+            q_s += self._f_slope
         q_psi = b * ((tr - tl) / r + frr - frl) - self._cyaw * psid
         jd = self._jd
         jz = self._jz0 + jd * sn * sn + self._jw
@@ -560,6 +676,11 @@ class Robot:
                     self._thd = self._hold_rate if d > 0.0 else -self._hold_rate
                     self._th += h * self._thd
             return
+        if self._sloped:
+            self._update_slope()
+        if self._slipping:
+            self._substep_slipping(h, dl, dr)
+            return
         v, th, thd, psi, psid = self._v, self._th, self._thd, self._psi, self._psid
         if self._rk4:
             h2 = 0.5 * h
@@ -591,7 +712,27 @@ class Robot:
             thd_n = thd + h * thdd
             psid_n = psid + h * c2
             psi_mid = psi + h2 * p2
-        v_n = v + h * sdd
+        self._advance(h, th, thd, psi, ds, dpsi, psi_mid, v + h * sdd, th_n, thd_n, psid_n, sdd, thdd)
+        if self._mu_n > 0.0 and not self._contact:
+            self._check_grip()
+
+    def _advance(
+        self,
+        h: float,
+        th: float,
+        thd: float,
+        psi: float,
+        ds: float,
+        dpsi: float,
+        psi_mid: float,
+        v_n: float,
+        th_n: float,
+        thd_n: float,
+        psid_n: float,
+        sdd: float,
+        thdd: float,
+    ) -> None:
+        """Take a substep's result as the new state, with the floor's impact at the fall limit."""
         lim = self._limit
         contact = False
         # The floor: reaching the limit within this substep (the free motion would, or the
@@ -612,6 +753,77 @@ class Robot:
         self._psi, self._psid = psi + dpsi, psid_n
         self._sdd, self._thdd = sdd, thdd
         self._contact = contact
+
+    def _contact_force(self) -> float:
+        """Horizontal force the floor gives both tyres in the last substep's motion, N (+ forward)."""
+        c, sn = math.cos(self._th), math.sin(self._th)
+        thd, psid = self._thd, self._psid
+        return self._m_total * self._sdd + self._ml * (c * self._thdd - sn * (thd * thd + psid * psid)) - self._f_slope
+
+    def _check_grip(self) -> None:
+        """A gripping substep that needed more than the tyres' friction: from now on they slip."""
+        force = self._contact_force()
+        if force > self._mu_n or force < -self._mu_n:
+            self._slipping = True
+            self._f_slip = self._mu_n if force > 0.0 else -self._mu_n
+            self._u = self._v
+
+    def _accel_slipping(
+        self, v: float, th: float, thd: float, psid: float, u: float, dl: float, dr: float
+    ) -> tuple[float, float, float, float, float]:
+        """Equations of motion while slipping: ``-> (theta', s'', theta'', psi'', u')``.
+
+        The floor gives the kinetic friction ``_f_slip``; the wheels (both spin inertias, at
+        the surface speed ``u``) are driven by the motors and held back by it.
+        """
+        b, r = self._b, self._r
+        bp = b * psid
+        tl, tr = self._motors(dl, dr, (u - bp) / r - thd, (u + bp) / r - thd)
+        c, sn = math.cos(th), math.sin(th)
+        tsum = tl + tr
+        force = self._f_slip
+        ml = self._ml
+        mlc, mls = ml * c, ml * sn
+        jd = self._jd
+        jz = self._jz0 + jd * sn * sn + self._jw
+        djz = 2.0 * jd * sn * c
+        rhs1 = force + self._f_slope + mls * (thd * thd + psid * psid)
+        rhs2 = self._mgl * sn - tsum + 0.5 * djz * psid * psid
+        m, a22 = self._m_total, self._a22
+        det = m * a22 - mlc * mlc
+        sdd = (a22 * rhs1 - mlc * rhs2) / det
+        thdd = (m * rhs2 - mlc * rhs1) / det
+        iw = self._iw if self._iw > 0.0 else 1e-6
+        udd = r * (tsum - force * r) / (2.0 * iw)
+        q_psi = b * (tr - tl) / r - self._cyaw * psid - mls * v * psid
+        return thd, sdd, thdd, (q_psi - djz * thd * psid) / jz, udd
+
+    def _substep_slipping(self, h: float, dl: float, dr: float) -> None:
+        """A midpoint substep of slipping wheels; they grip again once their speed meets the body's."""
+        v, th, thd, psi, psid, u = self._v, self._th, self._thd, self._psi, self._psid, self._u
+        h2 = 0.5 * h
+        d1, a1, b1, c1, e1 = self._accel_slipping(v, th, thd, psid, u, dl, dr)
+        v_mid, t2, w2, p2, u2 = v + h2 * a1, th + h2 * d1, thd + h2 * b1, psid + h2 * c1, u + h2 * e1
+        d2, sdd, thdd, c2, e2 = self._accel_slipping(v_mid, t2, w2, p2, u2, dl, dr)
+        self._advance(
+            h,
+            th,
+            thd,
+            psi,
+            h * v_mid,
+            h * p2,
+            psi + h2 * p2,
+            v + h * sdd,
+            th + h * d2,
+            thd + h * thdd,
+            psid + h * c2,
+            sdd,
+            thdd,
+        )
+        self._u = u + h * e2
+        if (self._u - self._v) * self._f_slip <= 0.0 or self._contact:
+            self._slipping = False
+            self._u = self._v
 
     def linearized(self) -> tuple[list[list[float]], list[list[float]]]:
         """Linearised pitch-plane model about upright at rest, motors as voltage sources.

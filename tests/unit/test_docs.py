@@ -111,6 +111,31 @@ def test_a_new_profile_key_fails(monkeypatch: pytest.MonkeyPatch) -> None:
     assert "profiles.md" in _stale_docs()
 
 
+def test_every_realistic_world_key_is_in_physical_md_with_its_unit_range_and_source() -> None:
+    text = (ROOT / "docs" / "physical.md").read_text()
+    block = text[text.index("<!-- BEGIN generated: world -->") : text.index("<!-- END generated: world -->")]
+    keys = [
+        (section, f)
+        for section, cls in config.SECTIONS.items()
+        for f in dataclasses.fields(cls)
+        if "source" in f.metadata
+    ]
+    assert len(keys) >= 20  # the ESC, floor, pack, IMU and odometry keys
+    for section, f in keys:
+        row = next((line for line in block.splitlines() if line.startswith(f"| `{section}.{f.name}` |")), None)
+        assert row is not None, f"{section}.{f.name} is not in physical.md's table"
+        assert f.metadata["unit"] in row and f.metadata["source"] in row
+
+
+def test_a_world_key_without_a_source_fails(monkeypatch: pytest.MonkeyPatch) -> None:
+    @dataclasses.dataclass(frozen=True)
+    class Unsourced(config.FloorConfig):  # type: ignore[misc]
+        ice: float = dataclasses.field(default=0.0, metadata={"range": (0.0, 1.0), "doc": "ice", "unit": "-"})
+
+    monkeypatch.setattr(docgen, "SECTIONS", {**config.SECTIONS, "floor": Unsourced})
+    assert "realistic-world key floor.ice needs both a unit and a source (esp32emu/config.py)" in docgen.problems()
+
+
 def test_a_new_why_value_in_the_firmware_fails(monkeypatch: pytest.MonkeyPatch) -> None:
     found = docgen.code_why_values()
     found["disarmed"] = found["disarmed"] | {"overheat"}
