@@ -388,6 +388,22 @@ class Emulator:
         """Reset the board (``reset``). ``software``: the firmware says ``disarmed reset`` first."""
         self.apply("reset", {"kind": kind})
 
+    def ensure_world(self) -> World:
+        """The realistic world's parts, built as the profile describes them if it had none (a live
+        fault of the world on the ideal default profile)."""
+        if self.world is None:
+            self.world = World(self.profile, self.robot, self.seed)
+        return self.world
+
+    def set_state_of_charge(self, soc: float | None) -> None:
+        """Set the pack's charge (``battery_low``); None puts back the charge it had before, with
+        the ESC's cut-off re-armed, or the profile's pack that never empties."""
+        world = self.ensure_world()
+        if soc is None:
+            world.restore_charge(self.robot)
+        else:
+            world.set_charge(self.robot, soc)
+
     # ================================================================== snapshot
     def state(self) -> dict[str, Any]:
         """An immutable-by-copy snapshot for ``ctl state``, the TUI and tests."""

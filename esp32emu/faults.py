@@ -26,6 +26,7 @@ if TYPE_CHECKING:
     from esp32emu.firmware.board import Board
     from esp32emu.plant.imu import Imu
     from esp32emu.plant.robot import Robot
+    from esp32emu.plant.world import World
     from esp32emu.profile import Profile
     from esp32emu.serial_link import SerialLink
 
@@ -47,6 +48,10 @@ class FaultTarget(Protocol):
     def dispatch(self) -> None: ...
 
     def brownout(self, off_ms: float) -> None: ...
+
+    def ensure_world(self) -> World: ...
+
+    def set_state_of_charge(self, soc: float | None) -> None: ...
 
 
 #: What a fault does: called with the emulator, the fault's full parameters and whether it is
@@ -134,6 +139,27 @@ def _brownout(emu: FaultTarget, p: dict[str, Any], active: bool) -> None:
 def _hangup(emu: FaultTarget, p: dict[str, Any], active: bool) -> None:
     if active:
         emu.serial.hangup(p["ms"] if p["ms"] >= 0 else emu.profile.serial.hangup_ms)
+
+
+def _floor_slope(emu: FaultTarget, p: dict[str, Any], active: bool) -> None:
+    floor = emu.profile.floor
+    if active:
+        emu.robot.set_floor(p["deg"], p["cross_deg"])
+    else:
+        emu.robot.set_floor(floor.slope_deg, floor.cross_slope_deg)
+
+
+def _bump(emu: FaultTarget, p: dict[str, Any], active: bool) -> None:
+    if active:
+        emu.robot.strike(p["ns"])
+
+
+def _esc_latency(emu: FaultTarget, p: dict[str, Any], active: bool) -> None:
+    emu.ensure_world().ensure_esc().extra_delay_us = round(p["ms"] * 1000.0) if active else 0
+
+
+def _battery_low(emu: FaultTarget, p: dict[str, Any], active: bool) -> None:
+    emu.set_state_of_charge(p["soc"] if active else None)
 
 
 def _link_fault(what: str, key: str) -> Effect:
@@ -224,6 +250,34 @@ FAULTS: dict[str, FaultSpec] = {
             "battery voltage drops",
             (_number("volts", 3.0, 0.0, 100.0, "extra drop in volts (beyond the pack's voltage: 0 V)"),),
             effect=_battery_sag,
+        ),
+        FaultSpec(
+            "floor_slope",
+            "the floor tilts under the robot (clearing it restores the profile's floor)",
+            (
+                _number("deg", 3.0, -20.0, 20.0, "rise toward the start heading, degrees"),
+                _number("cross_deg", 0.0, -20.0, 20.0, "rise to the left of it, degrees (rolls the body)"),
+            ),
+            effect=_floor_slope,
+        ),
+        FaultSpec(
+            "bump",
+            "the wheels hit a bump: a horizontal impulse at the axle",
+            (_number("ns", 1.0, -100.0, 100.0, "impulse in N*s, + forward"),),
+            momentary=True,
+            effect=_bump,
+        ),
+        FaultSpec(
+            "esc_latency",
+            "motor frames reach the ESC later (sent from now on)",
+            (_number("ms", 30.0, 0.0, 1000.0, "added transport delay in ms"),),
+            effect=_esc_latency,
+        ),
+        FaultSpec(
+            "battery_low",
+            "the pack is nearly empty: its charge drops to soc (clearing it restores the charge and the ESC)",
+            (_number("soc", 0.05, 0.0, 1.0, "state of charge, 0 empty to 1 full"),),
+            effect=_battery_low,
         ),
         FaultSpec(
             "motor_dead",

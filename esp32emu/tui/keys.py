@@ -87,6 +87,10 @@ BINDINGS: tuple[Binding, ...] = (
     _f("b", "brownout"),
     _f("v", "battery_sag"),
     _f("m", "motor_dead", "motor_dead"),  # cycles off -> left -> right -> both -> off
+    _f("f", "floor_slope"),
+    _f("j", "bump"),
+    _f("e", "esc_latency"),
+    _f("L", "battery_low"),
     Binding("r", "rc_link", "rc"),
     Binding("5", "ch5", "rc"),
     Binding("6", "ch6", "rc"),

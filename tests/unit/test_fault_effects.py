@@ -26,7 +26,13 @@ def _observable(emu: Emulator) -> dict[str, Any]:
         "rc_frames_lost": emu.rc_frames_lost,
         "line": dict(emu.serial.line_faults),
         "board": {k: board.snapshot()[k] for k in ("remote_estop", "cal")},
+        "world": (robot.floor_slope_deg, robot.battery_v, _esc_extra_delay_us(emu)),
     }
+
+
+def _esc_extra_delay_us(emu: Emulator) -> int:
+    esc = emu.world.esc if emu.world is not None else None
+    return 0 if esc is None else esc.extra_delay_us
 
 
 def test_every_fault_has_an_effect_of_its_own() -> None:

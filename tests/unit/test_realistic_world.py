@@ -327,3 +327,74 @@ def test_realistic_balances_20_s_with_a_wobble_and_a_working_motor_command() -> 
     assert 0.3 <= statistics.pstdev(pitches) <= 3.0
     assert math.sqrt(statistics.fmean(m * m for m in motors)) >= 15.0
     assert abs(emu.robot.x_m) < 2.0
+
+
+# ------------------------------------------------------------------ live faults
+def test_floor_slope_fault_rolls_the_robot_and_clearing_restores_the_profile_floor() -> None:
+    emu = Emulator(clock=VirtualClock(), seed=1)
+    emu.set_fault("floor_slope", deg=0.0, cross_deg=2.5)
+    assert emu.state()["robot"]["roll"] == pytest.approx(2.5)
+    emu.clear_fault("floor_slope")
+    assert emu.state()["robot"]["roll"] == 0.0
+
+
+def test_bump_fault_strikes_the_axle_once() -> None:
+    emu = _armed(load_profile(), seed=1)
+    before = emu.robot.v_mps
+    emu.set_fault("bump", ns=2.0)
+    assert emu.robot.v_mps > before + 0.05
+    assert "bump" not in emu.faults  # momentary
+
+
+def test_esc_latency_fault_delays_the_wheels_on_the_ideal_profile_and_clears() -> None:
+    emu = _armed(load_profile(), seed=1)
+    emu.set_fault("esc_latency", ms=40.0)
+    assert emu.world is not None and emu.world.esc is not None
+    esc = emu.world.esc
+    frame_at = output_at = None
+    frame, output = emu.board.motor_sent, esc.output
+    for k in range(300):
+        if k % 100 == 0:
+            emu.feed(b"C800,0\n")
+        emu.run_for(emu.dt)
+        if frame_at is None and emu.board.motor_sent != frame:
+            frame_at = k
+            output = esc.output
+        if frame_at is not None and output_at is None and esc.output != output:
+            output_at = k
+    assert frame_at is not None and output_at is not None
+    assert output_at - frame_at >= 40  # ms: the frame reached the wheels 40 ms after it was sent
+    emu.clear_fault("esc_latency")
+    assert esc.extra_delay_us == 0
+
+
+def test_esc_latency_steps_the_time_to_the_first_wheel_response() -> None:
+    esc = Esc(EscConfig(delay_ms=10.0, loop_ms=1.0))
+    esc.extra_delay_us = 30_000
+    first = next(us for us, v in _esc_run(esc, [(0, 400.0)], 100_000) if v != 0.0)
+    assert first >= 40_000
+
+
+def test_battery_low_fault_drops_the_voltage_and_clearing_gives_the_pack_back() -> None:
+    emu = Emulator(clock=VirtualClock(), seed=1)
+    emu.run_for(0.1)
+    full = emu.robot.battery_v
+    emu.set_fault("battery_low", soc=0.05)
+    emu.run_for(0.1)
+    assert emu.state()["robot"]["soc"] == pytest.approx(0.05)
+    assert emu.robot.battery_v == pytest.approx(25.2 * 3.30 / 4.2, abs=0.05)
+    emu.clear_fault("battery_low")
+    emu.run_for(0.1)
+    assert emu.state()["robot"]["soc"] is None
+    assert emu.robot.battery_v == full
+
+
+def test_battery_low_on_a_draining_pack_restores_its_own_charge() -> None:
+    emu = Emulator(load_profile("realistic"), clock=VirtualClock(), seed=1)
+    emu.run_for(0.1)
+    assert emu.world is not None and emu.world.battery is not None
+    before = emu.world.battery.soc
+    emu.set_fault("battery_low", soc=0.01)
+    emu.set_fault("battery_low", soc=0.02)  # set again: the charge to restore is still the first
+    emu.clear_fault("battery_low")
+    assert emu.world.battery.soc == before
