@@ -19,7 +19,7 @@ from esp32emu.firmware.crsf import RC_CENTRE_US, RC_CHANNELS, RC_MAX_US, RC_MIN_
 
 __all__ = [
     "BINDINGS", "MOTOR_DEAD_CYCLE", "QUIT", "STICK_STEP_US", "Binding", "RcThresholds", "Request", "decode_keys",
-    "request_for",
+    "request_for", "WORLD_GROUP",
 ]  # fmt: skip
 
 QUIT = "quit"
@@ -69,6 +69,14 @@ def _f(key: str, fault: str, label: str | None = None, **params: Any) -> Binding
     return Binding(key, label or fault, "fault", fault, tuple(params.items()))
 
 
+def _world(key: str, fault: str) -> Binding:
+    assert fault in FAULTS, fault
+    return Binding(key, fault, WORLD_GROUP, fault)
+
+
+#: The group of the realistic world's fault keys: one entry in the legend for all of them.
+WORLD_GROUP = "world"
+
 BINDINGS: tuple[Binding, ...] = (
     _f("l", "rc_loss"),
     _f("x", "remote_estop"),
@@ -87,10 +95,12 @@ BINDINGS: tuple[Binding, ...] = (
     _f("b", "brownout"),
     _f("v", "battery_sag"),
     _f("m", "motor_dead", "motor_dead"),  # cycles off -> left -> right -> both -> off
-    _f("f", "floor_slope"),
-    _f("j", "bump"),
-    _f("e", "esc_latency"),
-    _f("L", "battery_low"),
+    # The realistic world's faults share one legend entry ("f/j/e/L world"): 80 columns have
+    # room for four lines of legend, not five.
+    _world("f", "floor_slope"),
+    _world("j", "bump"),
+    _world("e", "esc_latency"),
+    _world("L", "battery_low"),
     Binding("r", "rc_link", "rc"),
     Binding("5", "ch5", "rc"),
     Binding("6", "ch6", "rc"),

@@ -20,7 +20,7 @@ from rich.text import Text
 
 from esp32emu.fields import field
 from esp32emu.rc_link import RC_MAX_US, RC_MIN_US
-from esp32emu.tui.keys import BINDINGS, Binding
+from esp32emu.tui.keys import BINDINGS, WORLD_GROUP, Binding
 from esp32emu.tui.model import Snapshot
 from esp32emu.tui.trace import LABEL_WIDTH, MIN_TRACE_ROWS, TRACE_DECIMATE, trace_lines
 
@@ -322,14 +322,25 @@ def _legend_groups() -> list[tuple[str, str, tuple[Binding, ...]]]:
         if b.fault is not None and groups and groups[-1][2][0].fault == b.fault:
             key, _, members = groups[-1]
             groups[-1] = (f"{key}/{b.key}", b.fault, (*members, b))
+        elif b.group == WORLD_GROUP and groups and groups[-1][2][0].group == WORLD_GROUP:
+            key, _, members = groups[-1]
+            groups[-1] = (f"{key}/{b.key}", WORLD_GROUP, (*members, b))
+        elif b.group == WORLD_GROUP:
+            groups.append((b.key, WORLD_GROUP, (b,)))
         else:
             groups.append((_KEY_NAMES.get(b.key, b.key), b.fault or b.label, (b,)))
     return groups
 
 
 def legend_lines(s: Snapshot, width: int) -> list[Text]:
-    """The key legend, wrapped to ``width``; active faults in reverse red."""
-    tokens: list[Text] = []
+    """The key legend, wrapped to ``width``; active faults in reverse red.
+
+    The realistic world's keys (one entry, ``f/j/e/L world``) are left out where they would cost
+    the legend a line of its own (80 columns): the event log needs that row more, and the keys
+    work all the same (docs/tui.md lists them). An active world fault always shows.
+    """
+    tokens: list[tuple[Text, bool]] = []
+    world_hot = False
     for key, label, members in _legend_groups():
         is_fault = members[0].fault is not None
         hot = any(_active(b, s.faults) for b in members)
@@ -337,7 +348,17 @@ def legend_lines(s: Snapshot, width: int) -> list[Text]:
         side = (s.faults.get(label) or {}).get("side") if is_fault else None
         if side is not None:
             label = f"{label}={side}"  # m cycles the dead side: show which one
-        tokens.append(Text.assemble((key, "bold cyan"), " ", (label, style)))
+        is_world = members[0].group == WORLD_GROUP
+        world_hot = world_hot or (is_world and hot)
+        tokens.append((Text.assemble((key, "bold cyan"), " ", (label, style)), is_world))
+    every = _wrap([tok for tok, _ in tokens], width)
+    if world_hot:
+        return every
+    without = _wrap([tok for tok, is_world in tokens if not is_world], width)
+    return without if len(without) < len(every) else every
+
+
+def _wrap(tokens: list[Text], width: int) -> list[Text]:
     lines: list[Text] = []
     current = Text()
     for tok in tokens:

@@ -152,6 +152,20 @@ def test_legend_highlights_active_faults() -> None:
     assert labels == {"motor_dead=left"}  # which motor is dead is shown
 
 
+def test_the_world_keys_take_no_legend_line_of_their_own_at_80_columns() -> None:
+    m, _ = _model()
+    narrow = [line.plain for line in legend_lines(m.snapshot(), 80)]
+    assert len(narrow) == 4 and not any("world" in line for line in narrow)
+    assert any("f/j/e/L world" in line.plain for line in legend_lines(m.snapshot(), 120))
+    m.on_message(
+        {"type": "control", "t": 5, "data": {"action": "fault", "fault": "floor_slope", "set": True,
+                                               "params": {"deg": 3.0, "cross_deg": 0.0}}}
+    )  # fmt: skip
+    active = legend_lines(m.snapshot(), 80)
+    labels = {line.plain[sp.start : sp.end] for line in active for sp in line.spans if "on red" in str(sp.style)}
+    assert labels == {"world"}  # an active one shows, whatever it costs
+
+
 def test_bars_and_trace() -> None:
     assert signed_bar(0, 1000, 11).plain == "─────│─────"
     assert signed_bar(1000, 1000, 11).plain == "─────│█████"
