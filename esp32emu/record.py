@@ -44,8 +44,10 @@ from typing import IO, Any, Protocol
 from esp32emu.emulator import Emission, Emulator
 from esp32emu.errors import EmuError
 from esp32emu.fields import TELEMETRY
+from esp32emu.foxglove_scene import RobotShape
+from esp32emu.foxglove_topics import TopicMessages
 from esp32emu.streams import RECORDED, Stream
-from esp32emu.topics import LOG_TOPIC, channels, log_message, message, stream_of, topic_of, truth
+from esp32emu.topics import channels, stream_of, truth
 
 __all__ = [
     "FORMAT_VERSION",
@@ -197,7 +199,6 @@ class _McapSink:
     """MCAP with wall-clock log times (Foxglove shows the date and time of the run); every message
     body keeps ``ts`` (emulator ms) and ``t`` (board ms), so the file reads back like JSONL."""
 
-    wall_start_ns = 0
     _flushed = 0.0  # time.monotonic() of the last flush
 
     def __init__(self, path: str) -> None:
@@ -210,6 +211,7 @@ class _McapSink:
         self._w.start(profile="", library="esp32emu")
         self._ids: dict[str, int] = {}
         self._seq = 0
+        self.topics = TopicMessages()
         schema_ids: dict[str, int] = {}
         for ch in channels():
             if ch.schema_name not in schema_ids:
@@ -220,12 +222,14 @@ class _McapSink:
                 topic=ch.topic, message_encoding="json", schema_id=schema_ids[ch.schema_name]
             )
 
+    def begin(self, wall_start_ns: int, shape: RobotShape | None) -> None:
+        """Emulator time 0 is the wall-clock instant ``wall_start_ns``; ``shape`` poses the scene."""
+        self.topics.wall_start_ns = wall_start_ns
+        self.topics.shape = shape
+
     def write(self, rec: Record) -> None:
-        ns = self.wall_start_ns + int(rec.ts * 1_000_000)
-        self._add(topic_of(rec.stream, rec.dir), ns, message(rec.stream, rec.ts, rec.t, rec.data, rec.dir))
-        log = log_message(rec.stream, rec.t, rec.data, ns)
-        if log is not None:
-            self._add(LOG_TOPIC, ns, log)
+        for topic, ns, body in self.topics.messages(rec):
+            self._add(topic, ns, body)
         now = time.monotonic()
         if rec.stream == Stream.META or now - self._flushed >= FLUSH_INTERVAL_S:
             self._flushed = now
@@ -298,8 +302,11 @@ class Recorder:
             "wall_start": wall_start,
             "state": emu.state(),
         }
-        if isinstance(self.sink, _McapSink):  # emulator time 0 is this wall-clock instant
-            self.sink.wall_start_ns = int((wall_start - emu.now_ms / 1000) * 1e9)
+        begin = getattr(self.sink, "begin", None)  # a Foxglove sink: its log times and scene
+        if begin is not None:
+            robot = emu.profile.robot
+            begin(int((wall_start - emu.now_ms / 1000) * 1e9),
+                  RobotShape(robot.wheel_radius_m, robot.com_height_m, robot.track_m))  # fmt: skip
         self._put(Record(0, Stream.META, 0, meta), counted=False)
         if emu.keep_outputs and emu.boots == 1:
             for item in emu.outputs:  # a virtual-clock emulator kept what it emitted before us

@@ -6,7 +6,8 @@ both take them from here. :func:`channels` lists every topic with its schema;
 :func:`topic_of` names the topic of a record; :func:`message` builds its body (emulator time
 ``ts``, board time ``t`` and the payload's fields, flat, so Foxglove plots e.g.
 ``/esp32emu/telemetry.p``); :func:`log_message` is the ``foxglove.Log`` copy of an event or a
-control action; :func:`truth` is the payload of the physical robot's record. The telemetry and
+control action; :func:`truth` is the payload of the physical robot's record, which
+:mod:`esp32emu.foxglove_topics` also draws as a 3D scene (``/esp32emu/scene``, ``/esp32emu/tf``). The telemetry and
 motor frame schemas are built from :mod:`esp32emu.fields`.
 
 Pure data and functions: no I/O.
@@ -19,11 +20,14 @@ from dataclasses import dataclass
 from typing import Any, Protocol
 
 from esp32emu.fields import MOTOR_FRAME, TELEMETRY, Field
+from esp32emu.foxglove_scene import FRAME_TRANSFORM_SCHEMA, SCENE_UPDATE_SCHEMA
 from esp32emu.streams import Stream
 
 __all__ = [
     "FOXGLOVE_LOG_SCHEMA",
     "LOG_TOPIC",
+    "SCENE_TOPIC",
+    "TF_TOPIC",
     "MCAP_CHANNELS",
     "Channel",
     "channels",
@@ -52,6 +56,10 @@ class RobotTruth(Protocol):
     def v_mps(self) -> float: ...
     @property
     def held(self) -> bool: ...
+    @property
+    def position_xy(self) -> tuple[float, float]: ...
+    @property
+    def heading_deg(self) -> float: ...
 
 
 @dataclass(frozen=True)
@@ -95,6 +103,9 @@ FOXGLOVE_LOG_SCHEMA: dict[str, Any] = {
     },
 }
 LOG_TOPIC = "/esp32emu/log"
+#: The robot drawn from the truth (:mod:`esp32emu.foxglove_scene`), and the frame it is drawn in.
+SCENE_TOPIC = "/esp32emu/scene"
+TF_TOPIC = "/esp32emu/tf"
 _SERIAL = "/esp32emu/serial/"
 _SERIAL_SCHEMA = ("esp32emu.Serial", _timed({"dir": _STR, "data": _STR}, "serial"))
 
@@ -110,9 +121,11 @@ MCAP_CHANNELS: dict[str, tuple[str, dict[str, Any]]] = {
     _SERIAL + "out": _SERIAL_SCHEMA,
     "/esp32emu/truth": (
         "esp32emu.Truth",
-        _timed({"pitch": _NUM, "v": _NUM, "held": _BOOL}, "physical robot"),
+        _timed({"pitch": _NUM, "v": _NUM, "held": _BOOL, "x": _NUM, "y": _NUM, "heading": _NUM}, "physical robot"),
     ),
     LOG_TOPIC: ("foxglove.Log", FOXGLOVE_LOG_SCHEMA),
+    SCENE_TOPIC: ("foxglove.SceneUpdate", SCENE_UPDATE_SCHEMA),
+    TF_TOPIC: ("foxglove.FrameTransform", FRAME_TRANSFORM_SCHEMA),
 }
 _TOPIC: dict[str, str] = {
     Stream.META: "/esp32emu/meta",
@@ -144,7 +157,9 @@ def stream_of(topic: str) -> Stream | None:
 def truth(robot: RobotTruth) -> dict[str, Any]:
     """The payload of a ``truth`` record: the physical robot beside what the firmware believes
     (sent with every motor frame, 50 Hz)."""
-    return {"pitch": round(robot.pitch_deg, 3), "v": round(robot.v_mps, 4), "held": robot.held}
+    x, y = robot.position_xy
+    return {"pitch": round(robot.pitch_deg, 3), "v": round(robot.v_mps, 4), "held": robot.held,
+            "x": round(x, 4), "y": round(y, 4), "heading": round(robot.heading_deg, 2)}  # fmt: skip
 
 
 def message(stream: str, ts: float, t: int, data: Any, direction: str = "") -> Any:

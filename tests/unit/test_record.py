@@ -115,7 +115,7 @@ def test_truth_is_recorded_beside_the_estimate(tmp_path: Path) -> None:
     path = tmp_path / "run.jsonl"
     _session(path)
     truth = [r for r in read_recording(path) if r.stream == "truth"]
-    assert len(truth) > 100 and {"pitch", "v", "held"} == set(truth[0].data)
+    assert len(truth) > 100 and {"pitch", "v", "held", "x", "y", "heading"} == set(truth[0].data)
     assert truth[0].data["held"] is True and truth[-1].data["held"] is False  # arming released it
 
 
