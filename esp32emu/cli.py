@@ -104,6 +104,14 @@ def _daemon_parser() -> argparse.ArgumentParser:
     p.add_argument("--tcp", metavar="HOST:PORT", help="also serve the port over TCP (pyserial socket://)")
     p.add_argument("--rfc2217", metavar="[HOST:]PORT", help="also serve over RFC 2217 (pyserial rfc2217://)")
     p.add_argument("--record", metavar="FILE", help="record every stream to FILE (.jsonl, or .mcap)")
+    p.add_argument(
+        "--foxglove",
+        nargs="?",
+        const="127.0.0.1:8765",
+        metavar="[HOST:]PORT",
+        help="serve the board live to Foxglove on ws://HOST:PORT (default 127.0.0.1:8765; "
+        "the foxglove extra: pip install 'esp32emu[foxglove]')",
+    )
     p.add_argument("--tui", action="store_true", help="run the live dashboard in this terminal too")
     p.add_argument(
         "--foreground",
@@ -222,6 +230,17 @@ def _run_daemon(argv: Sequence[str]) -> int:
         if log_problem is not None:
             print(f"esp32emu: {log_problem}", file=sys.stderr)
             return 2
+    foxglove = None
+    if args.foxglove is not None:
+        from esp32emu.foxglove_live import INSTALL_HINT, available, parse_address
+
+        try:
+            foxglove = parse_address(args.foxglove)
+        except ValueError as exc:
+            parser.error(f"--foxglove {exc}")
+        if not available():
+            print(f"esp32emu: {INSTALL_HINT}", file=sys.stderr)
+            return 2
     _warn_about_the_build()
     from esp32emu.daemon import Daemon, DaemonOptions
 
@@ -235,6 +254,7 @@ def _run_daemon(argv: Sequence[str]) -> int:
         tcp=args.tcp,
         rfc2217=args.rfc2217,
         record=args.record,
+        foxglove=foxglove,
         foreground=args.foreground,
         log=args.log,
         exit_with_parent=args.exit_with_parent,

@@ -37,7 +37,7 @@ import stat
 import sys
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, TextIO
+from typing import TYPE_CHECKING, Any, TextIO
 
 from esp32emu.clock import MonotonicClock
 from esp32emu.control.server import ControlServer, preload_control_plane
@@ -47,6 +47,9 @@ from esp32emu.profile import Profile
 from esp32emu.runtime import Loop
 from esp32emu.served_files import MessageStream, ServedFiles
 from esp32emu.transports.base import Transport, make_transport
+
+if TYPE_CHECKING:
+    from esp32emu.foxglove_live import FoxgloveLive
 
 __all__ = ["DaemonOptions", "Daemon"]
 
@@ -63,6 +66,8 @@ class DaemonOptions:
     tcp: str | None = None
     rfc2217: str | None = None
     record: str | None = None
+    #: ``--foxglove``: (host, port) of the live Foxglove server.
+    foxglove: tuple[str, int] | None = None
     foreground: bool = False
     log: str | None = None
     #: Stop when the process that started the daemon exits (never detach).
@@ -95,6 +100,7 @@ class Daemon:
             self.files.add("log", opts.log, state="pending")  # opened when the daemon detaches
         #: The daemon's stderr while it serves (:meth:`run`): the terminal's, later the --log.
         self.messages = MessageStream(2)
+        self.foxglove: FoxgloveLive | None = None
         self._next_log_check = 0.0
         self.parent_gone = False
 
@@ -136,7 +142,42 @@ class Daemon:
             self._closers.append(recorder.close)
         self._endpoints = endpoints
         self._publish_ports()
+        if self.opts.foxglove and not self._may_detach():
+            self._start_foxglove()
+        elif self.opts.foxglove:
+            from esp32emu.foxglove_live import check_address
+
+            check_address(*self.opts.foxglove)  # a port in use is said now, not after the fork
         return list(endpoints)
+
+    def _may_detach(self) -> bool:
+        """Whether :meth:`_detach` may fork later: a piped stdout whose reader may leave."""
+        if self.opts.foreground or self.opts.exit_with_parent:
+            return False
+        try:
+            return stat.S_ISFIFO(os.fstat(self.out.fileno()).st_mode)
+        except (AttributeError, OSError, ValueError):
+            return False
+
+    def _start_foxglove(self) -> None:
+        """Start the live Foxglove server (``--foxglove``).
+
+        Its threads would not survive the fork of :meth:`_detach`, so a daemon that may still
+        detach starts it in the child, once detached.
+        """
+        from esp32emu.foxglove_live import FoxgloveLive, is_loopback
+
+        assert self.opts.foxglove is not None
+        host, port = self.opts.foxglove
+        live = FoxgloveLive(self.emu, self.loop, host, port)
+        url = live.start()
+        self._closers.append(live.close)
+        self.foxglove = live
+        print(f"esp32emu: Foxglove live view on {url} (Foxglove: Open connection, Foxglove WebSocket)",
+              file=sys.stderr, flush=True)  # fmt: skip
+        if not is_loopback(host):
+            print(f"esp32emu: the Foxglove port {host}:{live.port} is open to the network: whoever reaches it "
+                  "can watch this board and send it commands", file=sys.stderr, flush=True)  # fmt: skip
 
     def _publish_ports(self) -> None:
         """``state``'s ``ports``: the pty through its link when there is one, then the endpoints."""
@@ -268,6 +309,13 @@ class Daemon:
             self.messages.on_error = self._log_stopped
             self.loop.on_tick.append(self._check_log)
             print(f"esp32emu: detached (pid {os.getpid()}); messages from now on go here", file=sys.stderr, flush=True)
+        if self.opts.foxglove and self.foxglove is None:
+            from esp32emu.foxglove_live import FoxgloveError
+
+            try:
+                self._start_foxglove()
+            except FoxgloveError as exc:  # the board serves on without its live view
+                print(f"esp32emu: {exc}", file=sys.stderr, flush=True)
 
     def _log_stopped(self, error: str) -> None:
         """The --log cannot be written on: let go of it (stdout and stderr to /dev/null, which
