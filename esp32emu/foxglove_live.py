@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import collections
 import contextlib
-import importlib.util
 import ipaddress
 import json
 import os
@@ -75,8 +74,12 @@ class FoxgloveError(EmuError):
 
 
 def available() -> bool:
-    """Whether the ``foxglove-sdk`` package is installed."""
-    return importlib.util.find_spec("foxglove") is not None
+    """Whether the ``foxglove-sdk`` package is installed and imports (its compiled core loads)."""
+    try:
+        import foxglove.websocket  # noqa: F401
+    except ImportError:
+        return False
+    return True
 
 
 def parse_address(text: str) -> tuple[str, int]:

@@ -164,6 +164,12 @@ def test_the_shipped_foxglove_layout_names_recorded_topics_and_fields() -> None:
         return panels(node["first"]) + panels(node["second"])
 
     assert sorted(panels(layout["layout"])) == sorted(layout["configById"])
+    # the live view: the 3D panel draws the scene, the publish panel sends on the command topic
+    from esp32emu.foxglove_topics import COMMAND_TOPIC
+
+    configs = layout["configById"]
+    assert set(configs["3D!scene"]["topics"]) == {"/esp32emu/scene"} <= set(MCAP_CHANNELS)
+    assert configs["Publish!command"]["topicName"] == COMMAND_TOPIC
 
 
 def _record_an_estop(path: Path) -> None:

@@ -1,0 +1,227 @@
+"""``--foxglove``: the live Foxglove server, seen by clients nobody here wrote.
+
+A ``websockets`` client speaking the published protocol (tests/clients/foxglove_viewer.py), the
+``@foxglove/ws-protocol`` package's own client run with node (tests/clients/foxglove_node), and a
+viewer stopped with SIGSTOP beside a serial client that must lose nothing.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import itertools
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from esp32emu.foxglove_topics import CHANNELS, COMMAND_TOPIC
+from esp32emu.testing import BoardHandle
+from tests.clients.foxglove_viewer import SUBPROTOCOL, decode_message, publish_frame, subscribe_all
+from tests.e2e.conftest import BoardFactory
+from tests.e2e.wire import lines, open_port, wait_state
+
+pytestmark = pytest.mark.e2e
+
+ROOT = Path(__file__).resolve().parents[2]
+NODE_CLIENT = ROOT / "tests" / "clients" / "foxglove_node"
+VIEWER = ROOT / "tests" / "clients" / "foxglove_viewer.py"
+
+
+def _live_board(start_board: BoardFactory) -> tuple[BoardHandle, str]:
+    d = start_board(args=("--foxglove", "127.0.0.1:0"))
+    wait_state(d, lambda s: s["cal"] == 1)
+    return d, d.state()["foxglove"]["url"]
+
+
+async def _status(ws: Any) -> dict[str, Any]:
+    """The next status message (data messages meanwhile are skipped)."""
+    while True:
+        frame = await ws.recv()
+        if isinstance(frame, str):
+            msg = json.loads(frame)
+            if msg["op"] == "status":
+                return msg
+
+
+async def _session(url: str, wall_start: float) -> dict[str, Any]:
+    import websockets
+
+    async with websockets.connect(url, subprotocols=[SUBPROTOCOL], proxy=None, max_size=None) as ws:
+        info, topic_of, channels = await subscribe_all(ws)
+        telemetry: list[tuple[int, dict[str, Any]]] = []
+        scenes: list[dict[str, Any]] = []
+        frames: list[dict[str, Any]] = []
+        while len(telemetry) < 60 or not scenes or not frames:
+            frame = await asyncio.wait_for(ws.recv(), 30)
+            if not isinstance(frame, bytes):
+                continue
+            sub, log_time, payload = decode_message(frame)
+            topic = topic_of[sub]
+            if topic == "/esp32emu/telemetry":
+                telemetry.append((log_time, json.loads(payload)))
+            elif topic == "/esp32emu/scene":
+                scenes.append(json.loads(payload))
+            elif topic == "/esp32emu/tf":
+                frames.append(json.loads(payload))
+        wall_end = time.time()
+        await ws.send(json.dumps({"op": "advertise", "channels": [
+            {"id": 7, "topic": COMMAND_TOPIC, "encoding": "json", "schemaName": "esp32emu.Command"},
+            {"id": 8, "topic": "/elsewhere", "encoding": "json", "schemaName": "x"},
+        ]}))  # fmt: skip
+        await ws.send(publish_frame(7, json.dumps({"cmd": "fault", "name": "battery_sag"}).encode()))
+        accepted = await asyncio.wait_for(_status(ws), 30)
+        refusals = []
+        for channel, payload in (
+            (7, json.dumps({"cmd": "fault", "name": "no_such_fault"}).encode()),
+            (7, json.dumps({"cmd": "hold", "deg": 1e9}).encode()),
+            (7, b"not json {"),
+            (7, json.dumps({"cmd": "subscribe", "streams": ["telemetry"]}).encode()),
+            (8, json.dumps({"cmd": "clear"}).encode()),
+        ):
+            await ws.send(publish_frame(channel, payload))
+            refusals.append(await asyncio.wait_for(_status(ws), 30))
+    return {"info": info, "channels": channels, "telemetry": telemetry, "scenes": scenes, "frames": frames,
+            "wall": (wall_start, wall_end), "accepted": accepted, "refusals": refusals}  # fmt: skip
+
+
+def test_a_websockets_client_gets_the_recordings_topics_50_hz_telemetry_the_scene_and_its_commands_answered(
+    start_board: BoardFactory,
+) -> None:
+    wall_start = time.time()
+    d, url = _live_board(start_board)
+    got = asyncio.run(_session(url, wall_start))
+    assert got["info"]["capabilities"] == ["clientPublish"] and got["info"]["supportedEncodings"] == ["json"]
+    # the MCAP recording's channels, one for one: topic, encoding, schema name and schema
+    advertised = {c["topic"]: c for c in got["channels"]}
+    assert set(advertised) == set(CHANNELS)
+    for topic, (name, schema) in CHANNELS.items():
+        c = advertised[topic]
+        assert (c["encoding"], c["schemaName"], c["schemaEncoding"]) == ("json", name, "jsonschema")
+        assert json.loads(c["schema"]) == schema
+    # 50 Hz in board time: every telemetry line of the run, 20 ms apart, none missing
+    ts = [body["t"] for _, body in got["telemetry"]]
+    assert all(b - a == 20 for a, b in itertools.pairwise(ts)), ts
+    first = got["telemetry"][0][1]
+    assert set(first) - {"ts"} <= set(CHANNELS["/esp32emu/telemetry"][1]["properties"]) and "p" in first
+    # log times are the wall clock of the run (not board time, not 1970)
+    lo, hi = got["wall"]
+    assert all(lo <= log_time / 1e9 <= hi for log_time, _ in got["telemetry"])
+    # the scene: body, wheels and the estimate's ghost, posed in the axle frame the transform places
+    entities = {e["id"]: e for e in got["scenes"][-1]["entities"]}
+    assert set(entities) == {"body", "wheels", "estimate"}
+    assert entities["body"]["frame_id"] == "base_link" and len(entities["wheels"]["cylinders"]) == 2
+    tf = got["frames"][-1]
+    assert (tf["parent_frame_id"], tf["child_frame_id"]) == ("world", "base_link")
+    # a command accepted, applied like the control socket's; bad ones refused, naming the problem
+    assert got["accepted"]["level"] == 0 and "command fault" in got["accepted"]["message"]
+    assert "accepted" in got["accepted"]["message"]
+    why = [r["message"] for r in got["refusals"]]
+    assert all(r["level"] == 2 for r in got["refusals"]), got["refusals"]
+    assert "unknown fault 'no_such_fault'" in why[0]
+    assert "hold deg=1e+09: out of range" in why[1]
+    assert "not a JSON object" in why[2]
+    assert "subscribe" in why[3]
+    assert "'/elsewhere' is not read" in why[4] and COMMAND_TOPIC in why[4]
+    state = d.state()
+    assert list(state["faults"]) == ["battery_sag"]  # the one accepted; the refused changed nothing
+    assert state["foxglove"]["commands_accepted"] == 1 and state["foxglove"]["commands_refused"] == 5
+    assert d.stop() == 0  # served on through every bad command
+
+
+def test_the_ws_protocol_packages_own_client_subscribes_and_publishes(start_board: BoardFactory) -> None:
+    """The ``@foxglove/ws-protocol`` client (npm), run with node: installed by .ci/run."""
+    node = shutil.which("node")
+    assert node is not None, "node is needed (Node.js 20: apt-get install nodejs)"
+    assert (NODE_CLIENT / "node_modules" / "@foxglove" / "ws-protocol").is_dir(), (
+        f"the node client's packages are missing: npm ci --prefix {NODE_CLIENT}"
+    )
+    d, url = _live_board(start_board)
+    r = subprocess.run([node, str(NODE_CLIENT / "client.js"), url], capture_output=True, text=True, timeout=90)
+    assert r.returncode == 0, r.stdout + r.stderr
+    report = json.loads(r.stdout.splitlines()[-1])
+    assert set(report["topics"]) == set(CHANNELS)
+    ts = report["telemetry_t"]
+    assert len(ts) >= 50 and all(b - a == 20 for a, b in itertools.pairwise(ts)), ts
+    assert report["telemetry"]["st"] in ("DISARMED", "ARMED") and "p" in report["telemetry"]
+    assert {"body", "wheels"} <= set(report["scene_ids"])
+    assert report["accepted"]["level"] == 0 and "accepted" in report["accepted"]["message"]
+    assert report["refused"]["level"] == 2 and "unknown fault" in report["refused"]["message"]
+    assert list(d.state()["faults"]) == ["imu_noise"]
+    assert d.stop() == 0
+
+
+def test_a_stalled_viewer_costs_the_serial_client_no_line(start_board: BoardFactory) -> None:
+    d, url = _live_board(start_board)
+    viewers = []
+    try:
+        for _ in range(2):  # two viewers subscribed to everything, then stopped: they read nothing more
+            v = subprocess.Popen([sys.executable, str(VIEWER), url], stdout=subprocess.PIPE, text=True, cwd=ROOT)
+            assert v.stdout is not None and v.stdout.readline().startswith("subscribed"), "viewer did not subscribe"
+            viewers.append(v)
+        wait_state(d, lambda s: s["foxglove"]["viewers"] == 2, timeout=30)
+        for v in viewers:
+            os.kill(v.pid, signal.SIGSTOP)
+        sent_before = d.state()["foxglove"]["messages_sent"]
+        ts: list[int] = []
+        with open_port(d) as port:  # 400 telemetry lines: 8 s of board time, however long it takes
+            for item in lines(port, 120.0, keepalive=b"H\n"):
+                if isinstance(item, dict) and "st" in item:
+                    ts.append(int(item["t"]))
+                    if len(ts) == 400:
+                        break
+        assert len(ts) == 400
+        assert all(b - a == 20 for a, b in itertools.pairwise(ts)), [
+            (a, b) for a, b in itertools.pairwise(ts) if b - a != 20
+        ]  # 50 Hz in board time, 0 lines lost
+        s = d.state()
+        assert s["foxglove"]["viewers"] == 2  # still connected, still stalled
+        assert s["foxglove"]["messages_sent"] - sent_before > 4 * 400  # the board kept publishing to them
+    finally:
+        for v in viewers:
+            os.kill(v.pid, signal.SIGCONT)
+            v.kill()
+            v.wait()
+    assert d.stop() == 0
+
+
+def _run_cli(*args: str, env: dict[str, str] | None = None, tmp: Path) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "esp32emu", "--pty", "--control", str(tmp / "c.sock"), *args],
+        capture_output=True, text=True, timeout=30, env=env, cwd=ROOT,
+    )  # fmt: skip
+
+
+@pytest.mark.parametrize("value", ["host:", ":8765", "127.0.0.1:99999", "127.0.0.1:port"])
+def test_a_bad_address_is_a_usage_error(value: str, tmp_path: Path) -> None:
+    r = _run_cli("--foxglove", value, tmp=tmp_path)
+    assert r.returncode == 2 and "usage:" in r.stderr and "--foxglove" in r.stderr, r.stderr
+    assert not (tmp_path / "c.sock").exists()  # nothing started
+
+
+def test_without_the_extra_the_flag_says_how_to_install_it(tmp_path: Path) -> None:
+    shadow = tmp_path / "shadow"
+    shadow.mkdir()
+    (shadow / "foxglove.py").write_text("raise ImportError('foxglove-sdk is not installed')\n")
+    env = {**os.environ, "PYTHONPATH": f"{shadow}{os.pathsep}{ROOT}"}
+    r = _run_cli("--foxglove", env=env, tmp=tmp_path)
+    assert r.returncode == 2, r.stderr
+    assert "pip install 'esp32emu[foxglove]'" in r.stderr
+    assert not (tmp_path / "c.sock").exists()
+
+
+def test_a_port_in_use_is_refused_before_the_board_starts(tmp_path: Path) -> None:
+    import socket
+
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        r = _run_cli("--foreground", "--foxglove", f"127.0.0.1:{port}", tmp=tmp_path)
+    assert r.returncode == 2 and f"--foxglove 127.0.0.1:{port}: cannot serve" in r.stderr, r.stderr
