@@ -12,9 +12,10 @@ sys.path.insert(0, os.path.dirname(__file__))
 from _installed import esp32emu_command
 
 
-def process_cpu_seconds(pid: int) -> float:
-    """User + system CPU time of a process so far, from /proc (the daemons' CPU figure)."""
-    with open(f"/proc/{pid}/stat") as fh:
+def process_cpu_seconds(pid: int, *, thread: int | None = None) -> float:
+    """User + system CPU time of a process so far, from /proc (the daemons' CPU figure); of one
+    of its threads alone with ``thread`` (a thread id; the main thread's is the pid)."""
+    with open(f"/proc/{pid}/stat" if thread is None else f"/proc/{pid}/task/{thread}/stat") as fh:
         fields = fh.read().rsplit(")", 1)[1].split()
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 

@@ -148,6 +148,8 @@ class Daemon:
             from esp32emu.foxglove_live import check_address
 
             check_address(*self.opts.foxglove)  # a port in use is said now, not after the fork
+            print("esp32emu: the Foxglove server starts once the daemon detaches (its stdout is a pipe; "
+                  "--foreground starts it at once)", file=sys.stderr, flush=True)  # fmt: skip
         return list(endpoints)
 
     def _may_detach(self) -> bool:

@@ -61,6 +61,8 @@ async def _view(url: str, seconds: float | None) -> None:
                 frame = await asyncio.wait_for(ws.recv(), 1.0)
             except asyncio.TimeoutError:
                 continue
+            except websockets.ConnectionClosed:  # the board stopped: report what came until then
+                break
             if isinstance(frame, bytes):
                 topic = topic_of[decode_message(frame)[0]]
                 counts[topic] = counts.get(topic, 0) + 1

@@ -225,3 +225,32 @@ def test_a_port_in_use_is_refused_before_the_board_starts(tmp_path: Path) -> Non
         port = taken.getsockname()[1]
         r = _run_cli("--foreground", "--foxglove", f"127.0.0.1:{port}", tmp=tmp_path)
     assert r.returncode == 2 and f"--foxglove 127.0.0.1:{port}: cannot serve" in r.stderr, r.stderr
+
+
+def test_a_daemon_that_detaches_serves_foxglove_from_its_detached_child(tmp_path: Path) -> None:
+    """``PORT=$(esp32emu --pty --foxglove | head -1)``: the server starts in the child that serves on."""
+    control = tmp_path / "c.sock"
+    daemon = f"{sys.executable} -m esp32emu --pty --control {control} --foxglove 127.0.0.1:0"
+    script = f'PORT=$({daemon} | head -1); echo "$PORT"'
+    r = subprocess.run(["bash", "-c", script], capture_output=True, text=True, timeout=60, cwd=ROOT)
+    assert r.returncode == 0 and r.stdout.startswith("/dev/pts/"), r.stdout + r.stderr
+    assert "starts once the daemon detaches" in r.stderr
+
+    def ctl(*words: str) -> subprocess.CompletedProcess[str]:
+        cmd = [sys.executable, "-m", "esp32emu", "ctl", "--control", str(control), *words]
+        return subprocess.run(cmd, capture_output=True, text=True, timeout=30, cwd=ROOT)
+
+    try:
+        url = ""
+        deadline = time.monotonic() + 30
+        while not url and time.monotonic() < deadline:  # the child starts it right after the fork
+            state = ctl("state")
+            if state.returncode == 0:
+                url = json.loads(state.stdout).get("foxglove", {}).get("url", "")
+            time.sleep(0.1)
+        assert url.startswith("ws://127.0.0.1:"), url
+        v = subprocess.run([sys.executable, str(VIEWER), url, "3"], capture_output=True, text=True, timeout=60)
+        counts = json.loads(v.stdout.splitlines()[-1])
+        assert counts.get("/esp32emu/telemetry", 0) > 0 and counts.get("/esp32emu/scene", 0) > 0, v.stdout + v.stderr
+    finally:
+        assert ctl("shutdown").returncode == 0

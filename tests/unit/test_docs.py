@@ -206,18 +206,23 @@ def _state_table_rows() -> dict[str, str]:
 
 
 def _daemon_state(tmp_path: Path) -> dict[str, object]:
-    """``ctl state`` as a daemon answers it: the emulator's snapshot and its control server's section."""
+    """``ctl state`` as a daemon answers it: the emulator's snapshot, its control server's section
+    and its live Foxglove server's (``--foxglove``, on a free loopback port)."""
     from esp32emu import MonotonicClock
     from esp32emu.control.server import ControlServer
+    from esp32emu.foxglove_live import FoxgloveLive
     from esp32emu.runtime import Loop
 
     emu = Emulator(seed=1, clock=MonotonicClock())
     loop = Loop(emu)
     server = ControlServer(emu, loop, str(tmp_path / "c.sock"))
     server.start()
+    live = FoxgloveLive(emu, loop, "127.0.0.1", 0)
+    live.start()
     try:
         return emu.state()
     finally:
+        live.close()
         server.close()
         loop.close()
 
@@ -230,10 +235,26 @@ def test_every_state_key_is_in_the_state_table(tmp_path: Path) -> None:
     documented = set(rows)
     assert beside_telemetry - documented == set(), "ctl state keys missing from docs/control.md"
     assert documented - beside_telemetry == set(), "docs/control.md lists keys ctl state does not carry"
-    control = state["control"]
-    assert isinstance(control, dict)
-    for field in control:
-        assert f"`{field}`" in rows["control"], f"state control.{field} is not described in docs/control.md"
+    for section in ("control", "foxglove"):
+        fields = state[section]
+        assert isinstance(fields, dict)
+        for field in fields:
+            assert f"`{field}`" in rows[section], f"state {section}.{field} is not described in docs/control.md"
+
+
+def test_foxglove_md_lists_every_topic_and_the_servers_limits() -> None:
+    from esp32emu import foxglove_live
+    from esp32emu.foxglove_topics import CHANNELS, COMMAND_TOPIC
+
+    text = " ".join((ROOT / "docs" / "foxglove.md").read_text().split())
+    table = text[text.index("## Topics") : text.index("## Commands from Foxglove")]
+    for topic, (schema, _) in CHANNELS.items():
+        assert f"`{topic}`" in table and f"`{schema}`" in table, f"{topic} ({schema}) is not in docs/foxglove.md"
+    assert f"on `{COMMAND_TOPIC}`" in text
+    assert f"backlog of {foxglove_live.BACKLOG} messages" in text
+    assert f"At most {foxglove_live.MAX_WAITING_COMMANDS} commands wait" in text
+    assert foxglove_live.MAX_COMMAND_BYTES == 1 << 20 and "longer than 1 MiB" in text
+    assert f"`{foxglove_live.DEFAULT_HOST}`" in text and f"127.0.0.1:{foxglove_live.DEFAULT_PORT}" in text
 
 
 def test_tui_md_says_how_many_event_lines_the_dashboard_keeps() -> None:
