@@ -78,16 +78,21 @@ def _row(viewers: int | None, seconds: float) -> tuple[float, float, int, list[d
         d.stop()
 
 
+def _floor_share(seconds: float) -> float:
+    """CPU share of the bare pty board read by the same client."""
+    floor = FloorBoard()
+    try:
+        return with_client(floor.port, floor.cpu_seconds, seconds, arm=False)[0]
+    finally:
+        floor.stop()
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--seconds", type=float, default=10.0)
     args = ap.parse_args()
     banner()
-    floor = FloorBoard()
-    try:
-        ref = with_client(floor.port, floor.cpu_seconds, args.seconds, arm=False)[0]
-    finally:
-        floor.stop()
+    ref = _floor_share(args.seconds)
     base, base_loop, base_lines, _ = _row(None, args.seconds)
     rows = [(f"--foxglove, {n} viewer{'s' if n != 1 else ''}", *_row(n, args.seconds)) for n in (0, 1, 4)]
     print(f"{'situation':24} {'process':>8} {'/floor':>7} {'/no fox':>8} {'loop':>7} {'/no fox':>8}  lines read"

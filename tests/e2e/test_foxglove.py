@@ -50,7 +50,7 @@ async def _status(ws: Any) -> dict[str, Any]:
                 return msg
 
 
-async def _session(url: str, wall_start: float) -> dict[str, Any]:
+async def _session(url: str) -> dict[str, Any]:
     import websockets
 
     async with websockets.connect(url, subprotocols=[SUBPROTOCOL], proxy=None, max_size=None) as ws:
@@ -70,7 +70,6 @@ async def _session(url: str, wall_start: float) -> dict[str, Any]:
                 scenes.append(json.loads(payload))
             elif topic == "/esp32emu/tf":
                 frames.append(json.loads(payload))
-        wall_end = time.time()
         await ws.send(json.dumps({"op": "advertise", "channels": [
             {"id": 7, "topic": COMMAND_TOPIC, "encoding": "json", "schemaName": "esp32emu.Command"},
             {"id": 8, "topic": "/elsewhere", "encoding": "json", "schemaName": "x"},
@@ -88,7 +87,7 @@ async def _session(url: str, wall_start: float) -> dict[str, Any]:
             await ws.send(publish_frame(channel, payload))
             refusals.append(await asyncio.wait_for(_status(ws), 30))
     return {"info": info, "channels": channels, "telemetry": telemetry, "scenes": scenes, "frames": frames,
-            "wall": (wall_start, wall_end), "accepted": accepted, "refusals": refusals}  # fmt: skip
+            "accepted": accepted, "refusals": refusals}  # fmt: skip
 
 
 def test_a_websockets_client_gets_the_recordings_topics_50_hz_telemetry_the_scene_and_its_commands_answered(
@@ -96,7 +95,8 @@ def test_a_websockets_client_gets_the_recordings_topics_50_hz_telemetry_the_scen
 ) -> None:
     wall_start = time.time()
     d, url = _live_board(start_board)
-    got = asyncio.run(_session(url, wall_start))
+    got = asyncio.run(_session(url))
+    wall_end = time.time()
     assert got["info"]["capabilities"] == ["clientPublish"] and got["info"]["supportedEncodings"] == ["json"]
     # the MCAP recording's channels, one for one: topic, encoding, schema name and schema
     advertised = {c["topic"]: c for c in got["channels"]}
@@ -111,8 +111,7 @@ def test_a_websockets_client_gets_the_recordings_topics_50_hz_telemetry_the_scen
     first = got["telemetry"][0][1]
     assert set(first) - {"ts"} <= set(CHANNELS["/esp32emu/telemetry"][1]["properties"]) and "p" in first
     # log times are the wall clock of the run (not board time, not 1970)
-    lo, hi = got["wall"]
-    assert all(lo <= log_time / 1e9 <= hi for log_time, _ in got["telemetry"])
+    assert all(wall_start <= log_time / 1e9 <= wall_end for log_time, _ in got["telemetry"])
     # the scene: body, wheels and the estimate's ghost, posed in the axle frame the transform places
     entities = {e["id"]: e for e in got["scenes"][-1]["entities"]}
     assert set(entities) == {"body", "wheels", "estimate"}
