@@ -253,3 +253,55 @@ def test_a_daemon_that_detaches_serves_foxglove_from_its_detached_child(tmp_path
         assert counts.get("/esp32emu/telemetry", 0) > 0 and counts.get("/esp32emu/scene", 0) > 0, v.stdout + v.stderr
     finally:
         assert ctl("shutdown").returncode == 0
+
+
+async def _bodies(url: str, topics: tuple[str, ...], count: int) -> dict[str, list[dict[str, Any]]]:
+    """The first ``count`` message bodies of each of ``topics``, as a viewer receives them."""
+    import websockets
+
+    got: dict[str, list[dict[str, Any]]] = {topic: [] for topic in topics}
+    async with websockets.connect(url, subprotocols=[SUBPROTOCOL], proxy=None, max_size=None) as ws:
+        _, topic_of, _ = await subscribe_all(ws)
+        while any(len(v) < count for v in got.values()):
+            frame = await asyncio.wait_for(ws.recv(), 30)
+            if isinstance(frame, bytes):
+                sub, _, payload = decode_message(frame)
+                if topic_of[sub] in got:
+                    got[topic_of[sub]].append(json.loads(payload))
+    return got
+
+
+def test_a_recording_and_a_live_session_hold_the_same_topics_schemas_and_bodies(
+    start_board: BoardFactory, tmp_path: Path
+) -> None:
+    from mcap.reader import make_reader
+
+    path = tmp_path / "run.mcap"
+    d = start_board(record=path, args=("--foxglove", "127.0.0.1:0"))
+    wait_state(d, lambda s: s["cal"] == 1)
+    live_topics = ("/esp32emu/telemetry", "/esp32emu/motor", "/esp32emu/truth", "/esp32emu/scene")
+    live = asyncio.run(_bodies(d.state()["foxglove"]["url"], live_topics, 20))
+    assert d.stop() == 0
+    with path.open("rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        assert summary is not None
+        recorded = {c.topic: summary.schemas[c.schema_id] for c in summary.channels.values()}
+        assert set(recorded) == set(CHANNELS)
+        for topic, (name, schema) in CHANNELS.items():
+            assert recorded[topic].name == name and json.loads(recorded[topic].data) == schema
+        f.seek(0)
+        in_file: dict[tuple[str, int], list[dict[str, Any]]] = {}
+        for _, channel, message in make_reader(f).iter_messages(topics=list(live_topics)):
+            body = json.loads(message.data)
+            t = body["t"] if "t" in body else body["entities"][0]["timestamp"]["sec"]
+            in_file.setdefault((channel.topic, t), []).append(body)
+    for topic in live_topics[:3]:  # the board's own topics: the same body for the same board time
+        for body in live[topic]:
+            assert body in in_file[(topic, body["t"])], (topic, body)
+
+    def posed(scene: dict[str, Any]) -> list[dict[str, Any]]:  # the entities without their log times
+        return [{k: v for k, v in e.items() if k != "timestamp"} for e in scene["entities"]]
+
+    file_scenes = [b for (topic, _), bodies in in_file.items() if topic == "/esp32emu/scene" for b in bodies]
+    assert any(posed(b) == posed(live["/esp32emu/scene"][-1]) for b in file_scenes)
