@@ -17,7 +17,9 @@ at the start). ``.mcap`` (the ``mcap`` extra) has one JSON-schema channel per st
 ``log_time`` is wall-clock time (the run's date and time; emulator time 0 is the meta message),
 events and control actions are also on ``/esp32emu/log`` as Foxglove's ``foxglove.Log`` with the
 board time in the message, and ``truth`` (also in JSONL) is the physical robot at 50 Hz: true
-pitch, speed and whether it is held. :func:`read_recording` reads both back into the
+pitch, speed, whether it is held, position and heading, which MCAP also draws as a 3D scene
+(``/esp32emu/scene`` in the frame of ``/esp32emu/tf``). The MCAP topics and schemas are
+:mod:`esp32emu.foxglove_topics`, shared with the live server (``--foxglove``). :func:`read_recording` reads both back into the
 same :class:`Record` values, which is what ``esp32emu plot`` consumes.
 
 Both writers put records on disk within :data:`FLUSH_INTERVAL_S`, so a daemon killed with
