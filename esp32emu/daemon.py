@@ -105,8 +105,10 @@ class Daemon:
         self.parent_gone = False
 
     def _nobody_connected(self) -> bool:
-        """No serial client on any port and no control client: outputs reach nobody now."""
-        return not self.emu.serial.clients and not self.control.clients
+        """No serial client on any port, no control client and no Foxglove viewer: outputs reach
+        nobody now (a viewer alone keeps the board's outputs on time, not in quarter-second bursts)."""
+        live = self.foxglove
+        return not self.emu.serial.clients and not self.control.clients and (live is None or not live.has_viewers())
 
     def _report_stall(self, ms: float) -> None:
         print(

@@ -255,6 +255,10 @@ class FoxgloveLive:
         self.emu.state_sections["foxglove"] = self.figures
         return self.url
 
+    def has_viewers(self) -> bool:
+        """Whether a viewer is subscribed to any channel now."""
+        return self._listener.viewers() > 0
+
     def figures(self) -> dict[str, Any]:
         """``state``'s ``foxglove`` section: where it serves, who watches, what it sent and applied."""
         sink = self._sink

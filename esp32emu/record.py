@@ -19,8 +19,9 @@ events and control actions are also on ``/esp32emu/log`` as Foxglove's ``foxglov
 board time in the message, and ``truth`` (also in JSONL) is the physical robot at 50 Hz: true
 pitch, speed, whether it is held, position and heading, which MCAP also draws as a 3D scene
 (``/esp32emu/scene`` in the frame of ``/esp32emu/tf``). The MCAP topics and schemas are
-:mod:`esp32emu.foxglove_topics`, shared with the live server (``--foxglove``). :func:`read_recording` reads both back into the
-same :class:`Record` values, which is what ``esp32emu plot`` consumes.
+:mod:`esp32emu.foxglove_topics`, shared with the live server (``--foxglove``).
+:func:`read_recording` reads both back into the same :class:`Record` values, which is what
+``esp32emu plot`` consumes.
 
 Both writers put records on disk within :data:`FLUSH_INTERVAL_S`, so a daemon killed with
 SIGKILL leaves a file that reads back up to then (:func:`read_recording` warns that it stops

@@ -64,6 +64,30 @@ def test_a_non_loopback_host_gets_a_line_saying_the_port_is_open_to_the_network(
     assert started == [("0.0.0.0", 8765), ("127.0.0.1", 8765)]
 
 
+def test_a_viewer_alone_keeps_the_daemon_out_of_its_quiet_sleep() -> None:
+    """With nobody on the port or the control socket the loop sleeps a quarter second at a time;
+    a Foxglove viewer is somebody: its plots would otherwise arrive in bursts."""
+    from esp32emu.daemon import Daemon, DaemonOptions
+    from esp32emu.profile import load_profile
+
+    class Live:
+        viewers = False
+
+        def has_viewers(self) -> bool:
+            return self.viewers
+
+    daemon = Daemon(DaemonOptions(profile=load_profile("esp32s3-balance"), control="/nonexistent/c.sock"))
+    try:
+        assert daemon._nobody_connected()
+        live = Live()
+        daemon.foxglove = live  # type: ignore[assignment]
+        assert daemon._nobody_connected()
+        live.viewers = True
+        assert not daemon._nobody_connected()
+    finally:
+        daemon.loop.close()
+
+
 def test_the_scene_poses_the_body_at_the_true_pitch_and_the_ghost_at_the_estimate() -> None:
     topics = TopicMessages(SHAPE)
     topics.wall_start_ns = 1_000_000_000_000
