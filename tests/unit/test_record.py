@@ -189,20 +189,20 @@ def test_every_mcap_message_matches_its_schema_ts_and_cut_included(tmp_path: Pat
     from mcap.reader import make_reader
 
     from esp32emu import fields
-    from esp32emu.topics import LOG_TOPIC, channels
+    from esp32emu.topics import LOG_TOPIC, SCENE_TOPIC, TF_TOPIC, channels
 
     path = tmp_path / "cut.mcap"
     _record_an_estop(path)
     schemas = {c.topic: c.schema["properties"] for c in channels()}
     assert tuple(schemas["/esp32emu/telemetry"]) == ("ts", *fields.TELEMETRY_KEYS)
     assert tuple(schemas["/esp32emu/motor"]) == ("ts", *fields.MOTOR_FRAME_KEYS)
-    json_type = {int: "integer", float: "number", str: "string", bool: "boolean", dict: "object"}
+    json_type = {int: "integer", float: "number", str: "string", bool: "boolean", dict: "object", list: "array"}
     seen: Counter[str] = Counter()
     with path.open("rb") as f:
         for _schema, channel, msg in make_reader(f).iter_messages():
             body = json.loads(msg.data)
             props = schemas[channel.topic]
-            if channel.topic not in ("/esp32emu/meta", LOG_TOPIC):
+            if channel.topic not in ("/esp32emu/meta", LOG_TOPIC, SCENE_TOPIC, TF_TOPIC):  # Foxglove's own shapes
                 assert "ts" in body and "t" in body, channel.topic
             for key, value in body.items():
                 if key not in props:  # only meta's free-form extras, and events' extra fields
