@@ -115,7 +115,7 @@ def test_truth_is_recorded_beside_the_estimate(tmp_path: Path) -> None:
     path = tmp_path / "run.jsonl"
     _session(path)
     truth = [r for r in read_recording(path) if r.stream == "truth"]
-    assert len(truth) > 100 and {"pitch", "v", "held"} == set(truth[0].data)
+    assert len(truth) > 100 and {"pitch", "v", "held", "x", "y", "heading"} == set(truth[0].data)
     assert truth[0].data["held"] is True and truth[-1].data["held"] is False  # arming released it
 
 
@@ -164,6 +164,12 @@ def test_the_shipped_foxglove_layout_names_recorded_topics_and_fields() -> None:
         return panels(node["first"]) + panels(node["second"])
 
     assert sorted(panels(layout["layout"])) == sorted(layout["configById"])
+    # the live view: the 3D panel draws the scene, the publish panel sends on the command topic
+    from esp32emu.foxglove_topics import COMMAND_TOPIC
+
+    configs = layout["configById"]
+    assert set(configs["3D!scene"]["topics"]) == {"/esp32emu/scene"} <= set(MCAP_CHANNELS)
+    assert configs["Publish!command"]["topicName"] == COMMAND_TOPIC
 
 
 def _record_an_estop(path: Path) -> None:
@@ -183,20 +189,20 @@ def test_every_mcap_message_matches_its_schema_ts_and_cut_included(tmp_path: Pat
     from mcap.reader import make_reader
 
     from esp32emu import fields
-    from esp32emu.topics import LOG_TOPIC, channels
+    from esp32emu.topics import LOG_TOPIC, SCENE_TOPIC, TF_TOPIC, channels
 
     path = tmp_path / "cut.mcap"
     _record_an_estop(path)
     schemas = {c.topic: c.schema["properties"] for c in channels()}
     assert tuple(schemas["/esp32emu/telemetry"]) == ("ts", *fields.TELEMETRY_KEYS)
     assert tuple(schemas["/esp32emu/motor"]) == ("ts", *fields.MOTOR_FRAME_KEYS)
-    json_type = {int: "integer", float: "number", str: "string", bool: "boolean", dict: "object"}
+    json_type = {int: "integer", float: "number", str: "string", bool: "boolean", dict: "object", list: "array"}
     seen: Counter[str] = Counter()
     with path.open("rb") as f:
         for _schema, channel, msg in make_reader(f).iter_messages():
             body = json.loads(msg.data)
             props = schemas[channel.topic]
-            if channel.topic not in ("/esp32emu/meta", LOG_TOPIC):
+            if channel.topic not in ("/esp32emu/meta", LOG_TOPIC, SCENE_TOPIC, TF_TOPIC):  # Foxglove's own shapes
                 assert "ts" in body and "t" in body, channel.topic
             for key, value in body.items():
                 if key not in props:  # only meta's free-form extras, and events' extra fields
