@@ -38,6 +38,7 @@ from esp32emu.profile import Profile, load_profile
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _installed import banner
+from _spectrum import dominant_hz
 
 PROFILES = ("esp32s3-balance", "realistic")
 
@@ -65,14 +66,6 @@ def drive(emu: Emulator, seconds: float, line: bytes, watch=None) -> None:  # ty
 
 def telemetry(emu: Emulator, since_ms: int) -> list[dict[str, object]]:
     return [e.data for e in emu.outputs if e.kind == "telemetry" and e.t >= since_ms]
-
-
-def dominant_hz(values: list[float], rate_hz: float) -> float:
-    x = np.asarray(values) - np.mean(values)
-    spectrum = np.abs(np.fft.rfft(x * np.hanning(len(x))))
-    freqs = np.fft.rfftfreq(len(x), 1.0 / rate_hz)
-    band = freqs > 0.2
-    return float(freqs[band][np.argmax(spectrum[band])])
 
 
 def row_standstill(seeds: list[int]) -> None:

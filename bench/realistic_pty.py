@@ -28,14 +28,7 @@ import serial
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _installed import banner, esp32emu_command
-
-
-def dominant_hz(values: list[float], rate_hz: float) -> float:
-    x = np.asarray(values) - np.mean(values)
-    spectrum = np.abs(np.fft.rfft(x * np.hanning(len(x))))
-    freqs = np.fft.rfftfreq(len(x), 1.0 / rate_hz)
-    band = freqs > 0.2
-    return float(freqs[band][np.argmax(spectrum[band])])
+from _spectrum import dominant_hz
 
 
 def one_seed(profile: str, seed: int, settle: float, seconds: float, out: dict[int, dict[str, object]]) -> None:
