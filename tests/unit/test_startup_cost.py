@@ -154,10 +154,14 @@ def test_the_daemon_version_is_what_argparse_prints(
     monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str], columns: str
 ) -> None:
     monkeypatch.setenv("COLUMNS", columns)
-    plain = argparse.ArgumentParser(prog="esp32emu")
-    plain.add_argument("--version", action="version", version=f"esp32emu {cli._version()}")
+    # The compiled build's text is longer than 30 columns; the pure one's is not. The daemon's
+    # help keeps its own line breaks (a raw description), and so does its version line.
+    text = f"{cli._version()} and some words to pass thirty columns"
+    monkeypatch.setattr(cli, "_version", lambda: text)
+    plain = argparse.ArgumentParser(prog="esp32emu", formatter_class=argparse.RawDescriptionHelpFormatter)
+    plain.add_argument("--version", action="version", version=f"esp32emu {text}")
     ours = _printed_version(cli._daemon_parser(), capsys)
-    assert ours == _printed_version(plain, capsys)
+    assert ours == _printed_version(plain, capsys) == f"esp32emu {text}\n"
     assert ours.startswith("esp32emu 0.1.0 (")
 
 
