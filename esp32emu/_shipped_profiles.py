@@ -323,7 +323,7 @@ def _realistic() -> dict[str, Any]:
             "mount_roll_deg": -1.0,
         },
         "robot": {"hall_counts_per_turn": 90},
-        "balance": {"kp": 22.0, "speed_kp": 24.0, "speed_i_band_mps": 0.3},
+        "balance": {"kp": 26.0, "speed_kp": 26.0, "speed_i_band_mps": 0.3},
     }
 
 
@@ -354,9 +354,11 @@ _REALISTIC_BYTES = (
     b"g = -1.0\n\n[robot]\nhall_counts_per_turn = 90        # 15 pole pairs x 6 H"
     b"all states\n\n[balance]\n# Retuned for the ESC's lag (docs/physical.md, \"Wh"
     b'at changed in the gains"): the default\n# kp 28 / speed_kp 32 limit-cycle'
-    b" at 3.3 deg RMS behind it; these wobble about 1 deg at ~1.4 Hz.\nkp = 22."
-    b"0\nspeed_kp = 24.0\nspeed_i_band_mps = 0.3           # integrate a standin"
-    b"g IMU offset away instead of creeping\n"
+    b" at 3.3 deg RMS behind it; these wobble about 1.2 deg at\n# 1.0-1.1 Hz. k"
+    b"p and speed_kp at 26 each (not 22 / 24) keep that wobble the largest pea"
+    b"k of the\n# pitch spectrum: softer, a slow 0.6-0.8 Hz speed-loop swing ou"
+    b"tgrew it on some seeds.\nkp = 26.0\nspeed_kp = 26.0\nspeed_i_band_mps = 0.3"
+    b"           # integrate a standing IMU offset away instead of creeping\n"
 )
 
 #: File bytes -> the function building their document.
