@@ -15,10 +15,10 @@ or the CLI's start-up does not pay for the emulator, the serial link and the con
 
 from __future__ import annotations
 
-import importlib
-from typing import TYPE_CHECKING, Any
-
+TYPE_CHECKING = False  # typing.TYPE_CHECKING without importing typing: the plain start imports this
 if TYPE_CHECKING:
+    from typing import Any
+
     from esp32emu.clock import Clock, MonotonicClock, VirtualClock
     from esp32emu.emulator import Emulator
     from esp32emu.errors import (
@@ -76,6 +76,8 @@ def __getattr__(name: str) -> Any:
     module = _LAZY.get(name)
     if module is None:
         raise AttributeError(f"module 'esp32emu' has no attribute {name!r}")
+    import importlib
+
     value = getattr(importlib.import_module(module), name)
     globals()[name] = value  # later look-ups skip this hook
     return value

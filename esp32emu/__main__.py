@@ -1,5 +1,5 @@
 """``python -m esp32emu``: the same as the ``esp32emu`` command."""
 
-from esp32emu.cli import main
+from esp32emu.launch import main
 
 raise SystemExit(main())

@@ -18,6 +18,7 @@ from esp32emu.control.client import ControlClient, default_control_path
 from esp32emu.errors import ControlError, EmuError, ProfileError
 
 if TYPE_CHECKING:
+    from esp32emu.port_claims import Claims
     from esp32emu.profile import Profile
 
 __all__ = ["main"]
@@ -209,7 +210,9 @@ def _with_telemetry_hz(parser: argparse.ArgumentParser, profile: Profile, hz: in
         parser.error(f"--telemetry-hz {exc}")
 
 
-def _run_daemon(argv: Sequence[str]) -> int:
+def _run_daemon(argv: Sequence[str], claims: Claims | None = None) -> int:
+    """The daemon, from the whole command line; with ``claims``, around what the plain start
+    (:mod:`esp32emu.launch`) bound, opened and announced already."""
     parser = _daemon_parser()
     args = parser.parse_args(argv)
     profile = _profile_or_none(args.profile)
@@ -259,6 +262,7 @@ def _run_daemon(argv: Sequence[str]) -> int:
         log=args.log,
         exit_with_parent=args.exit_with_parent,
         workdir=args.workdir,
+        claims=claims,
     )
     try:
         daemon = Daemon(opts)
@@ -406,12 +410,15 @@ def _module_main(module: str, argv: Sequence[str]) -> int:
     return entry(list(argv))
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the ``esp32emu`` command."""
+def main(argv: Sequence[str] | None = None, *, claims: Claims | None = None) -> int:
+    """The ``esp32emu`` command line (the command starts at :func:`esp32emu.launch.main`).
+
+    ``claims``: the socket and pty a plain start made for these arguments (a daemon's).
+    """
     args = list(sys.argv[1:] if argv is None else argv)
     if args and args[0] in _DISPATCH:
         return _quiet_on_broken_pipe(_DISPATCH[args[0]], args[1:])
-    return _run_daemon(args)
+    return _run_daemon(args, claims)
 
 
 def _quiet_on_broken_pipe(run: Callable[[Sequence[str]], int], args: Sequence[str]) -> int:

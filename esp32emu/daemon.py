@@ -2,7 +2,8 @@
 
 Assembles the emulator, the loop, the transport(s) and the control socket, prints the port on
 stdout as the first line (flushed), and serves until SIGINT/SIGTERM, then removes the link and
-the control socket and exits 0.
+the control socket and exits 0. After a plain start (:mod:`esp32emu.launch`) the socket and the
+pty exist and the port line is out already: the daemon adopts them (``DaemonOptions.claims``).
 
 ``PORT=$(esp32emu --pty | head -1)``: the shell waits for every process of that pipeline, so
 a daemon that stayed in it would block the script for good. When the reader of a piped stdout
@@ -50,6 +51,7 @@ from esp32emu.transports.base import Transport, make_transport
 
 if TYPE_CHECKING:
     from esp32emu.foxglove_live import FoxgloveLive
+    from esp32emu.port_claims import Claims
 
 __all__ = ["DaemonOptions", "Daemon"]
 
@@ -76,6 +78,9 @@ class DaemonOptions:
     #: a stop if nothing but the daemon's own socket and link was in it.
     workdir: str | None = None
     transport_options: dict[str, Any] = field(default_factory=dict)
+    #: What the plain start (:mod:`esp32emu.launch`) bound, opened and announced for this daemon:
+    #: its control socket and pty are adopted, not made, and the pty's path is not printed again.
+    claims: Claims | None = None
 
 
 class Daemon:
@@ -91,7 +96,10 @@ class Daemon:
         self.emu.stall_listeners.append(self._report_stall)
         self.loop = Loop(self.emu)
         self.transports: list[Transport] = []
-        self.control = ControlServer(self.emu, self.loop, opts.control)
+        claims = opts.claims
+        self.control = ControlServer(
+            self.emu, self.loop, opts.control, bound=None if claims is None else claims.take_control()
+        )
         self.loop.quiet = self._nobody_connected
         self._closers: list[Callable[[], None]] = []
         self._endpoints: list[str] = []  # what clients open, pty first; kept current by _pty_moved
@@ -123,7 +131,11 @@ class Daemon:
         self.control.start()
         endpoints: list[str] = []
         if self.opts.pty:
-            t = make_transport("pty", self.emu.serial, self.loop, link=self.opts.link, on_path=self._pty_moved)
+            claims = self.opts.claims
+            pair = None if claims is None else claims.take_pty()
+            t = make_transport(
+                "pty", self.emu.serial, self.loop, link=self.opts.link, on_path=self._pty_moved, pair=pair
+            )
             endpoints.append(t.start())
             self.transports.append(t)
         if self.opts.tcp:
@@ -352,6 +364,8 @@ class Daemon:
         """Start, print the endpoints, serve until a signal, clean up. Returns the exit code."""
         # Before anything is announced, so a SIGTERM right after the port line is still clean.
         self.loop.install_signal_handlers()
+        if self.opts.claims is not None:
+            self.opts.claims.restore_signals()  # the launch held them back until now
         with contextlib.suppress(Exception):
             sys.stderr.flush()
         callers_stderr, sys.stderr = sys.stderr, self.messages
@@ -360,6 +374,22 @@ class Daemon:
         finally:
             sys.stderr = callers_stderr
 
+    def _announce(self, endpoints: list[str]) -> bool:
+        """Print the endpoints on stdout, one a line, flushed (the pty's path no second time
+        after the launch printed it); whether stdout's reader has gone."""
+        claims = self.opts.claims
+        unsaid = endpoints
+        if claims is not None and claims.announced:
+            if claims.reader_gone:
+                return True
+            unsaid = endpoints[1:]
+        try:
+            for endpoint in unsaid:
+                print(endpoint, file=self.out, flush=True)
+        except BrokenPipeError:
+            return True
+        return False
+
     def _run(self) -> int:
         try:
             endpoints = self.start()
@@ -367,10 +397,7 @@ class Daemon:
             self.close()
             raise
         try:
-            try:
-                for endpoint in endpoints:
-                    print(endpoint, file=self.out, flush=True)
-            except BrokenPipeError:  # `| head -1` took its line and left (or the parent died)
+            if self._announce(endpoints):  # `| head -1` took its line and left (or the parent died)
                 if self.opts.exit_with_parent:
                     self._parent_left()
                 with contextlib.suppress(OSError):

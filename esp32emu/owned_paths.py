@@ -25,10 +25,10 @@ behind it — is a :class:`PathInUseError` (the daemon exits 2) and is left unto
 
 from __future__ import annotations
 
+import _socket  # Pays: `socket` would add 13.8 M instructions to the 69 M of a plain start (callgrind).
 import contextlib
 import errno
 import os
-import socket
 import stat
 from collections.abc import Callable
 
@@ -195,7 +195,7 @@ class OwnedSymlink:
 
 
 def _server_answers(path: str) -> bool:
-    probe = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    probe = _socket.socket(_socket.AF_UNIX, _socket.SOCK_STREAM)
     try:
         probe.settimeout(0.5)
         probe.connect(path)

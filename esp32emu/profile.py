@@ -18,6 +18,7 @@ from esp32emu import _shipped_profiles
 from esp32emu import config as cfg
 from esp32emu.errors import ProfileError, did_you_mean
 from esp32emu.firmware.dialect import validate_dialect_table
+from esp32emu.profile_files import PROFILE_DIRECTORY, shipped_profile_files
 
 __all__ = ["Profile", "PROFILE_DIR", "SCHEMA_VERSION", "available_profiles", "load_profile"]
 
@@ -28,7 +29,7 @@ SCHEMA_VERSION = 1
 MAX_EXTENDS = 32
 
 #: Where the shipped profiles live.
-PROFILE_DIR = Path(__file__).resolve().parent / "profiles"
+PROFILE_DIR = Path(PROFILE_DIRECTORY)
 
 _TOP_KEYS = {"name", "version", "description", "extends"}
 
@@ -91,7 +92,7 @@ class Profile(cfg.FieldwiseMethods):
 
 def available_profiles() -> dict[str, Path]:
     """Shipped profile names -> their files."""
-    return {p.stem: p for p in sorted(PROFILE_DIR.glob("*.toml"))}
+    return {name: Path(file) for name, file in shipped_profile_files().items()}
 
 
 def _resolve_path(name_or_path: str, relative_to: Path | None) -> Path:

@@ -54,9 +54,10 @@ from typing import Any, TextIO
 from esp32emu.errors import TransportError
 from esp32emu.line_gate import LineGate
 from esp32emu.owned_paths import OwnedSymlink
+from esp32emu.port_claims import baud_from_termios, open_pty_pair
 from esp32emu.record import FORMAT_VERSION, Record, RecordWriteError, open_sink
 from esp32emu.streams import Stream
-from esp32emu.transports.pty import baud_from_termios, flush_unread, set_raw
+from esp32emu.transports.pty import flush_unread
 from esp32emu.transports.tty_watch import POLL_S, OpenWatch
 
 __all__ = ["Tap", "TapOptions", "main"]
@@ -179,12 +180,10 @@ class Tap:
         self._open_board(first=True)  # before the recording: a missing port leaves no empty file
         if self.opts.record:
             self.sink = open_sink(self.opts.record)
-        master, slave = os.openpty()
-        set_raw(slave, self.opts.baud)
-        self.path = os.ttyname(slave)
-        os.set_blocking(master, False)
-        self.master = master
-        self._watch = OpenWatch(master, slave, self.path)
+        pair = open_pty_pair(self.opts.baud)
+        self.path = pair.path
+        self.master = pair.master
+        self._watch = OpenWatch(pair.master, pair.slave, self.path)
         if self._watch.polling:
             print(f"esp32emu tap: {self._watch.polling_notice()}", file=sys.stderr, flush=True)
         if self.opts.link:

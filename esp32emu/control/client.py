@@ -4,25 +4,14 @@ pytest plugin and scenarios)."""
 from __future__ import annotations
 
 import json
-import os
 import socket
 from collections.abc import Iterator, Sequence
 from typing import Any
 
 from esp32emu.errors import ControlRefused, ControlTimeout, ControlUnreachable
+from esp32emu.port_claims import default_control_path
 
 __all__ = ["ControlClient", "default_control_path"]
-
-
-def default_control_path() -> str:
-    """``$ESP32EMU_CONTROL``, else ``$XDG_RUNTIME_DIR/esp32emu.sock``, else ``/tmp/esp32emu-UID.sock``."""
-    env = os.environ.get("ESP32EMU_CONTROL")
-    if env:
-        return env
-    runtime = os.environ.get("XDG_RUNTIME_DIR")
-    if runtime and os.path.isdir(runtime):
-        return os.path.join(runtime, "esp32emu.sock")
-    return f"/tmp/esp32emu-{os.getuid()}.sock"
 
 
 class ControlClient:

@@ -47,15 +47,14 @@ import contextlib
 import errno
 import itertools
 import json
-import os
 import socket
-import stat
 import sys
 from typing import Any
 
 from esp32emu.emulator import Emission, Emulator
 from esp32emu.errors import ControlError
-from esp32emu.owned_paths import OwnedSocket, claim_socket_path
+from esp32emu.owned_paths import OwnedSocket
+from esp32emu.port_claims import BoundSocket, bind_control_socket
 from esp32emu.runtime import Loop
 from esp32emu.streams import Stream
 
@@ -119,12 +118,17 @@ class _Client:
 
 
 class ControlServer:
-    """Serve the control protocol on a Unix socket at ``path`` (mode 0600)."""
+    """Serve the control protocol on a Unix socket at ``path`` (mode 0600).
 
-    def __init__(self, emu: Emulator, loop: Loop, path: str) -> None:
+    ``bound``: the socket already bound and listening there (the plain start's); else
+    :meth:`start` binds it.
+    """
+
+    def __init__(self, emu: Emulator, loop: Loop, path: str, *, bound: BoundSocket | None = None) -> None:
         self.emu = emu
         self.loop = loop
         self.path = path
+        self._bound = bound
         self.clients: dict[int, _Client] = {}
         self.sock: socket.socket | None = None
         self._serial_tap_on = False
@@ -147,21 +151,9 @@ class ControlServer:
 
     # ------------------------------------------------------------------ lifecycle
     def start(self) -> None:
-        claim_socket_path(self.path)
-        sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
-        old = os.umask(0o177)
-        try:
-            sock.bind(self.path)
-        except OSError:
-            sock.close()
-            raise
-        finally:
-            os.umask(old)
-        self._owned = OwnedSocket(self.path)
-        os.chmod(self.path, stat.S_IRUSR | stat.S_IWUSR)
-        sock.listen(socket.SOMAXCONN)
-        sock.setblocking(False)
-        self.sock = sock
+        bound, self._bound = self._bound or bind_control_socket(self.path), None
+        self._owned = bound.owned
+        self.sock = socket.socket(fileno=bound.fd)
         self._resume_accept()
         self.emu.add_listener(self._on_emission)
         self.emu.state_sections["control"] = self.figures
@@ -189,6 +181,10 @@ class ControlServer:
             self._serial_tap_on = False
         for fd in list(self.clients):
             self._drop(fd)
+        if self._bound is not None:  # adopted, never started
+            with contextlib.suppress(OSError):
+                self._bound.close()
+            self._bound = None
         if self.sock is not None:
             self.loop.remove_reader(self.sock.fileno())
             self.sock.close()

@@ -56,10 +56,10 @@ import fcntl
 import os
 import sys
 import termios
-import tty
 from typing import Any
 
 from esp32emu.owned_paths import OwnedSymlink, PathInUseError
+from esp32emu.port_claims import PtyPair, baud_from_termios, open_pty_pair, set_raw
 from esp32emu.transports.base import Transport
 from esp32emu.transports.tty_watch import POLL_S, OpenWatch
 
@@ -76,31 +76,6 @@ AUTO_RESET_S = 0.05
 CONFIRM_S = 0.005
 #: And at the latest this often, events or not.
 RECHECK_S = 1.0
-
-_SPEEDS = {getattr(termios, f"B{n}"): n for n in (
-    50, 75, 110, 134, 150, 200, 300, 600, 1200, 1800, 2400, 4800, 9600, 19200, 38400, 57600,
-    115200, 230400, 460800, 500000, 576000, 921600, 1000000, 1152000, 1500000, 2000000,
-    2500000, 3000000, 3500000, 4000000,
-) if hasattr(termios, f"B{n}")}  # fmt: skip
-_BY_RATE = {rate: code for code, rate in _SPEEDS.items()}
-
-
-def baud_from_termios(fd: int) -> int | None:
-    """The output baud rate set on a tty, in bits per second."""
-    try:
-        attrs = termios.tcgetattr(fd)
-    except termios.error:
-        return None
-    return _SPEEDS.get(attrs[5])
-
-
-def set_raw(fd: int, baud: int) -> None:
-    """Raw mode at ``baud`` (115200 where termios has no such rate), as a serial port opens."""
-    tty.setraw(fd)
-    attrs = termios.tcgetattr(fd)
-    code = _BY_RATE.get(baud, termios.B115200)
-    attrs[4] = attrs[5] = code
-    termios.tcsetattr(fd, termios.TCSANOW, attrs)
 
 
 def flush_unread(fd: int | None) -> int:
@@ -124,6 +99,7 @@ class PtyTransport(Transport):
     Options:
         link: path of a symlink kept pointing at the current slave.
         on_path: called with the new slave path whenever the port (re)appears.
+        pair: the first pair, opened already (by the plain start, with the link pointing at it).
     """
 
     name = "pty"
@@ -134,6 +110,9 @@ class PtyTransport(Transport):
         #: The --link symlink: only ever re-pointed or removed while it still points at our pty.
         self._link = OwnedSymlink(self.link_path) if self.link_path else None
         self._started = False
+        self._first_pair: PtyPair | None = options.get("pair")
+        if self._first_pair is not None and self._first_pair.link is not None:
+            self._link = self._first_pair.link
         self.on_path = options.get("on_path")
         self.master: int | None = None
         self.path = ""
@@ -162,11 +141,13 @@ class PtyTransport(Transport):
         return self.path
 
     def _open_pair(self) -> None:
-        master, slave = os.openpty()
+        baud = self.serial.config.baud
+        adopted, self._first_pair = self._first_pair, None
+        pair = adopted or open_pty_pair(baud)
+        master, slave, self.path = pair.master, pair.slave, pair.path
         try:
-            set_raw(slave, self.serial.config.baud)
-            self.path = os.ttyname(slave)
-            os.set_blocking(master, False)
+            if pair.baud != baud:
+                set_raw(slave, baud)  # opened before the profile was read
             self._watch = OpenWatch(master, slave, self.path)  # ours from now on
         except BaseException:
             os.close(slave)
@@ -181,7 +162,7 @@ class PtyTransport(Transport):
         self.loop.add_reader(master, self._readable)
         gen = self._generation
         self.loop.call_later(self._look_period(), lambda: self._look_every(gen))
-        if self._link is not None:
+        if self._link is not None and not (adopted is not None and adopted.link is self._link):
             try:
                 self._link.point_at(self.path)
             except PathInUseError as exc:
@@ -193,6 +174,8 @@ class PtyTransport(Transport):
         self._started = True
         if self.on_path is not None:
             self.on_path(self.path)
+        if adopted is not None:
+            self._ask(confirm=True)  # a client that opened it before the watch existed sent no event
 
     def _close_pair(self) -> None:
         self._detach()
