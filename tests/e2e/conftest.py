@@ -4,7 +4,10 @@ teardown runs the plugin's leak check (ptys, sockets, threads, child processes, 
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import shutil
+import tempfile
+from collections.abc import Callable, Iterator
+from pathlib import Path
 
 import pytest
 
@@ -13,6 +16,20 @@ from tests.e2e.wire import wait_state
 
 #: ``start_board(seed=1, profile=..., args=(...), watch=...)``: the plugin's factory.
 BoardFactory = Callable[..., BoardHandle]
+
+#: Run a command as ``nobody``: root passes every access check (EBUSY, EACCES) a user meets.
+AS_NOBODY = ["setpriv", "--reuid=nobody", "--regid=nogroup", "--clear-groups"]
+
+
+@pytest.fixture
+def shared_dir() -> Iterator[Path]:
+    """A directory anyone may write in (pytest's tmp_path is root's own, 0700 up the tree)."""
+    path = Path(tempfile.mkdtemp(prefix="esp32emu-shared-", dir="/tmp"))
+    path.chmod(0o777)
+    try:
+        yield path
+    finally:
+        shutil.rmtree(path)
 
 
 @pytest.fixture

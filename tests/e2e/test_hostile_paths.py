@@ -8,18 +8,15 @@ and a ``--record`` file that is an earlier recording (or empty).
 from __future__ import annotations
 
 import os
-import shutil
 import socket
 import subprocess
 import sys
-import tempfile
 import time
-from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
 
-from tests.e2e.conftest import BoardFactory
+from tests.e2e.conftest import AS_NOBODY, BoardFactory
 
 pytestmark = pytest.mark.e2e
 
@@ -27,9 +24,6 @@ pytestmark = pytest.mark.e2e
 def _start(*args: str) -> subprocess.CompletedProcess[str]:
     cmd = [sys.executable, "-m", "esp32emu", "--pty", "--foreground", *args]
     return subprocess.run(cmd, capture_output=True, text=True, timeout=30)
-
-
-AS_NOBODY = ["setpriv", "--reuid=nobody", "--regid=nogroup", "--clear-groups"]
 
 
 def _refused(*args: str, user: str = "root") -> str:
@@ -49,17 +43,6 @@ def _refused(*args: str, user: str = "root") -> str:
     assert proc.returncode == 2 and out == "", (proc.returncode, out, err)
     assert "Traceback" not in err, err
     return err
-
-
-@pytest.fixture
-def shared_dir() -> Iterator[Path]:
-    """A directory anyone may write in (pytest's tmp_path is root's own, 0700 up the tree)."""
-    path = Path(tempfile.mkdtemp(prefix="esp32emu-paths-", dir="/tmp"))
-    path.chmod(0o777)
-    try:
-        yield path
-    finally:
-        shutil.rmtree(path)
 
 
 def _snapshot(tmp: Path) -> dict[str, str]:

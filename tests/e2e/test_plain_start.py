@@ -13,17 +13,14 @@ import select
 import signal
 import subprocess
 import sys
-import tempfile
-from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
 
 from esp32emu.control.client import ControlClient
+from tests.e2e.conftest import AS_NOBODY
 
 pytestmark = pytest.mark.e2e
-
-AS_NOBODY = ["setpriv", "--reuid=nobody", "--regid=nogroup", "--clear-groups"]
 
 
 def _spawn(*args: str, user: str = "root") -> subprocess.Popen[str]:
@@ -45,17 +42,7 @@ def _stop(proc: subprocess.Popen[str]) -> tuple[int, str]:
     return proc.returncode, err
 
 
-@pytest.fixture
-def shared_dir() -> Iterator[Path]:
-    """A directory anyone may write in (pytest's tmp_path is root's own, 0700 up the tree)."""
-    path = Path(tempfile.mkdtemp(prefix="esp32emu-plain-", dir="/tmp"))
-    path.chmod(0o777)
-    try:
-        yield path
-    finally:
-        subprocess.run(["rm", "-rf", str(path)], check=False)
-
-
+@pytest.mark.smoke
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT, signal.SIGHUP], ids=lambda s: s.name)
 def test_a_stop_signal_at_the_port_line_is_a_clean_stop(tmp_path: Path, sig: signal.Signals) -> None:
     """The launch holds the stop signals back until the daemon's handlers exist: the daemon
@@ -78,6 +65,7 @@ def _read_lines(fd: int, wanted: int) -> list[bytes]:
     return buf.split(b"\n")[:wanted]
 
 
+@pytest.mark.smoke
 def test_a_client_at_the_port_line_is_served_from_the_boards_first_moment(tmp_path: Path) -> None:
     """A plain termios client (no flush on open) opens the port and writes a heartbeat the moment
     the port line arrives, and ``ctl state`` asks at once: the heartbeat reaches the board, the
