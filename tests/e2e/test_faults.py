@@ -42,11 +42,15 @@ def hold_upright(d: BoardHandle, j: Jetson) -> None:
 
     Its attitude filter takes a moment to follow the robot back from the floor. A fixed pause
     on the wall clock is not that moment on a loaded machine: a board starved of CPU may take
-    the hold and the next ``A`` in one go, and refuse the ``A`` for tilt.
+    the hold and the next ``A`` in one go, and refuse the ``A`` for tilt. Only a line the board
+    wrote after the hold counts, judged by its board time: under load the reader is behind,
+    and a line written before (while a fault now cleared still held) would let the ``A`` reach
+    the board before its next tick has looked at the IMU again.
     """
     mark = j.mark()
     d.request("hold", deg=0)
-    j.wait_for(lambda m: "st" in m and abs(m["p"]) < 1.0 and abs(m["r"]) < 1.0, 5, mark=mark)
+    held_at = int(d.state()["t"])
+    j.wait_for(lambda m: "st" in m and m["t"] > held_at and abs(m["p"]) < 1.0 and abs(m["r"]) < 1.0, 5, mark=mark)
 
 
 def ok_ctl(d: BoardHandle, *args: str) -> str:

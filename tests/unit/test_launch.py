@@ -6,6 +6,7 @@ from __future__ import annotations
 import os
 import signal
 import stat
+import threading
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -163,7 +164,12 @@ def test_a_refused_claim_leaves_nothing_and_what_was_there_untouched(tmp_path: P
 
 
 def test_a_stop_signal_during_the_claim_waits_for_the_restore(tmp_path: Path) -> None:
-    """A SIGTERM right after the port line is delivered once the daemon can stop cleanly."""
+    """A SIGTERM right after the port line is delivered once the daemon can stop cleanly.
+
+    The mask is the calling thread's: the daemon has no other thread before it restores it (and
+    threads started meanwhile inherit the mask), but a test worker may, so the signal is sent
+    to this thread, not to the process.
+    """
     got: list[int] = []
     old = signal.signal(signal.SIGHUP, lambda sig, _frame: got.append(sig))
     try:
@@ -171,8 +177,8 @@ def test_a_stop_signal_during_the_claim_waits_for_the_restore(tmp_path: Path) ->
         assert start is not None
         claims = launch.claim(start)
         assert claims is not None
-        os.kill(os.getpid(), signal.SIGHUP)
-        assert got == []
+        signal.pthread_kill(threading.get_ident(), signal.SIGHUP)
+        assert got == [] and signal.SIGHUP in signal.sigpending()
         claims.restore_signals()
         assert got == [signal.SIGHUP]
         claims.release()
