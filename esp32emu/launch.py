@@ -10,8 +10,9 @@ builds the daemon around what was claimed (:class:`~esp32emu.port_claims.Claims`
 
 What a client sees is what it would see of a real board: the port exists and
 ``esp32emu ctl`` connects at once; bytes written to either wait in the kernel's queues until
-the board is up, a few tens of milliseconds later (an ESP32's USB port also appears before its
-firmware reads it); the board's clock starts then, so no board time is lost.
+the board is up, a fraction of a second later, once numpy and the rest have loaded (an ESP32's
+USB port also appears before its firmware reads it); the board's clock starts then, so no
+board time is lost.
 
 Anything that could still refuse the start after the port line takes the ordinary way, where
 every refusal comes before the port: an option not in :data:`PLAIN_OPTIONS` (``--help``, an

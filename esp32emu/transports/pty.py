@@ -150,8 +150,7 @@ class PtyTransport(Transport):
                 set_raw(slave, baud)  # opened before the profile was read
             self._watch = OpenWatch(master, slave, self.path)  # ours from now on
         except BaseException:
-            os.close(slave)
-            os.close(master)
+            pair.close()  # and the plain start's link with it
             raise
         self.master = master
         if self._watch.fd is not None:
