@@ -174,7 +174,10 @@ class PtyTransport(Transport):
         if self.on_path is not None:
             self.on_path(self.path)
         if adopted is not None:
-            self._ask(confirm=True)  # a client that opened it before the watch existed sent no event
+            # A client that opened it before the watch existed sent no event: ask, and attach it
+            # now, before the board's first tick (nothing is being written yet to defer to).
+            self._ask(confirm=True)
+            self._apply_changes()
 
     def _close_pair(self) -> None:
         self._detach()

@@ -197,7 +197,8 @@ def loop() -> Iterator[Loop]:
 
 
 def test_a_client_that_opened_the_claimed_pty_before_the_board_was_up_is_attached(loop: Loop) -> None:
-    """No inotify event tells a watch made later of an open made earlier: the transport asks."""
+    """No inotify event tells a watch made later of an open made earlier: the transport asks,
+    and attaches the client at start, so it reads from the board's first tick."""
     pair = open_pty_pair(PLAIN_BAUD)
     client = os.open(pair.path, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
     transport = make_transport("pty", loop.emu.serial, loop, pair=pair)
@@ -206,9 +207,7 @@ def test_a_client_that_opened_the_claimed_pty_before_the_board_was_up_is_attache
         assert transport.start() == pair.path and transport.master == pair.master
         watch = transport._watch
         assert watch is not None and watch.looks >= 1 and watch.in_use  # asked at start, by itself
-        assert transport._apply_scheduled  # attached on the loop's first turn
-        transport._apply_changes()
-        assert transport.connected and transport.opens == 1
+        assert transport.connected and transport.opens == 1  # before the board's first tick
     finally:
         os.close(client)
         transport.close()
