@@ -12,7 +12,7 @@ import pytest
 
 from esp32emu.testing import BoardHandle
 from tests.e2e.conftest import BoardFactory
-from tests.e2e.wire import ev, lines, open_port, process_cpu_seconds, tel, wait_line, wait_state
+from tests.e2e.wire import lines, open_port, process_cpu_seconds, tel, wait_line, wait_state
 
 pytestmark = pytest.mark.e2e
 
@@ -80,7 +80,9 @@ def test_wrong_baud_garbles_both_ways_and_right_baud_works(ready_board: BoardHan
         assert s["st"] == "DISARMED" and s["jet"] == 0
     with open_port(b, baud=115200) as port:
         port.write(b"H\nA\n")
-        wait_line(port, ev("arming"))
+        # At the right baud the A gets in and what comes out reads: the arming event, or a
+        # telemetry line already past it (one fresh-clone run read no arming line, see issue 26).
+        wait_line(port, lambda m: m.get("ev") == "arming" or m.get("st") in ("ARMING", "ARMED"))
 
 
 def test_baud_change_mid_session_takes_effect(ready_board: BoardHandle) -> None:
