@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING, Any
 
 from esp32emu.control.client import ControlClient, default_control_path
 from esp32emu.errors import ControlError, EmuError, ProfileError
+from esp32emu.profile_files import DEFAULT_PROFILE
 
 if TYPE_CHECKING:
     from esp32emu.port_claims import Claims
@@ -83,7 +84,7 @@ def _daemon_parser() -> argparse.ArgumentParser:
     p.add_argument("--link", metavar="PATH", help="keep a symlink PATH pointing at the pty (e.g. /tmp/esp32)")
     p.add_argument(
         "--profile",
-        default="esp32s3-balance",
+        default=DEFAULT_PROFILE,
         metavar="NAME|FILE",
         help="board profile (default: %(default)s)",
     )

@@ -49,14 +49,13 @@ PLAIN_OPTIONS = {
     "--workdir": True,
 }
 
-_DEFAULT_PROFILE = "esp32s3-balance"
-
 
 class PlainStart:
     """The options of a plain start, as the daemon's command line would read them."""
 
     def __init__(self, given: dict[str, str | bool]) -> None:
         from esp32emu.port_claims import default_control_path
+        from esp32emu.profile_files import DEFAULT_PROFILE
 
         control = given.get("--control")
         link = given.get("--link")
@@ -64,7 +63,7 @@ class PlainStart:
         self.control = control if isinstance(control, str) else default_control_path()
         self.link = link if isinstance(link, str) else None
         self.seed = int(given.get("--seed") or 0)
-        self.profile = str(given.get("--profile") or _DEFAULT_PROFILE)
+        self.profile = str(given.get("--profile") or DEFAULT_PROFILE)
         self.foreground = "--foreground" in given
         self.exit_with_parent = "--exit-with-parent" in given
         self.workdir = workdir if isinstance(workdir, str) else None
@@ -94,7 +93,7 @@ def plain_start(argv: Sequence[str]) -> PlainStart | None:
 
 def _checked(given: dict[str, str | bool]) -> PlainStart | None:
     """``given`` as a plain start, unless a value would make the command line refuse it."""
-    from esp32emu.profile_files import shipped_profile_files
+    from esp32emu.profile_files import DEFAULT_PROFILE, shipped_profile_files
 
     seed = given.get("--seed")
     if isinstance(seed, str):
@@ -102,7 +101,7 @@ def _checked(given: dict[str, str | bool]) -> PlainStart | None:
             int(seed)
         except ValueError:
             return None
-    if str(given.get("--profile") or _DEFAULT_PROFILE) not in shipped_profile_files():
+    if str(given.get("--profile") or DEFAULT_PROFILE) not in shipped_profile_files():
         return None
     workdir = given.get("--workdir")
     if isinstance(workdir, str) and ("--exit-with-parent" not in given or not os.path.isdir(workdir)):

@@ -187,7 +187,6 @@ class Claims:
     def __init__(self, control: BoundSocket, pty: PtyPair, signal_mask: Iterable[int]) -> None:
         self.control: BoundSocket | None = control
         self.pty: PtyPair | None = pty
-        self.control_path = control.path
         self.pty_path = pty.path
         self._signal_mask: set[int] | None = set(signal_mask)
         #: Whether the launch printed the pty's path on stdout.

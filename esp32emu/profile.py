@@ -18,7 +18,7 @@ from esp32emu import _shipped_profiles
 from esp32emu import config as cfg
 from esp32emu.errors import ProfileError, did_you_mean
 from esp32emu.firmware.dialect import validate_dialect_table
-from esp32emu.profile_files import PROFILE_DIRECTORY, shipped_profile_files
+from esp32emu.profile_files import DEFAULT_PROFILE, PROFILE_DIRECTORY, shipped_profile_files
 
 __all__ = ["Profile", "PROFILE_DIR", "SCHEMA_VERSION", "available_profiles", "load_profile"]
 
@@ -351,7 +351,7 @@ EXTRA_SECTIONS: dict[str, typing.Callable[[Any], Any]] = {
 }
 
 
-def load_profile(name_or_path: str = "esp32s3-balance") -> Profile:
+def load_profile(name_or_path: str = DEFAULT_PROFILE) -> Profile:
     """Load, merge (``extends``) and validate a profile by shipped name or file path."""
     path = _resolve_path(name_or_path, None)
     raw = _load_raw(path)

@@ -10,7 +10,10 @@ from __future__ import annotations
 
 import os
 
-__all__ = ["PROFILE_DIRECTORY", "shipped_profile_files"]
+__all__ = ["DEFAULT_PROFILE", "PROFILE_DIRECTORY", "shipped_profile_files"]
+
+#: The profile a board gets when none is named (daemon, pytest plugin, scenarios, URLs, replay).
+DEFAULT_PROFILE = "esp32s3-balance"
 
 #: Where the shipped profiles live.
 PROFILE_DIRECTORY = os.path.join(os.path.dirname(os.path.realpath(__file__)), "profiles")

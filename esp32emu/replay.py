@@ -39,6 +39,7 @@ from typing import Any
 from esp32emu.errors import EmuError
 from esp32emu.fields import TELEMETRY, TELEMETRY_KEYS
 from esp32emu.junit_file import check_junit_path, write_junit_file
+from esp32emu.profile_files import DEFAULT_PROFILE
 from esp32emu.record import Record, RecordError, Warn, read_recording
 from esp32emu.streams import Stream
 
@@ -167,7 +168,7 @@ def load_session(path: str, *, warn: Warn | None = None) -> Session:
             real.telemetry.append((off, r.data))
     return Session(
         path=path,
-        profile=profile or "esp32s3-balance",
+        profile=profile or DEFAULT_PROFILE,
         seed=int(meta.get("seed") or 0),
         board_t0=board_t0,
         start_offset=min(board_out),

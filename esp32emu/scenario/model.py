@@ -19,6 +19,7 @@ from esp32emu._toml import tomllib
 from esp32emu.control import actions as catalogue
 from esp32emu.control.actions import Request
 from esp32emu.errors import EmuError
+from esp32emu.profile_files import DEFAULT_PROFILE
 from esp32emu.scenario.conditions import Condition, parse_condition
 from esp32emu.tomlfile import TomlFileError, decode_text, parse_text
 
@@ -237,7 +238,7 @@ def parse_scenario(text: str, *, path: str = "<scenario>") -> Scenario:
             raise fail(f"[scenario] unknown key {key!r} (allowed: {', '.join(sorted(_SCENARIO_KEYS))})", key, span)
     try:
         name = str(head.get("name", Path(path).stem))
-        profile = _string(head.get("profile", "esp32s3-balance"), "profile")
+        profile = _string(head.get("profile", DEFAULT_PROFILE), "profile")
         seed = head.get("seed", 0)
         if isinstance(seed, bool) or not isinstance(seed, int):
             raise ValueError(f"seed: expected an integer, got {seed!r}")

@@ -43,6 +43,7 @@ from typing import Any, NamedTuple
 from esp32emu.control.client import ControlClient
 from esp32emu.control.verbs import ControlVerbs
 from esp32emu.errors import ControlError, ControlUnreachable, EmuError
+from esp32emu.profile_files import DEFAULT_PROFILE
 from esp32emu.streams import Stream
 
 __all__ = ["BoardHandle", "MotorFrame", "StartError", "WaitTimeout", "board_ms_passed", "format_event", "short_tmpdir"]
@@ -189,7 +190,7 @@ class BoardHandle(ControlVerbs):
     def __init__(
         self,
         *,
-        profile: str = "esp32s3-balance",
+        profile: str = DEFAULT_PROFILE,
         seed: int = 0,
         workdir: str | None = None,
         record: str | os.PathLike[str] | None = None,

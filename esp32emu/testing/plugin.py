@@ -29,6 +29,7 @@ from typing import Any
 
 import pytest
 
+from esp32emu.profile_files import DEFAULT_PROFILE
 from esp32emu.testing.handle import BoardHandle
 from esp32emu.testing.leaks import Snapshot, find_leaks
 
@@ -41,7 +42,7 @@ NO_LEAK_CHECK = "--esp32emu-no-leak-check"
 
 def pytest_addoption(parser: pytest.Parser) -> None:
     group = parser.getgroup("esp32emu", "esp32emu board emulator")
-    group.addoption("--esp32emu-profile", default="esp32s3-balance", help="default board profile")
+    group.addoption("--esp32emu-profile", default=DEFAULT_PROFILE, help="default board profile")
     group.addoption("--esp32emu-seed", type=int, default=0, help="default seed of the board's random sources")
     group.addoption("--esp32emu-record-dir", default=None, metavar="DIR", help="record each board to DIR")
     group.addoption(

@@ -15,11 +15,11 @@ from serial import SerialException
 
 from esp32emu.errors import ProfileError, did_you_mean
 from esp32emu.profile import Profile, load_profile
+from esp32emu.profile_files import DEFAULT_PROFILE
 
 __all__ = ["DEFAULT_PROFILE", "SCHEME", "URL_KEYS", "BoardUrl", "UrlError", "parse_url"]
 
 SCHEME = "esp32emu"
-DEFAULT_PROFILE = "esp32s3-balance"
 
 #: The query keys, what each one sets (the daemon's flag of the same name), for messages and docs.
 URL_KEYS: dict[str, str] = {
